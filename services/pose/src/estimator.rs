@@ -10,8 +10,10 @@ use crate::config::{PoseConfig, RunMode};
 use crate::filters::{LandmarksSmoother, OneEuroParams, VisibilitySmoother};
 use crate::pipeline::{self, DecodeError, PoseLandmark, PoseModelOutputs, AUX_CENTER, AUX_SCALE, BODY_LANDMARK_COUNT};
 
-/// Runs one model: float32 NHWC inputs, outputs in MediaPipe's (interpreter) order. The seam
-/// between the pipeline and the model runtime, so the pipeline can be tested on recorded tensors.
+/// Runs one model: float32 NHWC inputs, outputs in MediaPipe's (interpreter) order (an output
+/// the pipeline never reads may be empty: the landmark session skips the segmentation mask). The
+/// seam between the pipeline and the model runtime, so the pipeline can be tested on recorded
+/// tensors.
 pub type ModelRunner = Box<dyn FnMut(&[&[f32]]) -> Result<Vec<Vec<f32>>, String> + Send>;
 
 #[derive(Debug, thiserror::Error)]

@@ -44,6 +44,30 @@ pub fn runner(mut model: Model) -> ModelRunner {
     Box::new(move |inputs: &[&[f32]]| model.run(inputs).map_err(|e| e.to_string()))
 }
 
+/// The landmark model's outputs the pipeline reads (landmarks, presence flag, heatmap, world
+/// landmarks): the segmentation mask (output 2) is never used and costs about half of the
+/// model's time, so the session is built without it.
+pub const LANDMARK_OUTPUTS_USED: [usize; 4] = [0, 1, 3, 4];
+
+/// Number of outputs of MediaPipe's pose landmark models.
+const LANDMARK_OUTPUT_COUNT: usize = 5;
+
+/// Like [`runner`] for a session built for some outputs only: the outputs come back at their
+/// positions in the full model's order, those not computed as empty vectors.
+pub fn runner_in_full_order(mut model: Model, full_count: usize) -> ModelRunner {
+    let slots = model.output_indices().to_vec();
+    Box::new(move |inputs: &[&[f32]]| {
+        let outs = model.run(inputs).map_err(|e| e.to_string())?;
+        let mut full = vec![Vec::new(); full_count];
+        for (slot, out) in slots.iter().zip(outs) {
+            if let Some(s) = full.get_mut(*slot) {
+                *s = out;
+            }
+        }
+        Ok(full)
+    })
+}
+
 /// Square input side of a loaded model (NHWC input 0).
 fn input_side(model: &Model) -> Option<u32> {
     let shape = &model.inputs().first()?.shape;
@@ -53,6 +77,7 @@ fn input_side(model: &Model) -> Option<u32> {
 /// Loads (detector, landmark model, landmark input side).
 pub(crate) fn load(cfg: &PoseConfig) -> Result<(ModelRunner, ModelRunner, u32), PoseError> {
     let opts = RuntimeOptions { intra_threads: cfg.intra_threads, ..RuntimeOptions::default() };
+    let landmark_opts = RuntimeOptions { outputs: Some(LANDMARK_OUTPUTS_USED.to_vec()), ..opts.clone() };
     let files = PoseModelFiles::from_config(cfg)?;
     let load_err = |what: &'static str, path: &std::path::Path, e: &dyn std::fmt::Display| PoseError::ModelLoad {
         what,
@@ -62,11 +87,12 @@ pub(crate) fn load(cfg: &PoseConfig) -> Result<(ModelRunner, ModelRunner, u32), 
     let (detector, landmarks) = match &files {
         PoseModelFiles::Bundled { detector, landmarks } => (
             Model::load(detector, &opts).map_err(|e| load_err("pose detection", detector, &e))?,
-            Model::load(landmarks, &opts).map_err(|e| load_err("pose landmark", landmarks, &e))?,
+            Model::load(landmarks, &landmark_opts).map_err(|e| load_err("pose landmark", landmarks, &e))?,
         ),
         PoseModelFiles::Task { task } => (
             Model::load_from_task(task, TASK_DETECTOR, &opts).map_err(|e| load_err("pose detection", task, &e))?,
-            Model::load_from_task(task, TASK_LANDMARKS, &opts).map_err(|e| load_err("pose landmark", task, &e))?,
+            Model::load_from_task(task, TASK_LANDMARKS, &landmark_opts)
+                .map_err(|e| load_err("pose landmark", task, &e))?,
         ),
     };
     if input_side(&detector) != Some(crate::pipeline::DETECTOR_INPUT.width) {
@@ -81,12 +107,13 @@ pub(crate) fn load(cfg: &PoseConfig) -> Result<(ModelRunner, ModelRunner, u32), 
         path: landmarks.label().into(),
         message: format!("input {:?} is not a square NHWC image", landmarks.inputs()),
     })?;
-    if landmarks.outputs().len() < 5 {
+    // A model with fewer outputs fails the selection when loading; check the kept ones arrived.
+    if landmarks.output_indices() != LANDMARK_OUTPUTS_USED {
         return Err(PoseError::ModelLoad {
             what: "pose landmark",
             path: landmarks.label().into(),
-            message: format!("{} outputs, expected 5", landmarks.outputs().len()),
+            message: format!("outputs {:?}, expected {LANDMARK_OUTPUTS_USED:?}", landmarks.output_indices()),
         });
     }
-    Ok((runner(detector), runner(landmarks), side))
+    Ok((runner(detector), runner_in_full_order(landmarks, LANDMARK_OUTPUT_COUNT), side))
 }

@@ -150,6 +150,42 @@ pub fn convert(m: &tflite::Model, model: &str) -> Result<onnx::ModelProto, Conve
     })
 }
 
+/// Keeps only the graph outputs at positions `keep` (indices into the model's outputs, i.e.
+/// MediaPipe's output order) and the nodes and initialisers that compute them: dead-node
+/// elimination for callers that never read some outputs (pose_landmark's segmentation mask costs
+/// about half of that model). The kept outputs are computed by the very same nodes as in the
+/// full graph. Fails on an empty or out-of-range selection.
+pub fn prune_to_outputs(model: &mut onnx::ModelProto, keep: &[usize]) -> Result<(), String> {
+    let graph = model.graph.as_mut().ok_or("model has no graph")?;
+    let count = graph.output.len();
+    if keep.is_empty() {
+        return Err("no outputs selected".into());
+    }
+    if let Some(&bad) = keep.iter().find(|&&k| k >= count) {
+        return Err(format!("output index {bad} out of range (the model has {count} outputs)"));
+    }
+    let outputs: Vec<onnx::ValueInfoProto> =
+        graph.output.iter().enumerate().filter(|(k, _)| keep.contains(k)).map(|(_, v)| v.clone()).collect();
+    let mut needed: HashSet<String> = outputs.iter().map(|v| v.name.clone()).collect();
+    // Nodes are in topological order: walking backwards sees every consumer before its producer.
+    let mut live = vec![false; graph.node.len()];
+    for (k, n) in graph.node.iter().enumerate().rev() {
+        if n.output.iter().any(|o| needed.contains(o)) {
+            live[k] = true;
+            needed.extend(n.input.iter().filter(|i| !i.is_empty()).cloned());
+        }
+    }
+    let mut k = 0;
+    graph.node.retain(|_| {
+        k += 1;
+        live[k - 1]
+    });
+    graph.initializer.retain(|t| needed.contains(&t.name));
+    graph.value_info.retain(|v| needed.contains(&v.name));
+    graph.output = outputs;
+    Ok(())
+}
+
 fn shape_i64(s: &[i32]) -> Vec<i64> {
     s.iter().map(|&d| d as i64).collect()
 }

@@ -44,6 +44,8 @@ pub enum RuntimeError {
     Session { model: String, message: String },
     #[error("{model}: expected {expected} input tensors, got {got}")]
     InputCount { model: String, expected: usize, got: usize },
+    #[error("{model}: cannot select outputs {outputs:?}: {message}")]
+    OutputSelection { model: String, outputs: Vec<usize>, message: String },
     #[error("{model}: input {name} needs {expected} floats (shape {shape:?}), got {got}")]
     InputLength { model: String, name: String, shape: Vec<i64>, expected: usize, got: usize },
 }
@@ -106,11 +108,14 @@ pub struct RuntimeOptions {
     /// (no caching when the config cannot be read).
     pub cache_dir: Option<PathBuf>,
     pub optimization: Optimization,
+    /// Only these outputs (indices into the model's outputs, MediaPipe's order), the graph pruned
+    /// to the nodes that compute them; None: every output. Pruned conversions are cached apart.
+    pub outputs: Option<Vec<usize>>,
 }
 
 impl Default for RuntimeOptions {
     fn default() -> Self {
-        Self { ort_dylib: None, intra_threads: 1, cache_dir: None, optimization: Optimization::All }
+        Self { ort_dylib: None, intra_threads: 1, cache_dir: None, optimization: Optimization::All, outputs: None }
     }
 }
 
@@ -136,6 +141,8 @@ pub struct Model {
     label: String,
     inputs: Vec<TensorInfo>,
     outputs: Vec<TensorInfo>,
+    /// Position of each output among the full model's outputs.
+    output_indices: Vec<usize>,
 }
 
 static ORT_ENV: OnceLock<(PathBuf, ort::environment::Environment)> = OnceLock::new();
@@ -190,12 +197,52 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 /// Cache file for a TFLite model: keyed by its sha256 and the converter version, so a converter
 /// fix never reuses a graph converted by an older one.
 pub fn cache_path(dir: &Path, tflite_sha256: &str) -> PathBuf {
-    dir.join(format!("{tflite_sha256}-c{CONVERTER_VERSION}.onnx"))
+    cache_path_for_outputs(dir, tflite_sha256, None)
+}
+
+/// Cache file for the graph pruned to `outputs` (None: the full graph), e.g.
+/// `<sha256>-c3-o0.1.3.4.onnx`.
+pub fn cache_path_for_outputs(dir: &Path, tflite_sha256: &str, outputs: Option<&[usize]>) -> PathBuf {
+    let selection = outputs
+        .map_or_else(String::new, |o| format!("-o{}", o.iter().map(usize::to_string).collect::<Vec<_>>().join(".")));
+    dir.join(format!("{tflite_sha256}-c{CONVERTER_VERSION}{selection}.onnx"))
+}
+
+/// A selection as the graph gets it: sorted, without repeats (outputs keep the model's order).
+fn normalised_selection(outputs: Option<&[usize]>) -> Option<Vec<usize>> {
+    outputs.map(|o| {
+        let mut o = o.to_vec();
+        o.sort_unstable();
+        o.dedup();
+        o
+    })
+}
+
+/// Prunes ONNX bytes to `outputs` (see [`convert::prune_to_outputs`]).
+pub fn pruned_onnx(onnx_bytes: &[u8], label: &str, outputs: &[usize]) -> Result<Vec<u8>, RuntimeError> {
+    let err =
+        |message: String| RuntimeError::OutputSelection { model: label.into(), outputs: outputs.to_vec(), message };
+    let mut proto =
+        crate::onnx::ModelProto::from_bytes(onnx_bytes).map_err(|e| err(format!("not an ONNX model: {e}")))?;
+    convert::prune_to_outputs(&mut proto, outputs).map_err(err)?;
+    Ok(proto.to_bytes())
 }
 
 /// ONNX bytes for TFLite bytes, from the cache when present.
 pub fn converted_onnx(tflite: &[u8], label: &str, cache_dir: Option<&Path>) -> Result<Vec<u8>, RuntimeError> {
-    let cached = cache_dir.map(|d| cache_path(d, &sha256_hex(tflite)));
+    converted_onnx_for_outputs(tflite, label, cache_dir, None)
+}
+
+/// ONNX bytes for TFLite bytes pruned to `outputs` (None: the full graph), from the cache when
+/// present.
+pub fn converted_onnx_for_outputs(
+    tflite: &[u8],
+    label: &str,
+    cache_dir: Option<&Path>,
+    outputs: Option<&[usize]>,
+) -> Result<Vec<u8>, RuntimeError> {
+    let outputs = normalised_selection(outputs);
+    let cached = cache_dir.map(|d| cache_path_for_outputs(d, &sha256_hex(tflite), outputs.as_deref()));
     if let Some(p) = &cached {
         if let Ok(b) = std::fs::read(p) {
             tracing::debug!(model = label, cache = %p.display(), "using cached conversion");
@@ -203,7 +250,15 @@ pub fn converted_onnx(tflite: &[u8], label: &str, cache_dir: Option<&Path>) -> R
         }
     }
     let t0 = std::time::Instant::now();
-    let bytes = convert::convert_tflite(tflite, label)?.to_bytes();
+    let mut proto = convert::convert_tflite(tflite, label)?;
+    if let Some(o) = &outputs {
+        convert::prune_to_outputs(&mut proto, o).map_err(|message| RuntimeError::OutputSelection {
+            model: label.into(),
+            outputs: o.clone(),
+            message,
+        })?;
+    }
+    let bytes = proto.to_bytes();
     tracing::debug!(model = label, ms = t0.elapsed().as_secs_f64() * 1e3, "converted TFLite to ONNX");
     if let Some(p) = &cached {
         // Best effort: a read-only cache only costs a conversion next time. Written to a temp
@@ -222,7 +277,8 @@ pub fn converted_onnx(tflite: &[u8], label: &str, cache_dir: Option<&Path>) -> R
     Ok(bytes)
 }
 
-/// Removes conversions of the same model made by other converter versions.
+/// Removes conversions of the same model made by other converter versions (any output
+/// selection); other selections made by this version stay.
 fn remove_stale_conversions(current: &Path) {
     let (Some(dir), Some(name)) = (current.parent(), current.file_name().and_then(|n| n.to_str())) else { return };
     let Some((sha, _)) = name.split_once("-c") else { return };
@@ -230,7 +286,9 @@ fn remove_stale_conversions(current: &Path) {
     for e in entries.flatten() {
         let n = e.file_name();
         let Some(n) = n.to_str() else { continue };
-        if n != name && n.starts_with(&format!("{sha}-c")) && n.ends_with(".onnx") {
+        let Some(rest) = n.strip_prefix(&format!("{sha}-c")).filter(|_| n.ends_with(".onnx")) else { continue };
+        let version = rest.split(['-', '.']).next().unwrap_or("");
+        if version != CONVERTER_VERSION.to_string() {
             let _ = std::fs::remove_file(e.path());
         }
     }
@@ -322,11 +380,30 @@ impl Model {
     pub fn from_tflite_bytes(bytes: &[u8], label: &str, opts: &RuntimeOptions) -> Result<Model, RuntimeError> {
         // Load the runtime first: a missing library is the more useful error.
         environment(opts)?;
-        let onnx = converted_onnx(bytes, label, resolve_cache_dir(opts).as_deref())?;
-        Self::from_onnx_bytes(&onnx, label, opts)
+        let outputs = normalised_selection(opts.outputs.as_deref());
+        let onnx = converted_onnx_for_outputs(bytes, label, resolve_cache_dir(opts).as_deref(), outputs.as_deref())?;
+        Self::session_from_onnx(&onnx, label, opts, outputs)
     }
 
+    /// An ONNX model (pruned to `opts.outputs` when set).
     pub fn from_onnx_bytes(bytes: &[u8], label: &str, opts: &RuntimeOptions) -> Result<Model, RuntimeError> {
+        match normalised_selection(opts.outputs.as_deref()) {
+            Some(o) => {
+                environment(opts)?;
+                let pruned = pruned_onnx(bytes, label, &o)?;
+                Self::session_from_onnx(&pruned, label, opts, Some(o))
+            }
+            None => Self::session_from_onnx(bytes, label, opts, None),
+        }
+    }
+
+    /// A session for ONNX bytes that are already pruned to `selection` (None: full graph).
+    fn session_from_onnx(
+        bytes: &[u8],
+        label: &str,
+        opts: &RuntimeOptions,
+        selection: Option<Vec<usize>>,
+    ) -> Result<Model, RuntimeError> {
         let env = environment(opts)?;
         let err = |e: &dyn std::fmt::Display| RuntimeError::Session { model: label.into(), message: e.to_string() };
         let session = Session::builder(env)
@@ -346,8 +423,16 @@ impl Model {
             shape: o.dtype().tensor_shape().map(|s| s.to_vec()).unwrap_or_default(),
         };
         let inputs = session.inputs().iter().map(info).collect();
-        let outputs = session.outputs().iter().map(info).collect();
-        Ok(Model { session, label: label.into(), inputs, outputs })
+        let outputs: Vec<TensorInfo> = session.outputs().iter().map(info).collect();
+        let output_indices = selection.unwrap_or_else(|| (0..outputs.len()).collect());
+        if output_indices.len() != outputs.len() {
+            return Err(RuntimeError::OutputSelection {
+                model: label.into(),
+                outputs: output_indices,
+                message: format!("the session has {} outputs", outputs.len()),
+            });
+        }
+        Ok(Model { session, label: label.into(), inputs, outputs, output_indices })
     }
 
     pub fn inputs(&self) -> &[TensorInfo] {
@@ -359,9 +444,15 @@ impl Model {
     pub fn label(&self) -> &str {
         &self.label
     }
+    /// Position of each of [`Model::outputs`] among the full model's outputs (`0..n` unless
+    /// the session was built for a selection).
+    pub fn output_indices(&self) -> &[usize] {
+        &self.output_indices
+    }
 
     /// Runs the model: one float32 NHWC slice per input, in model input order; returns the
-    /// outputs in model output order (MediaPipe's split order).
+    /// outputs in model output order (MediaPipe's split order; only the selected ones for a
+    /// session built with `RuntimeOptions::outputs`).
     pub fn run(&mut self, inputs: &[&[f32]]) -> Result<Vec<Vec<f32>>, RuntimeError> {
         if inputs.len() != self.inputs.len() {
             return Err(RuntimeError::InputCount {

@@ -147,3 +147,46 @@ fn catalog_names_models_and_rejects_unknown_ones() {
     let e = Model::load(Path::new("/nonexistent/model.tflite"), &RuntimeOptions::default()).err().unwrap();
     assert!(matches!(e, RuntimeError::ModelMissing { .. }), "{e}");
 }
+
+#[test]
+fn a_graph_pruned_to_some_outputs_gives_bit_identical_values_for_them() {
+    let catalog = ModelCatalog::load_default().unwrap();
+    let (cache, opts) = private_cache();
+    let src = catalog.path("pose_landmark_full").unwrap();
+    let mut full = Model::load(&src, &opts).unwrap();
+    // What the pose pipeline runs: everything but the segmentation mask (output 2).
+    let keep = vec![4, 0, 1, 3, 1];
+    let pruned_opts = RuntimeOptions { outputs: Some(keep), ..opts.clone() };
+    let mut pruned = Model::load(&src, &pruned_opts).unwrap();
+    assert_eq!(pruned.output_indices(), &[0, 1, 3, 4]);
+    assert_eq!(full.output_indices(), &[0, 1, 2, 3, 4]);
+    let names = |m: &Model| m.outputs().iter().map(|o| o.name.clone()).collect::<Vec<_>>();
+    assert_eq!(names(&pruned), ["Identity", "Identity_1", "Identity_3", "Identity_4"]);
+    // Both conversions are cached, under different names.
+    let sha = sha256_hex(&std::fs::read(&src).unwrap());
+    let pruned_file = mimic_vision::runtime::cache_path_for_outputs(cache.path(), &sha, Some(&[0, 1, 3, 4]));
+    assert!(cache_path(cache.path(), &sha).is_file() && pruned_file.is_file());
+    let nodes = |p: &Path| {
+        mimic_vision::onnx::ModelProto::from_bytes(&std::fs::read(p).unwrap()).unwrap().graph.unwrap().node.len()
+    };
+    assert!(nodes(&pruned_file) < nodes(&cache_path(cache.path(), &sha)) * 9 / 10, "dead nodes removed");
+    for case in ["pose_landmark_full/input_1.npy", "pose_landmark_full/input_2.npy"] {
+        let x = read_npy(&golden(case));
+        let all = full.run(&[&x]).unwrap();
+        let kept = pruned.run(&[&x]).unwrap();
+        for (k, &i) in pruned.output_indices().iter().enumerate() {
+            assert!(kept[k] == all[i], "{case}: output {i} differs between the pruned and the full graph");
+        }
+    }
+    // The same selection of an .onnx file gives the same session outputs.
+    let mut from_onnx = Model::load(&cache_path(cache.path(), &sha), &pruned_opts).unwrap();
+    assert_eq!(from_onnx.output_indices(), &[0, 1, 3, 4]);
+    let x = read_npy(&golden("pose_landmark_full/input_1.npy"));
+    assert_eq!(from_onnx.run(&[&x]).unwrap(), pruned.run(&[&x]).unwrap());
+
+    let bad = RuntimeOptions { outputs: Some(vec![5]), ..opts.clone() };
+    let e = Model::load(&src, &bad).err().expect("output 5 does not exist");
+    assert!(matches!(e, RuntimeError::OutputSelection { .. }) && e.to_string().contains("out of range"), "{e}");
+    let none = RuntimeOptions { outputs: Some(vec![]), ..opts };
+    assert!(matches!(Model::load(&src, &none), Err(RuntimeError::OutputSelection { .. })));
+}
