@@ -81,6 +81,8 @@ pub struct HandEstimator {
     landmark_buf: Vec<f32>,
     /// Video mode: next-frame ROIs from this frame's landmarks.
     tracked: Vec<NormRect>,
+    /// Every ROI of the last frame with its presence flag, rejected ones included.
+    roi_flags: Vec<(NormRect, f32)>,
     timing: HandsTiming,
 }
 
@@ -109,6 +111,7 @@ impl HandEstimator {
             palm_buf: vec![0.0; pipeline::PALM_INPUT.len()],
             landmark_buf: vec![0.0; landmark_input.len()],
             tracked: Vec::new(),
+            roi_flags: Vec::new(),
             timing: HandsTiming::default(),
         }
     }
@@ -121,6 +124,20 @@ impl HandEstimator {
     }
     pub fn reset(&mut self) {
         self.tracked.clear();
+    }
+    /// Video mode: the ROIs the next frame will track (from this frame's landmarks).
+    pub fn tracked_rois(&self) -> &[NormRect] {
+        &self.tracked
+    }
+    /// Video mode: replaces the ROIs the next frame tracks, e.g. to re-synchronise on another
+    /// tracker's state (the equivalence test steps frame by frame from MediaPipe's landmarks).
+    pub fn set_tracked_rois(&mut self, rois: &[NormRect]) {
+        self.tracked = rois.to_vec();
+    }
+    /// Every ROI the landmark model ran on in the last frame, with its presence flag (hands
+    /// below `min_tracking_confidence` included), in MediaPipe's order.
+    pub fn last_roi_flags(&self) -> &[(NormRect, f32)] {
+        &self.roi_flags
     }
 
     /// Palm detection on the whole image: hand ROIs, best first, at most `max_num_hands`.
@@ -145,6 +162,15 @@ impl HandEstimator {
         Ok(palms.iter().map(|d| pipeline::roi_from_palm(d, image.width(), image.height())).collect())
     }
 
+    /// The landmark model on one ROI (crop, model, decoding), whatever its presence flag: the
+    /// step `process_all` runs per ROI, exposed to trace decisions against MediaPipe's ROIs.
+    pub fn landmarks_in_roi(&mut self, image: ImageView<'_>, roi: &NormRect) -> Result<HandLandmarkResult, HandsError> {
+        let pad = crop_to_tensor(image, Some(roi), &self.landmark_input, &mut self.landmark_buf)?;
+        let out = (self.landmark_model)(&[&self.landmark_buf])
+            .map_err(|message| HandsError::Inference { what: "hand landmark", message })?;
+        Ok(pipeline::decode_hand_landmarks(&out, self.landmark_input.width, roi, &pad)?)
+    }
+
     /// One frame: every hand that passed the presence flag, in MediaPipe's order (palm-derived
     /// ROIs first, then tracked ones). Like MediaPipe's legacy graph this can hold more than
     /// `max_num_hands` hands in video mode (a new palm next to a tracked hand).
@@ -164,12 +190,11 @@ impl HandEstimator {
         let t1 = Instant::now();
         let rois = pipeline::associate(&[&palms, &previous], pipeline::ASSOCIATION_IOU_THRESHOLD);
         self.timing.rois = rois.len();
+        self.roi_flags.clear();
         let mut hands = Vec::with_capacity(rois.len());
         for roi in rois {
-            let pad = crop_to_tensor(image, Some(&roi), &self.landmark_input, &mut self.landmark_buf)?;
-            let out = (self.landmark_model)(&[&self.landmark_buf])
-                .map_err(|message| HandsError::Inference { what: "hand landmark", message })?;
-            let decoded = pipeline::decode_hand_landmarks(&out, self.landmark_input.width, &roi, &pad)?;
+            let decoded = self.landmarks_in_roi(image, &roi)?;
+            self.roi_flags.push((roi, decoded.flag));
             if decoded.flag > self.cfg.min_tracking_confidence {
                 if video {
                     self.tracked.push(pipeline::roi_from_landmarks(&decoded.landmarks, image.width(), image.height()));

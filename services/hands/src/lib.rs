@@ -18,13 +18,16 @@
 //! Equivalence with MediaPipe 0.10.14: from its tensors everything is reproduced to float
 //! precision (tests/golden.rs); with the real models (tests/mediapipe_equivalence.rs) the dev
 //! images in static mode give the same hands and labels (112 hands, worst mean distance under
-//! 0.01 % of the diagonal); the dev sequence in video mode stays within 0.13 %, 3-hand frames
-//! included. Tracking chains ROIs through landmarks, so float differences (ONNX Runtime vs
-//! TFLite/XNNPACK) accumulate to ~0.1 px of ROI; where a model output sits at a decision
-//! boundary this flips the decision one frame apart from MediaPipe: a fading hand's presence
-//! flag near 0.5 (frames 3-4 of the dev sequence with the current converter), or an edge-on
-//! hand's handedness near 0.5 (frames 20/23 with the previous one; fed MediaPipe's own ROI, our
-//! value is MediaPipe's to 1e-4). The tests allow and report a few such frames in video mode.
+//! 0.01 % of the diagonal). Video mode re-synchronised each frame on MediaPipe's tracked ROIs
+//! (from its previous-frame landmarks) matches on every frame of the dev sequence: same count,
+//! same labels, worst mean distance 0.0006 % of the diagonal; so the tracking rules (palm
+//! detection while fewer than `max_num_hands` are tracked, association, presence threshold,
+//! landmarks -> ROI) are MediaPipe's. Free-running, the chain ROI -> uint8 crop -> landmarks ->
+//! ROI is chaotic at the float level (MediaPipe's own landmarks move 0.015 px when its ROI moves
+//! 1e-4 px), so ONNX Runtime vs XNNPACK rounding grows to ~0.1 px of ROI in three frames and a
+//! presence flag or handedness sitting at 0.5 can fall the other way (dev sequence frame 3: the
+//! fading right hand, MediaPipe 0.498, ours 0.556; frame 4 follows). See the test's docs and
+//! tools/mediapipe_hand_probe.py.
 
 pub mod config;
 pub mod estimator;
