@@ -18,7 +18,7 @@ use crate::onnx::{self, attr_float, attr_int, attr_ints, attr_str, NodeProto};
 use crate::tflite::{self, op, Activation, Options, Padding, TensorType};
 
 /// Bumped whenever converted graphs change, so cached conversions are not reused across versions.
-pub const CONVERTER_VERSION: u32 = 2;
+pub const CONVERTER_VERSION: u32 = 3;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConvertError {
@@ -832,11 +832,38 @@ impl Ctx<'_> {
         // TFLite [[before, after] per dim] -> ONNX [befores..., afters...].
         let mut pads: Vec<i64> = p.iter().step_by(2).map(|&v| v as i64).collect();
         pads.extend(p.iter().skip(1).step_by(2).map(|&v| v as i64));
-        let x = self.input(self.in_idx(o, 0)?)?;
-        let pads = self.add_init_i64("pads", &pads);
+        let in_idx = self.in_idx(o, 0)?;
+        let x = self.input(in_idx)?;
         let (_, out, _) = self.output(o, 0)?;
+        let channels_only = xs.len() == 4 && p[..6].iter().all(|&v| v == 0) && (p[6] > 0 || p[7] > 0);
+        if channels_only && !self.is_const(in_idx as usize) {
+            let (before, after) = (p[6] as usize, p[7] as usize);
+            self.channel_pad_as_conv(&x, xs[3] as usize, before, after, &out);
+            return Ok(());
+        }
+        let pads = self.add_init_i64("pads", &pads);
         self.push("Pad", &[&x, &pads], &[&out], vec![attr_str("mode", "constant")]);
         Ok(())
+    }
+
+    /// Zero channels before/after an NHWC activation as a 1x1 convolution whose weights are an
+    /// identity block and zero rows: each output is 1*x or a sum of 0*x terms, so the values are
+    /// exactly Pad's (activations are finite). Why not Pad: ONNX Runtime's blocked-channel
+    /// (NCHWc) layout does not cover Pad, so in palm_detection the residual stream after each
+    /// of the three channel pads stayed in plain NCHW, with a reorder around every block
+    /// (40 ReorderOutput + 41 ReorderInput); as a Conv it stays blocked and the residual Add
+    /// and Relu fuse into the convolutions (1 thread: about 9.6 -> 7.8 ms).
+    fn channel_pad_as_conv(&mut self, x: &str, channels: usize, before: usize, after: usize, out: &str) {
+        let total = before + channels + after;
+        let mut w = vec![0f32; total * channels];
+        for c in 0..channels {
+            w[(before + c) * channels + c] = 1.0;
+        }
+        let wn = self.add_init_f32("chanpad_w", &[total as i64, channels as i64, 1, 1], &w);
+        let xc = self.transpose_to_nchw(x);
+        let y = self.fresh("chanpad");
+        self.push("Conv", &[&xc, &wn], &[&y], vec![attr_ints("kernel_shape", &[1, 1])]);
+        self.transpose_to_nhwc(&y, out);
     }
 
     fn resize_bilinear(

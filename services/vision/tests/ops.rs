@@ -429,6 +429,31 @@ fn pad_reshape_concatenation_logistic() {
 }
 
 #[test]
+fn channel_only_pad_is_exact() {
+    // Converted to a 1x1 identity convolution (no Pad node): values must still be exactly
+    // Pad's, zeros before and after the channels, for blocked (16) and odd channel counts.
+    let mut rng = StdRng::seed_from_u64(16);
+    for (c, before, after) in [(16usize, 0usize, 16usize), (3, 2, 1), (32, 5, 0)] {
+        let (h, w) = (5usize, 6usize);
+        let x: Vec<f32> = rand_vec(&mut rng, h * w * c).iter().map(|v| v * 1e3).collect();
+        let mut g = Graph::new();
+        let xi = g.input(&[1, h as i32, w as i32, c as i32]);
+        let pads = g.ci(&[4, 2], &[0, 0, 0, 0, 0, 0, before as i32, after as i32]);
+        let pc = before + c + after;
+        let padded = g.output(&[1, h as i32, w as i32, pc as i32]);
+        g.op(op::PAD, &[xi, pads], &[padded], Options::None);
+        let proto = convert::convert(&g.m, "test.tflite").unwrap();
+        assert!(proto.graph.as_ref().unwrap().node.iter().all(|n| n.op_type != "Pad"), "channel pad as a conv");
+        let got = g.run(&[&x]);
+        let mut want = vec![0f32; h * w * pc];
+        for p in 0..h * w {
+            want[p * pc + before..p * pc + before + c].copy_from_slice(&x[p * c..(p + 1) * c]);
+        }
+        assert_close(&got[0], &want, 0.0, &format!("channel pad c{c} +{before}/+{after}"));
+    }
+}
+
+#[test]
 fn prelu_with_per_channel_alpha() {
     let mut rng = StdRng::seed_from_u64(7);
     let (h, w, c) = (4usize, 3usize, 6usize);
