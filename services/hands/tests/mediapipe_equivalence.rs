@@ -28,6 +28,7 @@
 //!   and on the one frame after it, the palm detector decision differs because the previous
 //!   counts did. Anything else fails, as does any handedness flip where MediaPipe's score is not
 //!   within 0.05 of the 0.5 boundary, and any distance over 1 % of the diagonal.
+//!
 //! Needs models/ (scripts/fetch-models.sh); fails with a message saying so when it is missing.
 
 mod support;
