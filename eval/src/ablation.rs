@@ -93,6 +93,7 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
             Ingredients { straight_blend_deg: all.straight_blend_deg, ..none },
         ),
         ("+ hand chirality check only".into(), Ingredients { hand_chirality: all.hand_chirality, ..none }),
+        ("+ elbow noise-bias correction only".into(), Ingredients { elbow_noise_debias: true, ..none }),
         ("improved (all)".into(), all),
         ("improved - lifted depth".into(), Ingredients { lift_depth: false, ..all }),
         (
@@ -123,6 +124,7 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
             "improved - elbow-uncertainty band (fixed 10-30 deg band)".into(),
             Ingredients { elbow_uncertainty_band: false, ..all },
         ),
+        ("improved - elbow noise-bias correction".into(), Ingredients { elbow_noise_debias: false, ..all }),
     ];
     if let Some(f) = focal_px {
         v.push((format!("improved + perspective lifting (f = {f} px)"), Ingredients { focal_px: Some(f), ..all }));

@@ -55,4 +55,13 @@ fn improved_method_beats_the_paper_on_the_dev_set() {
     for k in 0..5 {
         assert!(ours.mae_deg(k).unwrap() <= paper.mae_deg(k).unwrap() + 0.1, "joint {k}");
     }
+    // The figures of eval/RESULTS.md (pitch, roll, elbow, forearm rotation, wrist).
+    let got: Vec<f64> = (0..5).map(|k| ours.mae_deg(k).unwrap()).collect();
+    eprintln!("improved on the dev set: {got:.3?}, mean {:.3}", ours.mean_of_joints_deg().unwrap());
+    for (k, want) in IMPROVED_DEV_MAE_DEG.iter().enumerate() {
+        assert!((got[k] - want).abs() < 0.05, "joint {k}: {:.3} vs pinned {want}", got[k]);
+    }
 }
+
+/// The improved method's MAE vs truth on the dev set with MediaPipe's reference landmarks.
+const IMPROVED_DEV_MAE_DEG: [f64; 5] = [6.549, 21.436, 14.444, 41.478, 22.755];

@@ -37,6 +37,12 @@
 //!    returns the mirrored one, which has the anatomy of the other hand. A matched hand whose
 //!    thumb tip and fingertips lie on the dorsal side for the arm it is attached to (by more
 //!    than [`lift::PALMAR_OFFSET_MIN`] of the palm's length; flat hands abstain) is mirrored back.
+//! 7. **Elbow noise-bias correction** ([`debias_elbow`]): the deviation from a straight arm is
+//!    the length of a 2D direction error, so noise alone makes every straight arm read as bent
+//!    (Rice's bias: E[d^2] = d_true^2 + sigma^2). The reported deviation is
+//!    sqrt(max(0, d^2 - sigma^2)) with sigma the elbow's uncertainty of ingredient 5, whose 2D
+//!    part scales with the person's image size ([`LANDMARK_2D_SIGMA_TORSO_FRACTION`]). Costs a
+//!    clear bend sigma^2 / (2 d) (under a degree at 90 degrees) on noise-free input.
 //!
 //! Options off by default: perspective lifting (`focal_px`: needs the camera's focal length;
 //! exact on perfect landmarks), per-person T-pose limb calibration ([`BodyCalibration`]), the
@@ -71,8 +77,22 @@ pub const FRONTAL_BAND_SIN: f64 = 0.316_227_766_016_837_94;
 pub const STRAIGHT_BLEND_DEG: (f64, f64) = (10.0, 30.0);
 
 /// MediaPipe's 2D landmark error as a fraction of the image diagonal (median 10-14 px on
-/// 1280 x 720 images, i.e. about 1%).
+/// 1280 x 720 images, i.e. about 1%): the fallback when the torso is not seen.
 pub const LANDMARK_2D_SIGMA_FRACTION: f64 = 0.01;
+
+/// MediaPipe's 2D landmark error as a fraction of the torso's image height: the same 10-14 px
+/// median on bodies whose torso is about 215 px high. The pose model runs on a crop around the
+/// person, so its pixel error scales with the person's image size, not the image's; this keeps
+/// the uncertainty (and the angles) independent of the distance to the camera.
+pub const LANDMARK_2D_SIGMA_TORSO_FRACTION: f64 = 0.06;
+
+/// The 2D landmark error in pixels for this pose ([`LANDMARK_2D_SIGMA_TORSO_FRACTION`]).
+pub fn landmark_sigma_2d_px(pose: &PoseLandmarks) -> f64 {
+    match lift::torso_px(pose) {
+        Some(t) => LANDMARK_2D_SIGMA_TORSO_FRACTION * t,
+        None => LANDMARK_2D_SIGMA_FRACTION * (pose.image_width as f64).hypot(pose.image_height as f64),
+    }
+}
 
 /// Standard deviation (degrees) of an elbow angle from the depth uncertainty of its two limbs
 /// (`sigma_dz_*`, pixels, NaN = unknown: 2D error only) and the 2D error `sigma_2d_px`, each limb's
@@ -126,6 +146,14 @@ pub struct Ingredients {
     /// Camera focal length in pixels: perspective lifting ([`lift::lift_pose_perspective`]);
     /// `None`: scaled orthographic.
     pub focal_px: Option<f64>,
+    /// Arms without a matched hand: the palm's two depth solutions (the pose's knuckles as given
+    /// and mirrored in depth about the wrist, the same 2D) both evaluated and their forearm
+    /// rotations and wrist bends averaged ([`combine_mirror_solutions`]).
+    pub pose_palm_mirror_average: bool,
+    /// Elbow bend corrected for the noise bias of a magnitude near zero: the deviation from
+    /// straight d reported as sqrt(max(0, d^2 - sigma^2)) with sigma the elbow's propagated
+    /// uncertainty ([`elbow_sigma_deg`]; Rice's bias of |x| for a noisy 2D vector).
+    pub elbow_noise_debias: bool,
 }
 
 impl Default for Ingredients {
@@ -144,6 +172,8 @@ impl Default for Ingredients {
             elbow_uncertainty_band: true,
             calibration: None,
             focal_px: None,
+            pose_palm_mirror_average: false,
+            elbow_noise_debias: true,
         }
     }
 }
@@ -165,6 +195,8 @@ impl Ingredients {
             elbow_uncertainty_band: false,
             calibration: None,
             focal_px: None,
+            pose_palm_mirror_average: false,
+            elbow_noise_debias: false,
         }
     }
 }
@@ -446,28 +478,85 @@ pub fn reconstruct_with(
         return out;
     }
     let (pose_r, hands_r, opts_r, sigma_px) = refine_landmarks(pose, hands, opts, ing);
-    if let Ok(body) = prepare::prepare(&pose_r, hands_r.as_ref(), &opts_r) {
-        let sigma_2d = LANDMARK_2D_SIGMA_FRACTION * (pose.image_width as f64).hypot(pose.image_height as f64);
-        for arm in Arm::BOTH {
-            let points = body.arm(arm);
-            let mut elbow_band = ing.straight_blend_deg;
-            if let (true, Some((lo, hi))) = (ing.elbow_uncertainty_band, ing.straight_blend_deg) {
-                let raw = prepare::ArmIndices::of(if opts.image_mirrored { other_arm(arm) } else { arm });
-                let sigma = elbow_sigma_deg(
-                    points.upper_arm().norm(),
-                    points.forearm().norm(),
-                    sigma_px[raw.elbow],
-                    sigma_px[raw.wrist],
-                    sigma_2d,
-                );
-                if let Some(sd) = sigma {
-                    elbow_band = Some((lo.max(sd), hi.max(3.0 * sd)));
-                }
+    let Ok(body) = prepare::prepare(&pose_r, hands_r.as_ref(), &opts_r) else { return out };
+    // The palm's other depth solution for arms without a hand (same 2D, knuckles mirrored in
+    // depth about the wrist).
+    let mirrored_body = ing
+        .pose_palm_mirror_average
+        .then(|| prepare::prepare(&mirror_pose_knuckle_depth(&pose_r), hands_r.as_ref(), &opts_r).ok())
+        .flatten();
+    let sigma_2d = landmark_sigma_2d_px(pose);
+    for arm in Arm::BOTH {
+        let points = body.arm(arm);
+        let raw = prepare::ArmIndices::of(if opts.image_mirrored { other_arm(arm) } else { arm });
+        let sigma_deg = elbow_sigma_deg(
+            points.upper_arm().norm(),
+            points.forearm().norm(),
+            sigma_px[raw.elbow],
+            sigma_px[raw.wrist],
+            sigma_2d,
+        );
+        let mut elbow_band = ing.straight_blend_deg;
+        if let (true, Some((lo, hi)), Some(sd)) = (ing.elbow_uncertainty_band, ing.straight_blend_deg, sigma_deg) {
+            elbow_band = Some((lo.max(sd), hi.max(3.0 * sd)));
+        }
+        let mut angles = arm_angles_with_elbow_band(points, ing, elbow_band);
+        if let Some(mb) = &mirrored_body {
+            let other = mb.arm(arm);
+            if points.source == mimic_common::AngleSource::PoseOnly && other.source == points.source {
+                angles = combine_mirror_solutions(&angles, &arm_angles_with_elbow_band(other, ing, elbow_band));
             }
-            *out.arm_mut(arm) = arm_angles_with_elbow_band(points, ing, elbow_band).to_sample(points.source);
+        }
+        if let (true, Some(sd)) = (ing.elbow_noise_debias, sigma_deg) {
+            angles.elbow_bend = angles.elbow_bend.map(|e| debias_elbow(e, sd.to_radians()));
+        }
+        *out.arm_mut(arm) = angles.to_sample(points.source);
+    }
+    out
+}
+
+/// The pose with each arm's pose knuckles (17/19, 18/20) mirrored in depth about their wrist:
+/// the palm's other solution with the same 2D.
+pub fn mirror_pose_knuckle_depth(pose: &PoseLandmarks) -> PoseLandmarks {
+    let mut out = *pose;
+    for (wrist, knuckles) in [(15, [17, 19]), (16, [18, 20])] {
+        let zw = pose.landmarks[wrist].z;
+        for k in knuckles {
+            out.landmarks[k].z = 2.0 * zw - pose.landmarks[k].z;
         }
     }
     out
+}
+
+/// The angles of two equally likely palm solutions combined: forearm rotation at the midpoint of
+/// the shorter arc between them (when they are opposite, the midpoint nearer the forearm's
+/// neutral 90 degrees: the middle of its anatomical range in the paper's convention), wrist bend
+/// averaged; the angles that do not depend on the palm are `a`'s.
+pub fn combine_mirror_solutions(a: &PaperArmAngles, b: &PaperArmAngles) -> PaperArmAngles {
+    let forearm_rotation = match (a.forearm_rotation, b.forearm_rotation) {
+        (Some(x), Some(y)) => {
+            let d = (y - x + PI).rem_euclid(2.0 * PI) - PI;
+            let m1 = crate::geom::wrap_two_pi(x + d / 2.0);
+            let m2 = crate::geom::wrap_two_pi(m1 + PI);
+            let neutral = PI / 2.0;
+            let dist = |m: f64| ((m - neutral + PI).rem_euclid(2.0 * PI) - PI).abs();
+            // Opposite within a degree: the midpoint is undetermined by the arc; take the neutral side.
+            Some(if (d.abs() - PI).abs() < 1f64.to_radians() && dist(m2) < dist(m1) { m2 } else { m1 })
+        }
+        (x, y) => x.or(y),
+    };
+    let wrist_bend = match (a.wrist_bend, b.wrist_bend) {
+        (Some(x), Some(y)) => Some(0.5 * (x + y)),
+        (x, y) => x.or(y),
+    };
+    PaperArmAngles { forearm_rotation, wrist_bend, ..*a }
+}
+
+/// Elbow bend (radians, pi = straight) with the deviation from straight d corrected for its noise
+/// bias: sqrt(max(0, d^2 - sigma^2)).
+pub fn debias_elbow(elbow_rad: f64, sigma_rad: f64) -> f64 {
+    let d = PI - elbow_rad;
+    PI - (d * d - sigma_rad * sigma_rad).max(0.0).sqrt()
 }
 
 /// The method as shipped (all ingredients).

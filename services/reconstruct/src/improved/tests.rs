@@ -31,6 +31,12 @@ fn targets() -> Vec<ArmTarget> {
     t
 }
 
+/// The geometric ingredients only: without the elbow's noise-bias correction, which by design
+/// shrinks a measured bend by up to its uncertainty (exact only on straight arms).
+fn exact() -> Ingredients {
+    Ingredients { elbow_noise_debias: false, ..Ingredients::default() }
+}
+
 fn frame(t: &ArmTarget, yaw_deg: f64, mirrored: bool) -> (PoseLandmarks, HandLandmarks) {
     let placement = Placement { yaw_deg, mirrored, ..Placement::default() };
     let f = synthesize(t, t, &BodyModel::default(), &placement).unwrap();
@@ -65,7 +71,7 @@ fn exact_round_trip_on_noise_free_landmarks() {
                 let (mut pose, hands) = frame(&t, yaw, mirrored);
                 scramble_image_depth(&mut pose);
                 let opts = ReconstructOptions { image_mirrored: mirrored, ..ReconstructOptions::default() };
-                let a = reconstruct(&pose, Some(&hands), &opts);
+                let a = reconstruct_with(&pose, Some(&hands), &opts, &exact());
                 let e = errors(&a, &t);
                 let worst = e.iter().cloned().fold(0.0, f64::max);
                 // Not 1e-6: landmarks are f32, and sqrt(L^2 - d^2) amplifies their rounding for
@@ -82,7 +88,7 @@ fn exact_round_trip_on_noise_free_landmarks() {
 fn pose_only_round_trip_uses_the_pose_knuckles() {
     let t = ArmTarget::table_row(3).unwrap();
     let (pose, _) = frame(&t, 30.0, false);
-    let a = reconstruct(&pose, None, &ReconstructOptions::default());
+    let a = reconstruct_with(&pose, None, &ReconstructOptions::default(), &exact());
     assert!(errors(&a, &t).iter().all(|e| *e < 0.1));
 }
 
@@ -172,10 +178,12 @@ fn mean_error(noise_px: f64, depth_noise: f32, ing: Option<&Ingredients>) -> f64
 #[test]
 fn degrades_gracefully_with_noise_and_beats_the_paper_under_depth_noise() {
     let ours = Ingredients::default();
+    assert!(mean_error(0.0, 0.0, Some(&exact())) < 0.1);
     let clean = mean_error(0.0, 0.0, Some(&ours));
     let small = mean_error(2.0, 0.0, Some(&ours));
     let larger = mean_error(6.0, 0.0, Some(&ours));
-    assert!(clean < 0.1, "{clean}");
+    // The elbow's bias correction costs a fraction of a degree on noise-free bent arms.
+    assert!(clean < 1.0, "{clean}");
     // Errors grow with the noise, and stay bounded: a few degrees for a few pixels.
     assert!(small > clean && larger > small, "{clean} {small} {larger}");
     assert!(small < 5.0 && larger < 12.0, "{small} {larger}");
@@ -236,7 +244,7 @@ fn t_pose_calibration_measures_the_body_and_lifts_exactly() {
     let _ = hands;
     // The calibration carries over to other poses and views: exact round trip without the world
     // landmarks' lengths (they are scrambled here).
-    let ing = Ingredients { calibration: Some(c), depth_magnitude: DepthMagnitude::Lengths, ..Ingredients::default() };
+    let ing = Ingredients { calibration: Some(c), depth_magnitude: DepthMagnitude::Lengths, ..exact() };
     for t in targets() {
         for yaw in [0.0, 30.0, 45.0] {
             let (mut pose, hands) = frame(&t, yaw, false);
@@ -273,7 +281,7 @@ fn without_world_landmarks_it_falls_back_to_image_depth() {
         for h in hands.hands.iter_mut() {
             h.world_landmarks_m = [mimic_common::Landmark::default(); 21];
         }
-        let a = reconstruct(&pose, Some(&hands), &ReconstructOptions::default());
+        let a = reconstruct_with(&pose, Some(&hands), &ReconstructOptions::default(), &exact());
         let e = errors(&a, &t);
         assert!(e.iter().all(|x| *x < 0.1), "{t:?}: {e:?}");
     }
@@ -332,7 +340,7 @@ fn mirroring_a_hand_twice_is_the_identity_and_keeps_its_2d() {
 #[test]
 fn hand_chirality_check_keeps_the_exact_round_trip() {
     for cue in [PalmarCue::AllTips, PalmarCue::Thumb] {
-        let ing = Ingredients { hand_chirality: Some(cue), ..Ingredients::default() };
+        let ing = Ingredients { hand_chirality: Some(cue), ..exact() };
         for t in targets() {
             for (yaw, mirrored) in [(0.0, false), (30.0, false), (45.0, true)] {
                 let (pose, hands) = frame(&t, yaw, mirrored);
@@ -354,7 +362,11 @@ fn moving_scaling_and_turning_the_body_changes_nothing() {
     let mut worst = (0.0f64, String::new());
     for t in targets() {
         let reference = synthesize(&t, &t, &body, &Placement::default()).unwrap();
-        let a = reconstruct(&reference.pose, Some(&reference.hands), &ReconstructOptions::default());
+        let opts = ReconstructOptions::default();
+        let a = reconstruct_with(&reference.pose, Some(&reference.hands), &opts, &exact());
+        // With the elbow's bias correction (its uncertainty depends on the view, not on the
+        // distance or position): invariant to scale and position.
+        let a_default = reconstruct(&reference.pose, Some(&reference.hands), &opts);
         for yaw in [-60.0, -30.0, 0.0, 30.0, 60.0] {
             for (scale, neck) in [(300.0, [200.0, 100.0]), (1500.0, [900.0, 400.0])] {
                 let moved = synthesize(
@@ -364,8 +376,12 @@ fn moving_scaling_and_turning_the_body_changes_nothing() {
                     &Placement { yaw_deg: yaw, scale_px_per_m: scale, neck_px: neck, ..Default::default() },
                 )
                 .unwrap();
-                let b = reconstruct(&moved.pose, Some(&moved.hands), &ReconstructOptions::default());
-                for arm in Arm::BOTH {
+                let b = reconstruct_with(&moved.pose, Some(&moved.hands), &opts, &exact());
+                let mut pairs = vec![(a, b)];
+                if yaw == 0.0 {
+                    pairs.push((a_default, reconstruct(&moved.pose, Some(&moved.hands), &opts)));
+                }
+                for (arm, (a, b)) in Arm::BOTH.iter().flat_map(|&arm| pairs.iter().map(move |p| (arm, p))) {
                     for j in JOINTS {
                         let (x, y) = (a.arm(arm).get_deg(j).unwrap(), b.arm(arm).get_deg(j).unwrap());
                         let d = circ(j, x, y);
@@ -378,4 +394,62 @@ fn moving_scaling_and_turning_the_body_changes_nothing() {
         }
     }
     assert!(worst.0 < 0.1, "{}", worst.1);
+}
+
+#[test]
+fn elbow_debias_by_hand() {
+    let (pi, s) = (PI, 10f64.to_radians());
+    // No uncertainty: unchanged.
+    assert_eq!(debias_elbow(1.0, 0.0), 1.0);
+    // Straight stays straight; a deviation within the noise reads as straight.
+    assert_eq!(debias_elbow(pi, s), pi);
+    assert_eq!(debias_elbow(pi - 0.5 * s, s), pi);
+    // A clear bend loses sigma^2 / (2 d) to first order: 90 degrees with sigma 10 -> 89.44.
+    let e = debias_elbow(std::f64::consts::FRAC_PI_2, s).to_degrees();
+    assert!((e - (180.0 - (90f64.powi(2) - 100.0).sqrt())).abs() < 1e-9, "{e}");
+    // Monotonic: a larger measured bend stays a larger corrected bend.
+    assert!(debias_elbow(2.0, s) < debias_elbow(2.5, s));
+}
+
+/// Straight and bent arms under MediaPipe-like 2D noise (6 px, 0.05 image-width depth noise):
+/// the correction removes most of the straight arms' noise bias (a noisy straight arm always
+/// reads as bent) and costs the bent arms little.
+#[test]
+fn elbow_debias_lowers_the_straight_arm_bias_under_noise() {
+    let straight =
+        [ArmTarget::table_row(1).unwrap(), ArmTarget::table_row(7).unwrap(), ArmTarget::table_row(2).unwrap()];
+    let bent = [
+        ArmTarget::table_row(3).unwrap(),
+        ArmTarget::table_row(11).unwrap(),
+        ArmTarget::new(45.0, 135.0, 45.0, 180.0, 180.0),
+    ];
+    let elbow_error = |targets: &[ArmTarget], ing: &Ingredients| {
+        let mut rng = Lcg(11);
+        let (mut sum, mut n) = (0.0, 0);
+        for t in targets {
+            for yaw in [0.0, 30.0, 45.0] {
+                for _ in 0..8 {
+                    let (mut pose, hands) = frame(t, yaw, false);
+                    let (w, h) = (pose.image_width as f64, pose.image_height as f64);
+                    for l in pose.landmarks.iter_mut() {
+                        l.x += (6.0 * rng.next() / w) as f32;
+                        l.y += (6.0 * rng.next() / h) as f32;
+                        l.z += 0.05 * rng.next() as f32;
+                    }
+                    let a = reconstruct_with(&pose, Some(&hands), &ReconstructOptions::default(), ing);
+                    for arm in Arm::BOTH {
+                        sum += (a.arm(arm).get_deg(ArmJoint::ElbowBend).unwrap() - t.elbow_bend_deg).abs();
+                        n += 1;
+                    }
+                }
+            }
+        }
+        sum / n as f64
+    };
+    let (on, off) = (Ingredients::default(), exact());
+    let (straight_on, straight_off) = (elbow_error(&straight, &on), elbow_error(&straight, &off));
+    let (bent_on, bent_off) = (elbow_error(&bent, &on), elbow_error(&bent, &off));
+    eprintln!("straight {straight_on:.2} vs {straight_off:.2}, bent {bent_on:.2} vs {bent_off:.2}");
+    assert!(straight_on < 0.7 * straight_off, "straight arms: {straight_on} with vs {straight_off} without");
+    assert!(bent_on < bent_off + 1.5, "bent arms: {bent_on} with vs {bent_off} without");
 }
