@@ -41,7 +41,8 @@ enum Cmd {
     },
     /// Inputs, outputs, operators and their counts.
     Info { model: String },
-    /// ort latency (median, p95) per model, intra-op thread count and optimisation level, and conversion time.
+    /// ort latency (median, p95) per model, graph (full / pipeline-pruned), intra-op threads, spinning and
+    /// optimisation level, conversion time, and TFLite's latency alongside (when ai-edge-litert is installed).
     Bench {
         /// Models (names from config/models.toml or files); default: all six MediaPipe models.
         models: Vec<String>,
@@ -54,6 +55,15 @@ enum Cmd {
         /// Optimisation levels to compare: disable, basic, extended, layout, all.
         #[arg(long, value_delimiter = ',', default_value = "basic,extended,all")]
         levels: Vec<Optimization>,
+        /// Pool-thread spinning settings to compare with more than one thread (off: the services').
+        #[arg(long, value_delimiter = ',', default_value = "off,on", value_parser = parse_on_off)]
+        spin: Vec<bool>,
+        /// Only the full graphs (not also the pruned graphs the pipelines run).
+        #[arg(long)]
+        full_only: bool,
+        /// Skip the TFLite comparison.
+        #[arg(long)]
+        no_tflite: bool,
     },
 }
 
@@ -80,11 +90,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             print!("{}", cli::info(&cli::resolve_model(&model)?)?);
             Ok(())
         }
-        Cmd::Bench { models, iterations, warmup, threads, levels } => {
-            let models = if models.is_empty() { cli::DEFAULT_BENCH_MODELS.map(String::from).to_vec() } else { models };
-            let opts = cli::BenchOptions { models, iterations: iterations.max(1), warmup, threads, levels };
+        Cmd::Bench { models, iterations, warmup, threads, levels, spin, full_only, no_tflite } => {
+            let defaults = cli::BenchOptions::defaults();
+            let opts = cli::BenchOptions {
+                models: if models.is_empty() { defaults.models } else { models },
+                iterations: iterations.max(1),
+                warmup,
+                threads,
+                levels,
+                spin,
+                pipeline_outputs: if full_only { Vec::new() } else { defaults.pipeline_outputs },
+                tflite: !no_tflite,
+            };
             cli::bench(&opts, &mut std::io::stdout())?;
             Ok(())
         }
+    }
+}
+
+fn parse_on_off(s: &str) -> Result<bool, String> {
+    match s {
+        "on" => Ok(true),
+        "off" => Ok(false),
+        _ => Err(format!("{s:?}: expected on or off")),
     }
 }

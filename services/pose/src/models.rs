@@ -46,8 +46,9 @@ pub fn runner(mut model: Model) -> ModelRunner {
 
 /// The landmark model's outputs the pipeline reads (landmarks, presence flag, heatmap, world
 /// landmarks): the segmentation mask (output 2) is never used and costs about half of the
-/// model's time, so the session is built without it.
-pub const LANDMARK_OUTPUTS_USED: [usize; 4] = [0, 1, 3, 4];
+/// model's time, so the session is built without it. (Defined next to the runtime so that
+/// `mimic models bench` measures the same pruned graph.)
+pub const LANDMARK_OUTPUTS_USED: [usize; 4] = mimic_vision::catalog::POSE_LANDMARK_PIPELINE_OUTPUTS;
 
 /// Number of outputs of MediaPipe's pose landmark models.
 const LANDMARK_OUTPUT_COUNT: usize = 5;

@@ -1,21 +1,17 @@
 //! Same figures as `mimic models bench`, without building the whole CLI:
 //! `cargo run --release -p mimic-vision --example bench [-- MODEL...]`.
+//! TFLite's figures come from the first Python that has ai-edge-litert (`$MIMIC_TFLITE_PYTHON`,
+//! `$MIMIC_PYTHON`, `.venv/bin/python`, `python3`). `MIMIC_BENCH_ITERATIONS` overrides the 50 runs.
 
 fn main() {
     let models: Vec<String> = std::env::args().skip(1).collect();
-    let models =
-        if models.is_empty() { mimic_vision::cli::DEFAULT_BENCH_MODELS.map(String::from).to_vec() } else { models };
-    let opts = mimic_vision::cli::BenchOptions {
-        models,
-        iterations: 50,
-        warmup: 5,
-        threads: vec![1, 2],
-        levels: vec![
-            mimic_vision::Optimization::Basic,
-            mimic_vision::Optimization::Extended,
-            mimic_vision::Optimization::All,
-        ],
-    };
+    let mut opts = mimic_vision::cli::BenchOptions::defaults();
+    if !models.is_empty() {
+        opts.models = models;
+    }
+    if let Some(n) = std::env::var("MIMIC_BENCH_ITERATIONS").ok().and_then(|v| v.parse().ok()) {
+        opts.iterations = n;
+    }
     if let Err(e) = mimic_vision::cli::bench(&opts, &mut std::io::stdout()) {
         eprintln!("bench: {e}");
         std::process::exit(1);

@@ -6,6 +6,12 @@ use std::path::{Path, PathBuf};
 use mimic_common::config::{self, FieldError, Validate};
 use serde::Deserialize;
 
+/// The outputs of MediaPipe's pose landmark models (`pose_landmark_*.tflite`, a `.task`'s
+/// `pose_landmarks_detector.tflite`) that the pose stage reads: landmarks, presence flag,
+/// heatmap, world landmarks. Output 2, the segmentation mask, is never used and costs about half
+/// of the model, so the pipeline's session is pruned to these (see `RuntimeOptions::outputs`).
+pub const POSE_LANDMARK_PIPELINE_OUTPUTS: [usize; 4] = [0, 1, 3, 4];
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RuntimeSection {

@@ -300,6 +300,36 @@ pub struct BenchOptions {
     pub warmup: usize,
     pub threads: Vec<usize>,
     pub levels: Vec<Optimization>,
+    /// Pool-thread spinning settings measured with more than one thread (false is what the
+    /// services use; true is ONNX Runtime's default).
+    pub spin: Vec<bool>,
+    /// Models also measured pruned to the outputs their pipeline reads (model name, outputs).
+    pub pipeline_outputs: Vec<(String, Vec<usize>)>,
+    /// Also time the TFLite interpreter (ai-edge-litert) when a Python that has it is found.
+    pub tflite: bool,
+}
+
+impl BenchOptions {
+    /// Every fetched model, 1 and 2 threads, the levels that differ, both spinning settings,
+    /// the pose pipeline's pruned landmark graph, TFLite alongside.
+    pub fn defaults() -> Self {
+        Self {
+            models: DEFAULT_BENCH_MODELS.map(String::from).to_vec(),
+            iterations: 50,
+            warmup: 5,
+            threads: vec![1, 2],
+            levels: vec![Optimization::Basic, Optimization::Extended, Optimization::All],
+            spin: vec![false, true],
+            pipeline_outputs: default_pipeline_outputs(),
+            tflite: true,
+        }
+    }
+}
+
+/// The graphs the pipelines run where they differ from the full model: the pose stage's
+/// landmark session without the segmentation mask.
+pub fn default_pipeline_outputs() -> Vec<(String, Vec<usize>)> {
+    vec![("pose_landmark_full".to_string(), crate::catalog::POSE_LANDMARK_PIPELINE_OUTPUTS.to_vec())]
 }
 
 #[derive(Debug, Clone)]
@@ -334,90 +364,279 @@ fn bench_input(name: &str, len: usize) -> Vec<f32> {
         .collect()
 }
 
-/// `mimic models bench`: conversion time and ort latency per model, thread count and level.
+/// A Python interpreter that can import ai_edge_litert: `$MIMIC_TFLITE_PYTHON`, `$MIMIC_PYTHON`,
+/// the set-up's `.venv/bin/python`, `python3`, the first that works.
+pub fn tflite_python() -> Option<PathBuf> {
+    let mut candidates: Vec<PathBuf> = ["MIMIC_TFLITE_PYTHON", "MIMIC_PYTHON"]
+        .iter()
+        .filter_map(|v| std::env::var_os(v).filter(|p| !p.is_empty()).map(PathBuf::from))
+        .collect();
+    candidates.push(mimic_common::config::repo_root().join(".venv/bin/python"));
+    candidates.push(PathBuf::from("python3"));
+    candidates.into_iter().find(|py| {
+        std::process::Command::new(py)
+            .args(["-c", "import ai_edge_litert, numpy"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    })
+}
+
+/// TFLite latency per thread count for one model file (services/vision/tools/tflite_bench.py),
+/// and the ai-edge-litert version.
+fn tflite_latency(
+    python: &Path,
+    model: &Path,
+    opts: &BenchOptions,
+) -> Result<(Vec<(usize, LatencyStats)>, String), String> {
+    let script = mimic_common::config::repo_root().join("services/vision/tools/tflite_bench.py");
+    let threads: Vec<String> = opts.threads.iter().map(usize::to_string).collect();
+    let out = std::process::Command::new(python)
+        .arg(&script)
+        .args(["--json", "--iterations", &opts.iterations.to_string(), "--warmup", &opts.warmup.to_string()])
+        .args(["--threads", &threads.join(",")])
+        .arg("--golden")
+        .arg(mimic_common::config::shared_dir().join("golden/models"))
+        .arg(model)
+        .output()
+        .map_err(|e| format!("{}: {e}", script.display()))?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        return Err(format!("{} failed: {}", script.display(), err.lines().last().unwrap_or("")));
+    }
+    let mut rows = Vec::new();
+    let mut version = String::new();
+    for line in String::from_utf8_lossy(&out.stdout).lines() {
+        let v: serde_json::Value = serde_json::from_str(line).map_err(|e| format!("{line:?}: {e}"))?;
+        let f = |k: &str| v[k].as_f64().ok_or_else(|| format!("{line:?}: no {k}"));
+        rows.push((
+            f("threads")? as usize,
+            LatencyStats { median_ms: f("median_ms")?, p95_ms: f("p95_ms")?, min_ms: f("min_ms")? },
+        ));
+        version = v["litert"].as_str().unwrap_or("").to_string();
+    }
+    Ok((rows, version))
+}
+
+/// One measured configuration of a model under ort.
+struct OrtResult {
+    model: String,
+    graph: String,
+    convert_ms: f64,
+    threads: usize,
+    spin: bool,
+    level: Optimization,
+    stats: LatencyStats,
+}
+
+fn time_model(m: &mut Model, name: &str, opts: &BenchOptions) -> Result<LatencyStats, CliError> {
+    let x = bench_input(name, m.inputs()[0].len());
+    let inputs: Vec<Vec<f32>> =
+        m.inputs().iter().enumerate().map(|(k, i)| if k == 0 { x.clone() } else { vec![0.0; i.len()] }).collect();
+    let refs: Vec<&[f32]> = inputs.iter().map(Vec::as_slice).collect();
+    for _ in 0..opts.warmup {
+        m.run(&refs)?;
+    }
+    let mut ms = Vec::with_capacity(opts.iterations);
+    for _ in 0..opts.iterations.max(1) {
+        let t0 = Instant::now();
+        m.run(&refs)?;
+        ms.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok(stats(ms))
+}
+
+/// `mimic models bench`: per model, conversion time and ort latency for each graph (the full
+/// model, and the pruned graph a pipeline runs), thread count, spinning setting and
+/// optimisation level, then TFLite's latency for the same model file and input; ends with a
+/// summary of the fastest setting per model, graph and thread count next to TFLite.
 pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), CliError> {
     let w = |out: &mut dyn std::io::Write, s: String| {
         let _ = writeln!(out, "{s}");
         let _ = out.flush();
     };
+    let python = if opts.tflite { tflite_python() } else { None };
     w(
         out,
         format!(
-            "ort latency in ms over {} runs after {} warm-up runs; conversion = TFLite parse + ONNX build + encode",
+            "latency in ms over {} runs after {} warm-up runs (input in, outputs out); convert = TFLite parse + \
+             ONNX build (+ pruning) + encode, median of 5",
             opts.iterations, opts.warmup
         ),
     );
-    w(
-        out,
-        format!(
-            "{:<22} {:>9} {:>8} {:>10} {:>9} {:>9} {:>9}",
-            "model", "convert", "threads", "level", "median", "p95", "min"
+    match (&python, opts.tflite) {
+        (Some(py), _) => w(out, format!("TFLite: ai-edge-litert via {} (XNNPACK delegate)", py.display())),
+        (None, true) => w(
+            out,
+            "TFLite: not measured (no Python with ai_edge_litert: pip install ai-edge-litert, or set \
+             MIMIC_TFLITE_PYTHON)"
+                .into(),
         ),
+        (None, false) => {}
+    }
+    let header = format!(
+        "{:<20} {:<17} {:>8} {:>3} {:>4} {:>8} {:>8} {:>8} {:>8}",
+        "model", "graph", "convert", "thr", "spin", "level", "median", "p95", "min"
     );
+    w(out, header);
+    let mut results: Vec<OrtResult> = Vec::new();
+    let mut tflite: Vec<(String, usize, LatencyStats)> = Vec::new();
+    let mut litert_version = String::new();
     for name in &opts.models {
         let path = resolve_model(name)?;
         let bytes = std::fs::read(&path).map_err(io_err(&path))?;
-        let mut conv_ms = Vec::new();
-        let mut onnx_bytes = Vec::new();
-        for _ in 0..5 {
-            let t0 = Instant::now();
-            onnx_bytes = convert::convert_tflite(&bytes, name).map_err(RuntimeError::from)?.to_bytes();
-            conv_ms.push(t0.elapsed().as_secs_f64() * 1e3);
-        }
-        let conv = stats(conv_ms);
-        for &threads in &opts.threads {
-            let mut best: Option<(Optimization, LatencyStats)> = None;
-            for &level in &opts.levels {
-                let ro = RuntimeOptions { intra_threads: threads, optimization: level, ..Default::default() };
-                let mut m = Model::from_onnx_bytes(&onnx_bytes, name, &ro)?;
-                let x = bench_input(name, m.inputs()[0].len());
-                let inputs: Vec<Vec<f32>> = m
-                    .inputs()
-                    .iter()
-                    .enumerate()
-                    .map(|(k, i)| if k == 0 { x.clone() } else { vec![0.0; i.len()] })
-                    .collect();
-                let refs: Vec<&[f32]> = inputs.iter().map(Vec::as_slice).collect();
-                for _ in 0..opts.warmup {
-                    m.run(&refs)?;
-                }
-                let mut ms = Vec::with_capacity(opts.iterations);
-                for _ in 0..opts.iterations {
-                    let t0 = Instant::now();
-                    m.run(&refs)?;
-                    ms.push(t0.elapsed().as_secs_f64() * 1e3);
-                }
-                let s = stats(ms);
-                w(
-                    out,
-                    format!(
-                        "{name:<22} {:>9.1} {threads:>8} {:>10} {:>9.2} {:>9.2} {:>9.2}",
-                        conv.median_ms,
-                        level.name(),
-                        s.median_ms,
-                        s.p95_ms,
-                        s.min_ms
-                    ),
-                );
-                if best.as_ref().is_none_or(|(_, b)| s.median_ms < b.median_ms) {
-                    best = Some((level, s));
-                }
-            }
-            if opts.levels.len() > 1 {
-                if let Some((level, s)) = best {
-                    w(
-                        out,
-                        format!(
-                            "{name:<22} {:>9} {threads:>8} {:>10} {:>9.2} {:>9.2}   <- fastest",
-                            "",
-                            level.name(),
-                            s.median_ms,
-                            s.p95_ms
-                        ),
-                    );
-                }
+        let mut graphs: Vec<(String, Option<Vec<usize>>)> = vec![("full".into(), None)];
+        for (model, outputs) in &opts.pipeline_outputs {
+            if model == name {
+                let list = outputs.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
+                graphs.push((format!("pipeline[{list}]"), Some(outputs.clone())));
             }
         }
+        for (graph, outputs) in &graphs {
+            let mut conv_ms = Vec::new();
+            let mut onnx_bytes = Vec::new();
+            for _ in 0..5 {
+                let t0 = Instant::now();
+                let mut proto = convert::convert_tflite(&bytes, name).map_err(RuntimeError::from)?;
+                if let Some(o) = outputs {
+                    convert::prune_to_outputs(&mut proto, o).map_err(|message| RuntimeError::OutputSelection {
+                        model: name.clone(),
+                        outputs: o.clone(),
+                        message,
+                    })?;
+                }
+                onnx_bytes = proto.to_bytes();
+                conv_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            }
+            let convert_ms = stats(conv_ms).median_ms;
+            for &threads in &opts.threads {
+                let spins: Vec<bool> = if threads > 1 { opts.spin.clone() } else { vec![false] };
+                for spin in spins {
+                    for &level in &opts.levels {
+                        let ro = RuntimeOptions {
+                            intra_threads: threads,
+                            intra_spinning: spin,
+                            optimization: level,
+                            ..Default::default()
+                        };
+                        let mut m = Model::from_onnx_bytes(&onnx_bytes, name, &ro)?;
+                        let s = time_model(&mut m, name, opts)?;
+                        w(
+                            out,
+                            format!(
+                                "{name:<20} {graph:<17} {convert_ms:>8.1} {threads:>3} {:>4} {:>8} {:>8.2} {:>8.2} {:>8.2}",
+                                if spin { "on" } else { "off" },
+                                level.name(),
+                                s.median_ms,
+                                s.p95_ms,
+                                s.min_ms
+                            ),
+                        );
+                        results.push(OrtResult {
+                            model: name.clone(),
+                            graph: graph.clone(),
+                            convert_ms,
+                            threads,
+                            spin,
+                            level,
+                            stats: s,
+                        });
+                    }
+                }
+            }
+        }
+        if let Some(py) = &python {
+            match tflite_latency(py, &path, opts) {
+                Ok((rows, version)) => {
+                    litert_version = version;
+                    for (threads, s) in rows {
+                        w(
+                            out,
+                            format!(
+                                "{name:<20} {:<17} {:>8} {threads:>3} {:>4} {:>8} {:>8.2} {:>8.2} {:>8.2}",
+                                "TFLite", "", "", "xnnpack", s.median_ms, s.p95_ms, s.min_ms
+                            ),
+                        );
+                        tflite.push((name.clone(), threads, s));
+                    }
+                }
+                Err(e) => w(out, format!("{name:<20} TFLite: {e}")),
+            }
+        }
+    }
+    w(out, String::new());
+    w(
+        out,
+        format!(
+            "summary: fastest level per model, graph, threads and spinning (ort median / p95 ms){}",
+            if tflite.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " vs TFLite (ai-edge-litert {litert_version}, XNNPACK). TFLite always runs the full \
+                     model (it cannot prune outputs): 'full' rows compare the same model, 'pipeline' rows \
+                     what the pipeline runs"
+                )
+            }
+        ),
+    );
+    w(
+        out,
+        format!(
+            "{:<20} {:<17} {:>8} {:>3} {:>4} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            "model",
+            "graph",
+            "convert",
+            "thr",
+            "spin",
+            "level",
+            "ort med",
+            "ort p95",
+            "ort min",
+            "tfl med",
+            "tfl p95",
+            "tfl min",
+            "ort/tfl"
+        ),
+    );
+    let mut seen: Vec<(String, String, usize, bool)> = Vec::new();
+    for r in &results {
+        let key = (r.model.clone(), r.graph.clone(), r.threads, r.spin);
+        if seen.contains(&key) {
+            continue;
+        }
+        seen.push(key);
+        let best = results
+            .iter()
+            .filter(|o| o.model == r.model && o.graph == r.graph && o.threads == r.threads && o.spin == r.spin)
+            .min_by(|a, b| a.stats.median_ms.total_cmp(&b.stats.median_ms))
+            .expect("r itself");
+        let tfl = tflite.iter().find(|(m, t, _)| *m == r.model && *t == r.threads).map(|(_, _, s)| s);
+        let (tm, tp, tmin, ratio) = match tfl {
+            Some(s) => (
+                format!("{:.2}", s.median_ms),
+                format!("{:.2}", s.p95_ms),
+                format!("{:.2}", s.min_ms),
+                format!("{:.2}", best.stats.median_ms / s.median_ms),
+            ),
+            None => ("-".into(), "-".into(), "-".into(), "-".into()),
+        };
+        w(
+            out,
+            format!(
+                "{:<20} {:<17} {:>8.1} {:>3} {:>4} {:>8} {:>8.2} {:>8.2} {:>8.2} {tm:>8} {tp:>8} {tmin:>8} {ratio:>8}",
+                best.model,
+                best.graph,
+                best.convert_ms,
+                best.threads,
+                if best.spin { "on" } else { "off" },
+                best.level.name(),
+                best.stats.median_ms,
+                best.stats.p95_ms,
+                best.stats.min_ms
+            ),
+        );
     }
     Ok(())
 }

@@ -100,10 +100,13 @@ impl std::str::FromStr for Optimization {
 pub struct RuntimeOptions {
     /// ONNX Runtime library. None: `$ORT_DYLIB_PATH`, else config/models.toml `[runtime].ort_dylib`.
     pub ort_dylib: Option<PathBuf>,
-    /// Intra-op threads (0 lets ONNX Runtime choose: one per core). Pool threads do not spin
-    /// between operators (set MIMIC_ORT_SPIN=1 to let them): on a loaded 2-core machine spinning
-    /// made 2 threads 3x slower than 1 (pose_detection 48-65 ms vs 14-18 ms median).
+    /// Intra-op threads (0 lets ONNX Runtime choose: one per core).
     pub intra_threads: usize,
+    /// Whether pool threads spin between operators (ONNX Runtime's default) instead of sleeping.
+    /// Default off (on when MIMIC_ORT_SPIN is set): on a loaded 2-core machine spinning made
+    /// 2 threads 3x slower than 1 (pose_detection 48-65 ms vs 14-18 ms median); on a quiet one
+    /// it makes 2 threads faster. No effect with 1 thread.
+    pub intra_spinning: bool,
     /// Where converted graphs are cached. None: config/models.toml `[runtime].cache_dir`
     /// (no caching when the config cannot be read).
     pub cache_dir: Option<PathBuf>,
@@ -115,7 +118,14 @@ pub struct RuntimeOptions {
 
 impl Default for RuntimeOptions {
     fn default() -> Self {
-        Self { ort_dylib: None, intra_threads: 1, cache_dir: None, optimization: Optimization::All, outputs: None }
+        Self {
+            ort_dylib: None,
+            intra_threads: 1,
+            intra_spinning: std::env::var_os("MIMIC_ORT_SPIN").is_some(),
+            cache_dir: None,
+            optimization: Optimization::All,
+            outputs: None,
+        }
     }
 }
 
@@ -414,7 +424,7 @@ impl Model {
             .map_err(|e| err(&e))?
             // Pool threads that spin between operators burn the cores the other pipeline
             // processes need on a small machine, and lose their time slice when it is busy.
-            .with_intra_op_spinning(std::env::var_os("MIMIC_ORT_SPIN").is_some())
+            .with_intra_op_spinning(opts.intra_spinning)
             .map_err(|e| err(&e))?
             .commit_from_memory(bytes)
             .map_err(|e| err(&e))?;

@@ -83,3 +83,25 @@ fn latency_stats_pick_median_and_p95() {
     let s = cli::stats((1..=100).rev().map(f64::from).collect());
     assert_eq!((s.median_ms, s.p95_ms, s.min_ms), (51.0, 95.0, 1.0));
 }
+
+#[test]
+fn bench_measures_the_full_and_the_pipeline_graph_and_summarises() {
+    let opts = mimic_vision::cli::BenchOptions {
+        models: vec!["hand_landmark_lite".into()],
+        iterations: 2,
+        warmup: 0,
+        threads: vec![1, 2],
+        levels: vec![mimic_vision::Optimization::All],
+        spin: vec![false, true],
+        pipeline_outputs: vec![("hand_landmark_lite".into(), vec![0, 3])],
+        tflite: false,
+    };
+    let mut out = Vec::new();
+    mimic_vision::cli::bench(&opts, &mut out).unwrap();
+    let text = String::from_utf8(out).unwrap();
+    let rows = |graph: &str| text.lines().filter(|l| l.starts_with("hand_landmark_lite") && l.contains(graph)).count();
+    // 1 thread (spin off only) + 2 threads x 2 spin settings, once measured and once in the summary.
+    assert_eq!(rows(" full "), 6, "{text}");
+    assert_eq!(rows(" pipeline[0,3] "), 6, "{text}");
+    assert!(text.contains("summary"), "{text}");
+}
