@@ -8,6 +8,15 @@
 //! Constants: DEQUANTIZE (float16 weights) and DENSIFY (sparse weights) are evaluated here and
 //! become float32 initialisers; filters are re-laid out to ONNX's OIHW at import.
 //!
+//! Speed: ONNX Runtime's CPU speed on these models comes from its blocked-channel (NCHWc)
+//! layout, which covers Conv, MaxPool, Add, Relu, Concat and Resize but not Pad or PRelu. PRELU
+//! and channel-only PAD are therefore written as the equivalent depthwise / 1x1 convolutions
+//! (exact: see `prelu_as_convs`, `channel_pad_as_conv`). Tried and not kept (no gain measured
+//! under ORT 1.31.1): Relu6 after Add as 6-Relu(6-Relu(x)) with depthwise 1x1 convolutions
+//! (slower, and inexact), widening 8- and 24-channel tensors to the 16-channel block, folding
+//! spatial PADs into the following convolutions' pads. [`prune_to_outputs`] drops outputs a
+//! caller never reads (pose_landmark's segmentation mask is half of that model).
+//!
 //! Anything the converter does not implement exactly — an operator, an option value, a quantised
 //! activation — is an error naming the operator, the option and the model, never a guess.
 
