@@ -3,51 +3,24 @@
 //! of process CPU time (what one core spends; robust against a busy machine), with the split
 //! into palm detection and landmarks and how often palm detection ran. Inference runs on the
 //! calling thread (intra_threads = 1). MediaPipe on the same frames, same format:
-//! `benches/mediapipe_hands_bench.py`. Both on one core, side by side:
-//!   sh services/hands/benches/run.sh
+//! `services/pose/benches/mediapipe_bench.py --stage hands`. Both on one core, side by side,
+//! alternating passes:
+//!   sh services/hands/benches/run.sh           (= services/pose/benches/run.sh hands)
 //! Prints figures; nothing is asserted (timings are not tests).
 
-use std::path::PathBuf;
+#[path = "../../pose/benches/support/mod.rs"]
+mod support;
 
 use mimic_hands::{HandEstimator, HandsConfig, RunMode};
-use mimic_vision::image_ops::{decode_image_file, RgbImage};
-
-fn sorted_jpgs(dir: &std::path::Path) -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "jpg"))
-        .collect();
-    v.sort();
-    v
-}
-
-/// Process CPU time in ms.
-fn cpu_ms() -> f64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: clock_gettime writes the timespec we pass and nothing else.
-    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 * 1e-6
-}
-
-fn stats(v: &[f64]) -> String {
-    let mut s = v.to_vec();
-    s.sort_by(|a, b| a.total_cmp(b));
-    let q = |p: f64| s[((s.len() - 1) as f64 * p).round() as usize];
-    format!("median {:6.2} p95 {:6.2} min {:6.2}", q(0.5), q(0.95), s[0])
-}
+use support::{load_frame_sets, repeats, stats, timed};
 
 fn main() {
-    let shared = mimic_common::config::shared_dir();
-    let load = |paths: Vec<PathBuf>| -> Vec<RgbImage> { paths.iter().map(|p| decode_image_file(p).unwrap()).collect() };
-    let dev = load(sorted_jpgs(&shared.join("data/dev/images")));
-    let seq = load(sorted_jpgs(&shared.join("data/dev-sequence")));
-    // Repeats of each set: more samples for the quantiles on a noisy machine.
-    let repeats: usize = std::env::var("HANDS_BENCH_REPEATS").ok().and_then(|s| s.parse().ok()).unwrap_or(3);
+    let frames = load_frame_sets();
+    let repeats = repeats("HANDS_BENCH_REPEATS");
     let cases = [
-        ("dev images (66), static", &dev, RunMode::Static),
-        ("dev sequence (49), static", &seq, RunMode::Static),
-        ("dev sequence (49), video", &seq, RunMode::Video),
+        ("dev images (66), static", &frames.dev, RunMode::Static),
+        ("dev sequence (49), static", &frames.seq, RunMode::Static),
+        ("dev sequence (49), video", &frames.seq, RunMode::Video),
     ];
     for (name, frames, mode) in cases {
         let mut hands = HandEstimator::new(&HandsConfig { mode, intra_threads: 1, ..HandsConfig::default() })
@@ -59,10 +32,9 @@ fn main() {
         for _ in 0..repeats {
             hands.reset(); // each pass is a fresh track
             for f in frames.iter() {
-                let (w0, c0) = (std::time::Instant::now(), cpu_ms());
-                hands.process_all(f.view()).unwrap();
-                cpu.push(cpu_ms() - c0);
-                wall.push(w0.elapsed().as_secs_f64() * 1e3);
+                let (_, w, c) = timed(|| hands.process_all(f.view()).unwrap());
+                wall.push(w);
+                cpu.push(c);
                 let t = hands.last_timing();
                 palm.push(t.palm_ms);
                 lms.push(t.landmarks_ms);
