@@ -373,14 +373,42 @@ pub fn tflite_python() -> Option<PathBuf> {
         .collect();
     candidates.push(mimic_common::config::repo_root().join(".venv/bin/python"));
     candidates.push(PathBuf::from("python3"));
-    candidates.into_iter().find(|py| {
-        std::process::Command::new(py)
-            .args(["-c", "import ai_edge_litert, numpy"])
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success())
-    })
+    candidates.into_iter().find(|py| python_imports(py, "ai_edge_litert, numpy"))
+}
+
+fn python_imports(python: &Path, modules: &str) -> bool {
+    std::process::Command::new(python)
+        .args(["-c", &format!("import {modules}")])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// ort and TFLite alternating in one process (services/vision/tools/ort_vs_tflite.py) on the
+/// graphs in `onnx` (file, TFLite model), its table copied to `out`.
+fn interleaved_comparison(
+    python: &Path,
+    onnx: &[(PathBuf, PathBuf)],
+    opts: &BenchOptions,
+    out: &mut dyn std::io::Write,
+) -> Result<(), String> {
+    let script = mimic_common::config::repo_root().join("services/vision/tools/ort_vs_tflite.py");
+    let threads: Vec<String> = opts.threads.iter().map(usize::to_string).collect();
+    let spin: Vec<&str> = opts.spin.iter().map(|&s| if s { "1" } else { "0" }).collect();
+    let blocks = opts.iterations.div_ceil(5).max(1).to_string();
+    let result = std::process::Command::new(python)
+        .arg(&script)
+        .args(["--threads", &threads.join(","), "--spin", &spin.join(","), "--blocks", &blocks])
+        .args(onnx.iter().map(|(o, t)| format!("{}={}", o.display(), t.display())))
+        .output()
+        .map_err(|e| format!("{}: {e}", script.display()))?;
+    if !result.status.success() {
+        let err = String::from_utf8_lossy(&result.stderr);
+        return Err(format!("{} failed: {}", script.display(), err.lines().last().unwrap_or("")));
+    }
+    let _ = out.write_all(&result.stdout);
+    Ok(())
 }
 
 /// TFLite latency per thread count for one model file (services/vision/tools/tflite_bench.py),
@@ -480,6 +508,9 @@ pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), Cl
         "model", "graph", "convert", "thr", "spin", "level", "median", "p95", "min"
     );
     w(out, header);
+    let interleave_dir = std::env::temp_dir().join(format!("mimic-bench-{}", std::process::id()));
+    let interleave = python.as_ref().filter(|py| python_imports(py, "onnxruntime"));
+    let mut interleave_graphs: Vec<(PathBuf, PathBuf)> = Vec::new();
     let mut results: Vec<OrtResult> = Vec::new();
     let mut tflite: Vec<(String, usize, LatencyStats)> = Vec::new();
     let mut litert_version = String::new();
@@ -510,6 +541,13 @@ pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), Cl
                 conv_ms.push(t0.elapsed().as_secs_f64() * 1e3);
             }
             let convert_ms = stats(conv_ms).median_ms;
+            if interleave.is_some() && path.extension().is_some_and(|e| e == "tflite") {
+                let file =
+                    interleave_dir.join(format!("{name}.{}.onnx", graph.replace(['[', ']'], "").replace(',', ".")));
+                if std::fs::create_dir_all(&interleave_dir).and_then(|_| std::fs::write(&file, &onnx_bytes)).is_ok() {
+                    interleave_graphs.push((file, path.clone()));
+                }
+            }
             for &threads in &opts.threads {
                 let spins: Vec<bool> = if threads > 1 { opts.spin.clone() } else { vec![false] };
                 for spin in spins {
@@ -637,6 +675,21 @@ pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), Cl
                 best.stats.min_ms
             ),
         );
+    }
+    if let Some(py) = interleave {
+        w(out, String::new());
+        w(
+            out,
+            format!(
+                "ort (Python onnxruntime, same library) and TFLite alternating in one process, {} runs each, \
+                 ms (same load for both; TFLite runs the full model for 'pipeline' graphs):",
+                opts.iterations.div_ceil(5).max(1) * 5
+            ),
+        );
+        if let Err(e) = interleaved_comparison(py, &interleave_graphs, opts, out) {
+            w(out, format!("interleaved comparison: {e}"));
+        }
+        let _ = std::fs::remove_dir_all(&interleave_dir);
     }
     Ok(())
 }
