@@ -125,6 +125,10 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
             Ingredients { elbow_uncertainty_band: false, ..all },
         ),
         ("improved - elbow noise-bias correction".into(), Ingredients { elbow_noise_debias: false, ..all }),
+        ("improved + depth noise-bias correction".into(), Ingredients { depth_noise_debias: true, ..all }),
+        ("improved + pose palm mirror average".into(), Ingredients { pose_palm_mirror_average: true, ..all }),
+        ("improved + hand depth in the hand's own scale".into(), Ingredients { hand_own_scale: true, ..all }),
+        ("improved + hand depth lifted from its lengths".into(), Ingredients { hand_lift: true, ..all }),
     ];
     if let Some(f) = focal_px {
         v.push((format!("improved + perspective lifting (f = {f} px)"), Ingredients { focal_px: Some(f), ..all }));

@@ -93,6 +93,8 @@ pub struct LiftParams {
     pub magnitude: DepthMagnitude,
     /// Calibrated shoulder/arm lengths replace the world-landmark ones.
     pub calibration: Option<BodyCalibration>,
+    /// Each depth magnitude m reported as sqrt(max(0, m^2 - sigma^2)), sigma its uncertainty.
+    pub depth_noise_debias: bool,
 }
 
 /// The same limb on the other side of the body (bilateral symmetry), for the length bound.
@@ -317,6 +319,9 @@ pub fn lift_pose_with_sigma(pose: &PoseLandmarks, params: &LiftParams) -> Option
             DepthMagnitude::WorldSlope => s2,
             DepthMagnitude::Fused => 1.0 / (1.0 / (s1 * s1).max(1e-30) + 1.0 / (s2 * s2).max(1e-30)).sqrt(),
         };
+        // The same noise bias as the elbow's: a magnitude estimated from noisy evidence is biased
+        // away from zero (a limb in the image plane always gets some depth).
+        let m = if params.depth_noise_debias { (m * m - sigma_px[child] * sigma_px[child]).max(0.0).sqrt() } else { m };
         z_px[child] = z_px[parent] + dz_sign * m;
     }
     for (i, z) in z_px.iter().enumerate() {
@@ -427,6 +432,47 @@ pub fn torso_scale(pose: &PoseLandmarks) -> Option<f64> {
     let image: Vec<[f64; 2]> = TORSO.iter().map(|&i| [lm[i].x as f64 * w, lm[i].y as f64 * h]).collect();
     let world: Vec<[f64; 2]> = TORSO.iter().map(|&i| [wl[i].x as f64, wl[i].y as f64]).collect();
     fit_scale(&image, &world)
+}
+
+/// Pixels per metre at the hand: its 21 image landmarks fitted to its world landmarks (x, y).
+/// MediaPipe's hand world landmarks are metric at the hand model's own scale, which is not the
+/// body's (the pose model's world torso is short relative to its image torso).
+pub fn hand_scale(hand: &Hand, image_width: u32, image_height: u32) -> Option<f64> {
+    let (w, h) = (image_width as f64, image_height as f64);
+    if !(w > 0.0 && h > 0.0 && hand.landmarks.iter().chain(hand.world_landmarks_m.iter()).all(finite)) {
+        return None;
+    }
+    let image: Vec<[f64; 2]> = hand.landmarks.iter().map(|l| [l.x as f64 * w, l.y as f64 * h]).collect();
+    let world: Vec<[f64; 2]> = hand.world_landmarks_m.iter().map(|l| [l.x as f64, l.y as f64]).collect();
+    fit_scale(&image, &world)
+}
+
+/// The hand's depth lifted like the arm's ([`lift_pose`]): each landmark's depth difference to
+/// the wrist from its 2D distance d (accurate) and its 3D distance L from the hand model's world
+/// landmarks (a stable hand shape) in the hand's own pixels per metre ([`hand_scale`]), fused
+/// with d times the tangent of the world landmarks' angle out of the image plane
+/// ([`fused_depth`]); the sign from the world landmarks. A palm seen edge-on, whose knuckle line
+/// points into the image, then gets the depth its width requires rather than the hand model's
+/// (often shallower) depth. 2D unchanged; z relative to the wrist in image widths.
+pub fn hand_depth_lifted(hand: &Hand, image_width: u32, image_height: u32, px_per_m: f64) -> Option<Hand> {
+    let (w, h) = (image_width as f64, image_height as f64);
+    let mut out = hand_depth_from_world(hand, image_width, px_per_m)?;
+    if h.is_nan() || h <= 0.0 {
+        return None;
+    }
+    let (l0, q0) = (&hand.landmarks[0], &hand.world_landmarks_m[0]);
+    for i in 1..HAND_LANDMARK_COUNT {
+        let (l, q) = (&hand.landmarks[i], &hand.world_landmarks_m[i]);
+        let d = ((l.x - l0.x) as f64 * w).hypot((l.y - l0.y) as f64 * h);
+        let (dx, dy, dz) = ((q.x - q0.x) as f64, (q.y - q0.y) as f64, (q.z - q0.z) as f64);
+        let length = px_per_m * (dx * dx + dy * dy + dz * dz).sqrt();
+        let elevation = dz.abs().atan2(dx.hypot(dy));
+        let m = fused_depth(length, d, elevation);
+        if m.is_finite() {
+            out.landmarks[i].z = (sign(dz) * m / w) as f32;
+        }
+    }
+    Some(out)
 }
 
 /// The hand with its image z (relative to the wrist, units of image width) replaced by the

@@ -47,7 +47,12 @@
 //! Options off by default: perspective lifting (`focal_px`: needs the camera's focal length;
 //! exact on perfect landmarks), per-person T-pose limb calibration ([`BodyCalibration`]), the
 //! knuckle line perpendicular to the forearm ([`constrain_knuckle_line`]), the palm's whole shape
-//! from the hand model's 3D ([`lift::hand_shape_from_world`]).
+//! from the hand model's 3D ([`lift::hand_shape_from_world`]); and, measured in this round and
+//! left off (no consistent gain on the dev set and the dev sequence, eval/RESULTS.md): the same
+//! noise-bias correction on the lift's depth magnitudes, the average of the pose palm's two
+//! depth solutions for arms without a hand ([`combine_mirror_solutions`]), the hand model's
+//! depth in the hand's own scale ([`lift::hand_scale`]) or lifted from its lengths
+//! ([`lift::hand_depth_lifted`]).
 
 pub mod lift;
 #[cfg(test)]
@@ -154,6 +159,15 @@ pub struct Ingredients {
     /// straight d reported as sqrt(max(0, d^2 - sigma^2)) with sigma the elbow's propagated
     /// uncertainty ([`elbow_sigma_deg`]; Rice's bias of |x| for a noisy 2D vector).
     pub elbow_noise_debias: bool,
+    /// The hand model's depth scaled by the hand's own pixels per metre (its image landmarks
+    /// fitted to its world landmarks, [`lift::hand_scale`]) instead of the body's.
+    pub hand_own_scale: bool,
+    /// The hand's depth lifted from its 2D and the hand model's 3D lengths like the arm's
+    /// ([`lift::hand_depth_lifted`], in the hand's own scale); needs `hand_world_depth`.
+    pub hand_lift: bool,
+    /// The lift's depth magnitudes corrected for their noise bias like the elbow
+    /// ([`LiftParams::depth_noise_debias`]).
+    pub depth_noise_debias: bool,
 }
 
 impl Default for Ingredients {
@@ -174,6 +188,9 @@ impl Default for Ingredients {
             focal_px: None,
             pose_palm_mirror_average: false,
             elbow_noise_debias: true,
+            hand_own_scale: false,
+            hand_lift: false,
+            depth_noise_debias: false,
         }
     }
 }
@@ -197,6 +214,9 @@ impl Ingredients {
             focal_px: None,
             pose_palm_mirror_average: false,
             elbow_noise_debias: false,
+            hand_own_scale: false,
+            hand_lift: false,
+            depth_noise_debias: false,
         }
     }
 }
@@ -393,6 +413,7 @@ pub fn refine_landmarks(
             length_bound: ing.length_bound,
             magnitude: ing.depth_magnitude,
             calibration: ing.calibration,
+            depth_noise_debias: ing.depth_noise_debias,
         };
         let lifted = match ing.focal_px {
             Some(f) => {
@@ -444,7 +465,15 @@ pub fn refine_landmarks(
         } else if ing.hand_world_depth && opts.landmark_source == LandmarkSource::Image {
             if let Some(px_per_m) = lift::torso_scale(pose) {
                 for hand in h.hands.iter_mut().filter(|x| x.is_present()) {
-                    let refined = if ing.hand_world_shape {
+                    let px_per_m = if ing.hand_own_scale {
+                        lift::hand_scale(hand, pose.image_width, pose.image_height).unwrap_or(px_per_m)
+                    } else {
+                        px_per_m
+                    };
+                    let refined = if ing.hand_lift {
+                        let scale = lift::hand_scale(hand, pose.image_width, pose.image_height).unwrap_or(px_per_m);
+                        lift::hand_depth_lifted(hand, pose.image_width, pose.image_height, scale)
+                    } else if ing.hand_world_shape {
                         lift::hand_shape_from_world(hand, pose.image_width, pose.image_height, px_per_m)
                     } else {
                         lift::hand_depth_from_world(hand, pose.image_width, px_per_m)

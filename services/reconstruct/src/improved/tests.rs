@@ -453,3 +453,105 @@ fn elbow_debias_lowers_the_straight_arm_bias_under_noise() {
     assert!(straight_on < 0.7 * straight_off, "straight arms: {straight_on} with vs {straight_off} without");
     assert!(bent_on < bent_off + 1.5, "bent arms: {bent_on} with vs {bent_off} without");
 }
+
+#[test]
+fn mirror_solutions_combine_at_the_arc_midpoint() {
+    let deg = |d: f64| Some(d.to_radians());
+    let a = PaperArmAngles {
+        forearm_rotation: deg(350.0),
+        wrist_bend: deg(170.0),
+        elbow_bend: deg(120.0),
+        ..Default::default()
+    };
+    let b = PaperArmAngles {
+        forearm_rotation: deg(30.0),
+        wrist_bend: deg(200.0),
+        elbow_bend: deg(60.0),
+        ..Default::default()
+    };
+    let c = combine_mirror_solutions(&a, &b);
+    // Across 0: the midpoint of the short arc is 10, not 190.
+    assert!((c.forearm_rotation.unwrap().to_degrees() - 10.0).abs() < 1e-9, "{c:?}");
+    assert!((c.wrist_bend.unwrap().to_degrees() - 185.0).abs() < 1e-9);
+    // Angles that do not depend on the palm stay the first solution's.
+    assert_eq!(c.elbow_bend, a.elbow_bend);
+    // Opposite solutions: the midpoint on the side of the neutral 90 degrees.
+    let a = PaperArmAngles { forearm_rotation: deg(0.0), ..Default::default() };
+    let b = PaperArmAngles { forearm_rotation: deg(180.0), ..Default::default() };
+    assert!((combine_mirror_solutions(&a, &b).forearm_rotation.unwrap().to_degrees() - 90.0).abs() < 1e-9);
+    assert!((combine_mirror_solutions(&b, &a).forearm_rotation.unwrap().to_degrees() - 90.0).abs() < 1e-9);
+    // One solution missing: the other.
+    let none = PaperArmAngles::default();
+    assert_eq!(combine_mirror_solutions(&none, &b).forearm_rotation, b.forearm_rotation);
+}
+
+#[test]
+fn mirroring_the_pose_knuckles_twice_is_the_identity_and_keeps_the_2d() {
+    let (pose, _) = frame(&ArmTarget::table_row(3).unwrap(), 30.0, false);
+    let m = mirror_pose_knuckle_depth(&pose);
+    for k in [17, 19, 18, 20] {
+        assert_eq!((m.landmarks[k].x, m.landmarks[k].y), (pose.landmarks[k].x, pose.landmarks[k].y));
+        let wrist = if k % 2 == 1 { 15 } else { 16 };
+        let (before, after) = (pose.landmarks[k].z - pose.landmarks[wrist].z, m.landmarks[k].z - m.landmarks[wrist].z);
+        assert!((before + after).abs() < 1e-6, "{k}: {before} {after}");
+    }
+    let back = mirror_pose_knuckle_depth(&m);
+    assert!(back.landmarks.iter().zip(pose.landmarks.iter()).all(|(a, b)| (a.z - b.z).abs() < 1e-6));
+}
+
+/// The options measured and left off keep the exact round trip where the input determines the
+/// answer: hand depth in the hand's own scale and lifted from its lengths on every target; the
+/// pose palm's mirror average on a palm facing the camera (both solutions agree there).
+#[test]
+fn optional_hand_ingredients_keep_the_exact_round_trip() {
+    for ing in [Ingredients { hand_own_scale: true, ..exact() }, Ingredients { hand_lift: true, ..exact() }] {
+        for t in targets() {
+            for yaw in [0.0, 30.0, 45.0] {
+                let (pose, hands) = frame(&t, yaw, false);
+                let a = reconstruct_with(&pose, Some(&hands), &ReconstructOptions::default(), &ing);
+                let e = errors(&a, &t);
+                assert!(e.iter().all(|x| *x < 0.1), "{ing:?} {t:?} yaw {yaw}: {e:?}");
+            }
+        }
+    }
+    let ing = Ingredients { pose_palm_mirror_average: true, ..exact() };
+    let t = ArmTarget::table_row(3).unwrap();
+    let (pose, _) = frame(&t, 0.0, false);
+    let a = reconstruct_with(&pose, None, &ReconstructOptions::default(), &ing);
+    let e = errors(&a, &t);
+    assert!(e.iter().all(|x| *x < 0.1), "{e:?}");
+}
+
+/// The depth's noise-bias correction leaves limbs in the image plane exact (their depth is zero
+/// either way) and shrinks the spurious depth noise gives them.
+#[test]
+fn depth_debias_keeps_in_plane_arms_and_shrinks_their_noise_depth() {
+    let ing = Ingredients { depth_noise_debias: true, ..exact() };
+    let t = ArmTarget::table_row(1).unwrap();
+    let (pose, hands) = frame(&t, 0.0, false);
+    let e = errors(&reconstruct_with(&pose, Some(&hands), &ReconstructOptions::default(), &ing), &t);
+    assert!(e.iter().all(|x| *x < 0.1), "{e:?}");
+    // With 2D noise the upper arms' lifted depth is smaller with the correction.
+    let params = |depth_noise_debias| LiftParams {
+        sign: DepthSign::World,
+        length_bound: true,
+        magnitude: DepthMagnitude::Fused,
+        calibration: None,
+        depth_noise_debias,
+    };
+    let mut rng = Lcg(3);
+    let (mut with, mut without) = (0.0, 0.0);
+    for _ in 0..20 {
+        let (mut pose, _) = frame(&t, 0.0, false);
+        for l in pose.landmarks.iter_mut() {
+            l.x += (6.0 * rng.next() / pose.image_width as f64) as f32;
+            l.y += (6.0 * rng.next() / pose.image_height as f64) as f32;
+        }
+        let dz = |p: &PoseLandmarks| {
+            (p.landmarks[13].z - p.landmarks[11].z).abs() + (p.landmarks[14].z - p.landmarks[12].z).abs()
+        };
+        with += dz(&lift::lift_pose(&pose, &params(true)).unwrap());
+        without += dz(&lift::lift_pose(&pose, &params(false)).unwrap());
+    }
+    assert!(with < without, "{with} vs {without}");
+}
