@@ -129,6 +129,7 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
         ("improved + pose palm mirror average".into(), Ingredients { pose_palm_mirror_average: true, ..all }),
         ("improved + hand depth in the hand's own scale".into(), Ingredients { hand_own_scale: true, ..all }),
         ("improved + hand depth lifted from its lengths".into(), Ingredients { hand_lift: true, ..all }),
+        ("improved + roll noise-bias correction".into(), Ingredients { roll_noise_debias: true, ..all }),
     ];
     if let Some(f) = focal_px {
         v.push((format!("improved + perspective lifting (f = {f} px)"), Ingredients { focal_px: Some(f), ..all }));

@@ -52,7 +52,8 @@
 //! noise-bias correction on the lift's depth magnitudes, the average of the pose palm's two
 //! depth solutions for arms without a hand ([`combine_mirror_solutions`]), the hand model's
 //! depth in the hand's own scale ([`lift::hand_scale`]) or lifted from its lengths
-//! ([`lift::hand_depth_lifted`]).
+//! ([`lift::hand_depth_lifted`]), the noise-bias correction on shoulder roll near 180
+//! ([`debias_about`]).
 
 pub mod lift;
 #[cfg(test)]
@@ -168,6 +169,11 @@ pub struct Ingredients {
     /// The lift's depth magnitudes corrected for their noise bias like the elbow
     /// ([`LiftParams::depth_noise_debias`]).
     pub depth_noise_debias: bool,
+    /// Shoulder roll near 180 (the upper arm along the shoulder line's outward direction)
+    /// corrected for the same noise bias as the elbow: its deviation from 180 is the angle of a
+    /// noisy direction from a fixed one ([`debias_about`]), sigma the upper arm's direction
+    /// uncertainty.
+    pub roll_noise_debias: bool,
 }
 
 impl Default for Ingredients {
@@ -191,6 +197,7 @@ impl Default for Ingredients {
             hand_own_scale: false,
             hand_lift: false,
             depth_noise_debias: false,
+            roll_noise_debias: false,
         }
     }
 }
@@ -217,6 +224,7 @@ impl Ingredients {
             hand_own_scale: false,
             hand_lift: false,
             depth_noise_debias: false,
+            roll_noise_debias: false,
         }
     }
 }
@@ -536,6 +544,14 @@ pub fn reconstruct_with(
                 angles = combine_mirror_solutions(&angles, &arm_angles_with_elbow_band(other, ing, elbow_band));
             }
         }
+        if ing.roll_noise_debias {
+            let len = points.upper_arm().norm();
+            let sdz = if sigma_px[raw.elbow].is_finite() { sigma_px[raw.elbow] } else { 0.0 };
+            if len > 0.0 {
+                let s = (sdz.hypot(sigma_2d) / len).min(1.0);
+                angles.shoulder_roll = angles.shoulder_roll.map(|r| debias_about(r, PI, s));
+            }
+        }
         if let (true, Some(sd)) = (ing.elbow_noise_debias, sigma_deg) {
             angles.elbow_bend = angles.elbow_bend.map(|e| debias_elbow(e, sd.to_radians()));
         }
@@ -579,6 +595,13 @@ pub fn combine_mirror_solutions(a: &PaperArmAngles, b: &PaperArmAngles) -> Paper
         (x, y) => x.or(y),
     };
     PaperArmAngles { forearm_rotation, wrist_bend, ..*a }
+}
+
+/// An angle `a` (radians) whose distance d from `centre` is the angle of a noisy direction from
+/// a fixed one, with d reported as sqrt(max(0, d^2 - sigma^2)) on the same side of `centre`.
+pub fn debias_about(a: f64, centre: f64, sigma_rad: f64) -> f64 {
+    let d = a - centre;
+    centre + d.signum() * (d * d - sigma_rad * sigma_rad).max(0.0).sqrt()
 }
 
 /// Elbow bend (radians, pi = straight) with the deviation from straight d corrected for its noise

@@ -555,3 +555,18 @@ fn depth_debias_keeps_in_plane_arms_and_shrinks_their_noise_depth() {
     }
     assert!(with < without, "{with} vs {without}");
 }
+
+#[test]
+fn debias_about_a_centre_by_hand() {
+    let s = 10f64.to_radians();
+    // Roll 150 with sigma 10 -> 180 - sqrt(30^2 - 10^2); the side of the centre is kept.
+    let r = debias_about(150f64.to_radians(), PI, s).to_degrees();
+    assert!((r - (180.0 - 800f64.sqrt())).abs() < 1e-9, "{r}");
+    let r = debias_about(210f64.to_radians(), PI, s).to_degrees();
+    assert!((r - (180.0 + 800f64.sqrt())).abs() < 1e-9, "{r}");
+    // Within the noise of the centre: the centre; no uncertainty: unchanged.
+    assert_eq!(debias_about(PI - 0.5 * s, PI, s), PI);
+    assert_eq!(debias_about(2.0, PI, 0.0), 2.0);
+    // The elbow's correction is the same about a straight arm.
+    assert!((debias_about(2.0, PI, s) - debias_elbow(2.0, s)).abs() < 1e-12);
+}
