@@ -5,11 +5,21 @@
 #
 #   scripts/setup.sh            # what the main job needs (release build)
 #   scripts/setup.sh --test     # also the test-only tools (ROBOTIS DynamixelSDK), debug build
+#   scripts/setup.sh --reference  # also .venv-reference: MediaPipe 0.10.14 (from the wheel the
+#                                 # model fetch downloads) and ai-edge-litert, the baselines that
+#                                 # the perception and model benchmarks time side by side
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
 want_test=0
-[ "${1:-}" = "--test" ] && want_test=1
+want_reference=0
+for arg in "$@"; do
+  case "$arg" in
+    --test) want_test=1 ;;
+    --reference) want_reference=1 ;;
+    *) echo "setup: unknown option '$arg' (--test, --reference)" >&2; exit 2 ;;
+  esac
+done
 
 say() { echo "setup: $*" >&2; }
 
@@ -40,6 +50,21 @@ fi
 
 # 3. Models and runtime library.
 scripts/fetch-models.sh
+
+# 3b. Reference implementations for the benchmarks (not needed to run or test NICO Mimic).
+#     The mediapipe wheel is cp311: it needs a Python 3.11 (Debian 12's python3).
+if [ $want_reference = 1 ]; then
+  if [ ! -x .venv-reference/bin/python ]; then
+    say "creating .venv-reference"
+    python3 -m venv .venv-reference
+  fi
+  if ! .venv-reference/bin/python -c "import mediapipe, ai_edge_litert" 2>/dev/null; then
+    say "installing mediapipe 0.10.14 (downloaded wheel) and ai-edge-litert into .venv-reference"
+    .venv-reference/bin/python -m pip install -q --disable-pip-version-check \
+      models/wheels/mediapipe-0.10.14-*.whl "ai-edge-litert==2.3.0" >&2
+  fi
+  say "reference python: $root/.venv-reference/bin/python (benchmarks find it; MIMIC_PYTHON overrides)"
+fi
 
 # 4. Build.
 if [ $want_test = 1 ]; then

@@ -12,13 +12,13 @@ record of shared/tools/mediapipe_reference.py it:
   * measures how far MediaPipe's own output moves when its ROI moves by a tiny amount
     (--sensitivity FRAME HAND).
 
-Set-up: python3 -m venv /tmp/mpvenv && /tmp/mpvenv/bin/pip install mediapipe==0.10.14
+Set-up: scripts/setup.sh --reference (creates .venv-reference with mediapipe==0.10.14)
     (or the wheel in models/wheels/)
-    /tmp/mpvenv/bin/python shared/tools/mediapipe_reference.py --video-mode --no-pose --debug \
+    .venv-reference/bin/python shared/tools/mediapipe_reference.py --video-mode --no-pose --debug \
         /work/shared/data/dev-sequence/frame_0*.jpg --out /tmp/mp_debug.jsonl
     cargo build -p mimic-hands --examples
-    /tmp/mpvenv/bin/python services/hands/tools/mediapipe_hand_probe.py /tmp/mp_debug.jsonl --compare
-    /tmp/mpvenv/bin/python services/hands/tools/mediapipe_hand_probe.py /tmp/mp_debug.jsonl --sensitivity 3 1
+    .venv-reference/bin/python services/hands/tools/mediapipe_hand_probe.py /tmp/mp_debug.jsonl --compare
+    .venv-reference/bin/python services/hands/tools/mediapipe_hand_probe.py /tmp/mp_debug.jsonl --sensitivity 3 1
 """
 import argparse
 import json

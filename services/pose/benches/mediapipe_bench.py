@@ -3,8 +3,8 @@
 # shared/tools/mediapipe_reference.py): per-frame wall and process CPU time on the same frames,
 # with the same repeats and in the same format as our benches (services/pose/benches/landmarks.rs,
 # services/hands/benches/hands.rs), for side-by-side figures:
-#   python3 -m venv /tmp/mpvenv && /tmp/mpvenv/bin/pip install mediapipe==0.10.14
-#   taskset -c 0 /tmp/mpvenv/bin/python services/pose/benches/mediapipe_bench.py --stage pose|hands
+#   scripts/setup.sh --reference    (creates .venv-reference with mediapipe==0.10.14)
+#   taskset -c 0 .venv-reference/bin/python services/pose/benches/mediapipe_bench.py --stage pose|hands
 # (both stages with ours, alternating: sh services/pose/benches/run.sh)
 import argparse, glob, math, os, sys, time
 import numpy as np

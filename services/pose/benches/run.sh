@@ -3,12 +3,12 @@
 # (same frames, same machine), two alternating passes; CPU time is the figure to compare on a
 # busy machine:
 #   sh services/pose/benches/run.sh [pose] [hands]     (default: both)
-# MIMIC_PYTHON: a python with mediapipe==0.10.14 (default /tmp/mpvenv/bin/python);
+# MIMIC_PYTHON: a python with mediapipe==0.10.14 (default .venv-reference/bin/python, made by scripts/setup.sh --reference);
 # POSE_BENCH_REPEATS / HANDS_BENCH_REPEATS: passes over each frame set per run (default 3).
 set -e
 cd "$(dirname "$0")/../../.."
 STAGES=${*:-pose hands}
-PY=${MIMIC_PYTHON:-/tmp/mpvenv/bin/python}
+PY=${MIMIC_PYTHON:-.venv-reference/bin/python}
 # The release bench binary of a stage (built here, before any timing).
 bench_bin() { # package bench
   cargo bench -p "$1" --bench "$2" --no-run --message-format=json \
