@@ -38,6 +38,10 @@ enum Cmd {
         inner: Option<String>,
         #[arg(long, default_value_t = 1)]
         threads: usize,
+        /// Only these outputs (indices in the model's output order), the graph pruned to what
+        /// computes them; default: every output.
+        #[arg(long, value_delimiter = ',')]
+        outputs: Option<Vec<usize>>,
     },
     /// Inputs, outputs, operators and their counts.
     Info { model: String },
@@ -76,9 +80,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Cmd::Run { model, inputs, output_dir, inner, threads } => {
+        Cmd::Run { model, inputs, output_dir, inner, threads, outputs } => {
             let path = cli::resolve_model(&model)?;
-            let opts = RuntimeOptions { intra_threads: threads, ..Default::default() };
+            let opts = RuntimeOptions { intra_threads: threads, outputs, ..Default::default() };
             for p in cli::run_model(&path, inner.as_deref(), &inputs, &output_dir, &opts)
                 .with_context(|| format!("running {model}"))?
             {

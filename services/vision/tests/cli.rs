@@ -38,6 +38,13 @@ fn convert_then_run_the_onnx_file_reproduces_tflite_outputs() {
         assert!(d < 1e-3, "{n}: {d}");
     }
 
+    // With an output selection only those outputs are written.
+    let some_dir = dir.path().join("some");
+    let some = RuntimeOptions { outputs: Some(vec![3, 0]), ..opts.clone() };
+    let outs = cli::run_model(&onnx, None, &[golden("hand_landmark_full/input_1.npy")], &some_dir, &some).unwrap();
+    let names: Vec<String> = outs.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    assert_eq!(names, vec!["Identity.npy", "Identity_3.npy"]);
+
     // A wrong input shape is refused with the expected shape in the message.
     let bad = dir.path().join("bad.npy");
     cli::write_npy_f32(&bad, &[1, 10], &[0.0; 10]).unwrap();
