@@ -19,7 +19,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Once;
 use std::time::Duration;
 
+use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::port::listener::Listener;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -91,6 +93,22 @@ pub fn shutdown_requested() -> bool {
 /// Makes [`shutdown_requested`] true, e.g. when a stage decides to end itself.
 pub fn request_shutdown() {
     SHUTDOWN.store(true, Ordering::SeqCst);
+}
+
+/// Runs the calling thread (and processes it spawns afterwards) under SCHED_FIFO at `priority`
+/// (1-99), so that a wake-up preempts ordinary work at once instead of waiting for its time
+/// slice. Needs CAP_SYS_NICE (or an RLIMIT_RTPRIO); the kernel's RT throttling still leaves
+/// 5% of each second to ordinary tasks.
+pub fn set_realtime_priority(priority: i32) -> Result<()> {
+    let param = libc::sched_param { sched_priority: priority };
+    // SAFETY: plain syscall on the calling thread with a valid parameter struct.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        return Err(TransportError::Invalid(format!(
+            "cannot switch to SCHED_FIFO priority {priority}: {} (needs CAP_SYS_NICE)",
+            std::io::Error::last_os_error()
+        )));
+    }
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -207,6 +225,16 @@ impl StageEvent {
 // ---------------------------------------------------------------------------------------------
 // Node
 
+/// What a sample publisher does when a subscriber's queue is full.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivery {
+    /// That subscriber misses the sample (live pipeline: nobody waits for a slow reader).
+    DropWhenFull,
+    /// Wait until the subscriber takes one (lossless replay); a send fails after
+    /// `stall_timeout` without progress.
+    WaitWhenFull { stall_timeout: Duration },
+}
+
 /// Publishers and subscribers the control topic allows (every process has one of each).
 const CONTROL_MAX_PORTS: usize = 16;
 
@@ -306,25 +334,56 @@ impl Transport {
             .subscriber_max_buffer_size(ipc_cfg.sample_queue.max(ipc_cfg.recorder_sample_queue))
             .subscriber_max_borrowed_samples(2)
             .history_size(0)
-            .enable_safe_overflow(true)
+            // No overwriting: a full queue is the publisher's decision (`Delivery`), so that a
+            // replay can wait for a slow subscriber while the live pipeline never does. The
+            // control topic (events nobody must wait on) overwrites its oldest.
+            .enable_safe_overflow(self.is_control(topic))
             .open_or_create()
             .map_err(|e| ipc_err(format!("publish-subscribe service {topic:?}"), e))
     }
 
-    /// Publisher of a fixed-layout sample topic.
+    /// Publisher of a fixed-layout sample topic for the live pipeline: a subscriber whose queue
+    /// is full misses the sample (it shows as a frame-id gap), nobody waits.
     pub fn sample_publisher<T: MetaSample>(&self, topic: &str) -> Result<SamplePublisher<T>> {
+        self.sample_publisher_with(topic, Delivery::DropWhenFull)
+    }
+
+    /// Publisher of a fixed-layout sample topic with the given delivery (e.g.
+    /// [`Delivery::WaitWhenFull`] for a lossless replay).
+    pub fn sample_publisher_with<T: MetaSample>(&self, topic: &str, delivery: Delivery) -> Result<SamplePublisher<T>> {
         let service = self.sample_service::<T>(topic)?;
-        let publisher = service
-            .publisher_builder()
-            .max_loaned_samples(2)
-            .create()
-            .map_err(|e| ipc_err(format!("publisher on {topic:?}"), e))?;
+        let builder = service.publisher_builder().max_loaned_samples(2);
+        let builder = match delivery {
+            Delivery::DropWhenFull => builder.backpressure_strategy(BackpressureStrategy::DiscardData),
+            Delivery::WaitWhenFull { stall_timeout } => builder
+                .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+                // iceoryx2 retries with an adaptive wait (yield, then sleeps); a subscriber that
+                // takes nothing for `stall_timeout` (e.g. killed) fails the send instead of
+                // blocking forever; a shutdown request stops waiting.
+                .set_backpressure_handler(move |info: &BackpressureInfo| {
+                    if shutdown_requested() {
+                        BackpressureAction::DiscardData
+                    } else if info.elapsed_time > stall_timeout {
+                        BackpressureAction::DiscardDataAndFail
+                    } else {
+                        BackpressureAction::Retry
+                    }
+                }),
+        };
+        let publisher = builder.create().map_err(|e| ipc_err(format!("publisher on {topic:?}"), e))?;
         let notifier = self
             .event_ports(topic)?
             .notifier_builder()
             .create()
             .map_err(|e| ipc_err(format!("notifier on {topic:?}"), e))?;
-        Ok(SamplePublisher { topic: topic.to_string(), service, publisher, notifier })
+        Ok(SamplePublisher {
+            topic: topic.to_string(),
+            service,
+            publisher,
+            notifier,
+            count_undelivered: delivery != Delivery::DropWhenFull,
+            undelivered: Cell::new(0),
+        })
     }
 
     /// Subscriber of a fixed-layout sample topic with a queue of `queue` samples (the oldest is
@@ -420,6 +479,9 @@ pub struct SamplePublisher<T: MetaSample> {
     service: PubSubFactory<ipc::Service, T, ()>,
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
+    /// Lossless publishers count subscribers a send did not reach.
+    count_undelivered: bool,
+    undelivered: Cell<u64>,
 }
 
 impl<T: MetaSample> SamplePublisher<T> {
@@ -430,9 +492,26 @@ impl<T: MetaSample> SamplePublisher<T> {
         let mut sample = sample.write_payload(*value);
         let published_ns = crate::clock::monotonic_ns();
         sample.payload_mut().meta_mut().published_ns = published_ns;
-        sample.send().map_err(|e| ipc_err(format!("send on {:?}", self.topic), e))?;
+        let recipients = sample.send().map_err(|e| ipc_err(format!("send on {:?}", self.topic), e))?;
         self.notifier.notify().map_err(|e| ipc_err(format!("notify on {:?}", self.topic), e))?;
+        if self.count_undelivered {
+            let missed = self.subscriber_count().saturating_sub(recipients) as u64;
+            self.undelivered.set(self.undelivered.get() + missed);
+        }
         Ok(published_ns)
+    }
+
+    /// Wakes the subscribers without a sample. A subscriber attaches to a new publisher's
+    /// queue only when it next looks at its own (iceoryx2 connects lazily), and until then a
+    /// full queue cannot hold a waiting publisher back: a lossless publisher wakes them first.
+    pub fn wake_subscribers(&self) -> Result<()> {
+        self.notifier.notify().map_err(|e| ipc_err(format!("notify on {:?}", self.topic), e))?;
+        Ok(())
+    }
+
+    /// Sends that missed a subscriber (counted by lossless publishers only).
+    pub fn undelivered(&self) -> u64 {
+        self.undelivered.get()
     }
 
     /// Subscribers connected now (e.g. to wait for the pipeline before a finite source starts).
@@ -473,6 +552,11 @@ impl<T: MetaSample> SampleSubscriber<T> {
     pub fn receive_timeout(&self, timeout: Duration) -> Result<Option<T>> {
         let deadline = std::time::Instant::now() + timeout;
         loop {
+            if let Some(v) = self.receive()? {
+                return Ok(Some(v));
+            }
+            // Wake-ups are consumed only when the queue is empty, then the queue is checked
+            // again: a sample that arrives in between is taken, a later one notifies.
             self.clear_notifications()?;
             if let Some(v) = self.receive()? {
                 return Ok(Some(v));
@@ -495,6 +579,15 @@ impl<T: MetaSample> SampleSubscriber<T> {
 
     pub fn topic(&self) -> &str {
         &self.topic
+    }
+}
+
+impl<T: MetaSample> Pending for SampleSubscriber<T> {
+    fn clear_notifications(&self) -> Result<()> {
+        SampleSubscriber::clear_notifications(self)
+    }
+    fn has_pending(&self) -> Result<bool> {
+        self.subscriber.has_samples().map_err(|e| ipc_err(format!("queue of {:?}", self.topic), e))
     }
 }
 
@@ -555,8 +648,8 @@ impl EndOfStreamWatch {
 
     /// Takes control events: a source's end of stream arms the watch; a source that starts
     /// again (ready) disarms it, so the stage serves the next run too.
+    /// Wake-ups are consumed by [`Waiter::wait_for`] (the watch is a [`Pending`] input).
     pub fn poll(&self) -> Result<()> {
-        self.control.clear_notifications()?;
         while let Some(ev) = self.control.receive()? {
             let from_source = matches!(ev.stage(), Some(Stage::Capture | Stage::Replay));
             match ev.kind() {
@@ -726,6 +819,24 @@ impl FrameSubscriber {
     }
 }
 
+impl Pending for FrameSubscriber {
+    fn clear_notifications(&self) -> Result<()> {
+        FrameSubscriber::clear_notifications(self)
+    }
+    fn has_pending(&self) -> Result<bool> {
+        self.subscriber.has_samples().map_err(|e| ipc_err("frame queue", e))
+    }
+}
+
+impl Pending for EndOfStreamWatch {
+    fn clear_notifications(&self) -> Result<()> {
+        self.control.clear_notifications()
+    }
+    fn has_pending(&self) -> Result<bool> {
+        self.control.has_pending()
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // A frame-processing stage (pose, hands)
 
@@ -758,12 +869,11 @@ pub fn serve_frames<T: MetaSample, E: std::fmt::Display>(
     eos.send_ready()?;
     let mut stats = FrameStageStats::default();
     loop {
-        let wake = waiter.wait(Duration::from_millis(200))?;
+        let wake = waiter.wait_for(&[&frames, &eos], Duration::from_millis(200))?;
         if wake == Wake::Shutdown {
             return Ok(stats);
         }
         eos.poll()?;
-        frames.clear_notifications()?;
         let Some((frame, skipped)) = frames.receive_latest()? else {
             if wake == Wake::Timeout {
                 eos.on_idle()?;
@@ -801,6 +911,14 @@ pub fn serve_frames<T: MetaSample, E: std::fmt::Display>(
 // ---------------------------------------------------------------------------------------------
 // Waiting
 
+/// An input a [`Waiter`] blocks on: a subscriber whose listener is attached to it.
+pub trait Pending {
+    /// Consumes the listener's pending wake-ups (a few microseconds: socket reads).
+    fn clear_notifications(&self) -> Result<()>;
+    /// Whether samples are queued now.
+    fn has_pending(&self) -> Result<bool>;
+}
+
 /// Result of [`Waiter::wait`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Wake {
@@ -818,9 +936,9 @@ pub enum Wake {
 /// let waiter = Waiter::new()?;
 /// let _pose = waiter.attach(pose_sub.listener())?;
 /// let _hands = waiter.attach(hands_sub.listener())?;
-/// while waiter.wait(timeout)? != Wake::Shutdown {
-///     pose_sub.clear_notifications()?; while let Some(p) = pose_sub.receive()? { .. }
-///     hands_sub.clear_notifications()?; while let Some(h) = hands_sub.receive()? { .. }
+/// while waiter.wait_for(&[&pose_sub, &hands_sub], timeout)? != Wake::Shutdown {
+///     while let Some(p) = pose_sub.receive()? { .. }
+///     while let Some(h) = hands_sub.receive()? { .. }
 /// }
 /// ```
 pub struct Waiter {
@@ -841,6 +959,24 @@ impl Waiter {
     /// Attaches a listener; it stays attached while the guard lives.
     pub fn attach<'w, 'a>(&'w self, listener: &'a Listener<ipc::Service>) -> Result<WaiterGuard<'w, 'a>> {
         self.waitset.attach_notification(listener).map_err(|e| ipc_err("attaching listener to wait set", e))
+    }
+
+    /// Blocks for the next input unless one is already queued. Takes the inputs' wake-ups
+    /// *before* blocking (after the caller processed the previous batch), not after waking, so
+    /// that a woken loop reaches its sample at once: the socket reads that consume wake-ups
+    /// cost about as much as the rest of the receive path and are then off the latency path.
+    /// No wake-up is lost: a sample sent after the queue check notifies after the clear.
+    /// Returns [`Wake::Notified`] at once when an input has samples queued.
+    pub fn wait_for(&self, inputs: &[&dyn Pending], timeout: Duration) -> Result<Wake> {
+        for input in inputs {
+            input.clear_notifications()?;
+        }
+        for input in inputs {
+            if input.has_pending()? {
+                return Ok(if shutdown_requested() { Wake::Shutdown } else { Wake::Notified });
+            }
+        }
+        self.wait(timeout)
     }
 
     /// Blocks until a listener is notified, `timeout` passes or shutdown is requested. Waits
@@ -913,6 +1049,86 @@ mod tests {
         assert_eq!(got.meta.frame_id, 41);
         assert_eq!(got.meta.published_ns, stamp);
         assert!(sub.receive().unwrap().is_none());
+    }
+
+    #[test]
+    fn wait_for_sees_queued_samples_and_loses_no_wake_up() {
+        let cfg = test_config("w");
+        let t = Transport::open(&cfg, "waitfor").unwrap();
+        let sub = t.sample_subscriber::<ArmAngles>(&cfg.topics.angles, 4).unwrap();
+        let publisher = t.sample_publisher::<ArmAngles>(&cfg.topics.angles).unwrap();
+        let waiter = Waiter::new().unwrap();
+        let _guard = waiter.attach(sub.listener()).unwrap();
+        let short = Duration::from_millis(20);
+        assert_eq!(waiter.wait_for(&[&sub], short).unwrap(), Wake::Timeout);
+
+        // Two queued, one taken: the second is still reported although its wake-up was consumed.
+        publisher.publish(&ArmAngles::default()).unwrap();
+        publisher.publish(&ArmAngles::default()).unwrap();
+        assert_eq!(waiter.wait_for(&[&sub], Duration::from_secs(5)).unwrap(), Wake::Notified);
+        assert!(sub.receive().unwrap().is_some());
+        assert_eq!(waiter.wait_for(&[&sub], short).unwrap(), Wake::Notified);
+        assert!(sub.receive().unwrap().is_some());
+        // Drained and wake-ups consumed: no spurious wake (a spinning loop would show here).
+        assert_eq!(waiter.wait_for(&[&sub], short).unwrap(), Wake::Timeout);
+        // A sample published after the check wakes the next wait.
+        publisher.publish(&ArmAngles::default()).unwrap();
+        assert_eq!(waiter.wait(Duration::from_secs(5)).unwrap(), Wake::Notified);
+        assert!(sub.receive().unwrap().is_some());
+    }
+
+    /// A subscriber with a queue of 2 that starts reading only after the publisher is done:
+    /// the live publisher's extra samples are lost, the waiting publisher loses none.
+    #[test]
+    fn wait_when_full_delivers_every_sample_to_a_slow_subscriber() {
+        for (delivery, tag) in [
+            (Delivery::DropWhenFull, "dd"),
+            (Delivery::WaitWhenFull { stall_timeout: Duration::from_secs(10) }, "dw"),
+        ] {
+            let cfg = test_config(tag);
+            let sub_transport = Transport::open(&cfg, "slow").unwrap();
+            let sub = sub_transport.sample_subscriber::<ArmAngles>(&cfg.topics.angles, 2).unwrap();
+            let (done_tx, done_rx) = std::sync::mpsc::channel();
+            // The publisher stays until the reader is done: its samples die with it.
+            let (exit_tx, exit_rx) = std::sync::mpsc::channel::<()>();
+            let pub_cfg = cfg.clone();
+            let publisher_thread = std::thread::spawn(move || {
+                let t = Transport::open(&pub_cfg, "fast").unwrap();
+                let p = t.sample_publisher_with::<ArmAngles>(&pub_cfg.topics.angles, delivery).unwrap();
+                for id in 0..20 {
+                    let mut a = ArmAngles::default();
+                    a.meta.frame_id = id;
+                    p.publish(&a).unwrap();
+                }
+                done_tx.send(()).unwrap();
+                let _ = exit_rx.recv_timeout(Duration::from_secs(20));
+            });
+            let mut ids = Vec::new();
+            let deadline = std::time::Instant::now() + Duration::from_secs(20);
+            if delivery == Delivery::DropWhenFull {
+                done_rx.recv_timeout(Duration::from_secs(20)).unwrap();
+            }
+            while ids.len() < 20 && std::time::Instant::now() < deadline {
+                match sub.receive().unwrap() {
+                    Some(a) => ids.push(a.meta.frame_id),
+                    None if done_rx.try_recv().is_ok() || delivery == Delivery::DropWhenFull => {
+                        if sub.receive().unwrap().is_none() {
+                            break;
+                        }
+                    }
+                    None => std::thread::sleep(Duration::from_millis(2)),
+                }
+            }
+            while let Some(a) = sub.receive().unwrap() {
+                ids.push(a.meta.frame_id);
+            }
+            exit_tx.send(()).unwrap();
+            publisher_thread.join().unwrap();
+            match delivery {
+                Delivery::DropWhenFull => assert_eq!(ids, vec![0, 1], "the live publisher drops beyond the queue"),
+                Delivery::WaitWhenFull { .. } => assert_eq!(ids, (0..20).collect::<Vec<_>>()),
+            }
+        }
     }
 
     #[test]

@@ -16,7 +16,8 @@ pub struct Args {
     /// Speed over the recorded pace (2 = twice as fast).
     #[arg(long, default_value_t = 1.0, conflicts_with = "as_fast_as_possible")]
     speed: f64,
-    /// Publish without pauses (slow subscribers may then drop samples).
+    /// Publish without pauses: as fast as the slowest subscriber takes landmarks, angles, goals
+    /// and robot state (none is lost); frames go out at once (pose/hands take the newest).
     #[arg(long)]
     as_fast_as_possible: bool,
     /// Topics to publish: frames, pose, hands, angles, goals, robot_state (default: frames,pose,hands).
@@ -50,8 +51,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         speed: (!args.as_fast_as_possible).then_some(args.speed),
         wait_subscribers: args.wait_subscribers,
         linger: Duration::from_millis(cfg.capture.linger_after_end_ms),
+        stall_timeout: Duration::from_secs(10),
     };
     let summary = replay(&transport, &rec, &opts)?;
-    eprintln!("replayed {:?} (last frame {:?})", summary.published, summary.last_frame_id);
+    eprintln!(
+        "replayed {:?} (last frame {:?}, {} sample sends missed a subscriber)",
+        summary.published, summary.last_frame_id, summary.undelivered
+    );
     Ok(())
 }

@@ -392,7 +392,56 @@ fn bad_inputs_fail_clearly_and_other_processes_live_on() {
     assert!(bystander.stop(Duration::from_secs(10)).success(), "{}", bystander.log());
 }
 
+#[test]
+fn replay_as_fast_as_possible_loses_nothing_for_a_slow_subscriber() {
+    let _one_at_a_time = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let domain = unique_domain("lossless");
+    let config = pipeline_config(dir.path(), &domain, |_| {});
+    let cfg = PipelineConfig::load_with_overrides(Some(&config), None).unwrap();
+    let session = dir.path().join("many.mcap");
+    const SAMPLES: u64 = 200;
+    write_session(&session, SAMPLES);
+    let probe = Transport::open(&cfg, "slow-reader").unwrap();
+    // A queue of 2 and ~1 ms per sample: without back-pressure nearly all would be overwritten.
+    let pose = probe.sample_subscriber::<mimic_common::PoseLandmarks>(&cfg.topics.pose, 2).unwrap();
+    let mut replay = Proc::spawn(
+        "mimic",
+        &[
+            "replay",
+            session.to_str().unwrap(),
+            "--as-fast-as-possible",
+            "--topics",
+            "pose",
+            "--wait-subscribers",
+            "1",
+            "--config",
+            config.to_str().unwrap(),
+        ],
+        &[],
+    );
+    let mut ids = Vec::new();
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while (ids.len() as u64) < SAMPLES && std::time::Instant::now() < deadline {
+        match pose.receive_timeout(Duration::from_millis(200)).unwrap() {
+            Some(p) => {
+                ids.push(p.meta.frame_id);
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            None if !replay.is_running() => break,
+            None => {}
+        }
+    }
+    assert!(replay.wait(Duration::from_secs(30)).success(), "{}", replay.log());
+    assert_eq!(ids, (0..SAMPLES).collect::<Vec<_>>(), "replay log:\n{}", replay.log());
+    assert!(replay.log().contains("0 sample sends missed a subscriber"), "{}", replay.log());
+}
+
 fn write_small_session(path: &Path) {
+    write_session(path, 3)
+}
+
+fn write_session(path: &Path, poses: u64) {
     use mimic_recorder::writer::{SessionWriter, WriterOptions};
     let opts = WriterOptions {
         image_encoding: mimic_common::config::ImageEncoding::Raw,
@@ -400,7 +449,7 @@ fn write_small_session(path: &Path) {
         chunk_size_bytes: 1024,
     };
     let mut w = SessionWriter::create(path, opts, BTreeMap::new()).unwrap();
-    for id in 0..3u64 {
+    for id in 0..poses {
         let mut pose = mimic_common::PoseLandmarks { person_present: 1, ..Default::default() };
         pose.meta = mimic_common::SampleMeta {
             frame_id: id,

@@ -677,6 +677,24 @@ impl RatePacer {
 mod tests {
     use super::*;
 
+    /// Without a camera (or with the `camera` feature off) asking for one is a clear error that
+    /// names the device; index 63 so that a machine with cameras gives the same answer.
+    #[test]
+    fn a_missing_camera_is_a_clear_error_naming_the_device() {
+        let spec = parse_source("camera:63").unwrap();
+        let settings = CameraSettings { width: 1280, height: 720, fps: 30 };
+        let error = match open_source(&spec, &settings) {
+            Ok(_) => panic!("camera:63 opened"),
+            Err(e) => e.to_string(),
+        };
+        assert!(error.contains("camera:63"), "{error}");
+        if cfg!(feature = "camera") {
+            assert!(error.contains("no camera found") || error.contains("cannot be opened"), "{error}");
+        } else {
+            assert!(error.contains("--features camera"), "{error}");
+        }
+    }
+
     #[test]
     fn wildcards() {
         assert!(wildcard_match("*.jpg", "frame_000.jpg"));

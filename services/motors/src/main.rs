@@ -65,7 +65,7 @@ fn run(args: Args) -> Result<()> {
     let result = loop {
         let now = monotonic_ns();
         let wait = Duration::from_nanos(next_step_ns.saturating_sub(now));
-        let wake = match waiter.wait(wait) {
+        let wake = match waiter.wait_for(&[&goals_sub, &eos], wait) {
             Ok(w) => w,
             Err(e) => break Err(anyhow::Error::from(e)),
         };
@@ -73,9 +73,6 @@ fn run(args: Args) -> Result<()> {
             break Ok(());
         }
         if let Err(e) = eos.poll() {
-            break Err(e.into());
-        }
-        if let Err(e) = goals_sub.clear_notifications() {
             break Err(e.into());
         }
         let mut receive_error = None;

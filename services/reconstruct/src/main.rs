@@ -160,13 +160,11 @@ fn run(args: Args) -> Result<()> {
             .map(|d| d.saturating_duration_since(Instant::now()))
             .unwrap_or(Duration::from_millis(200))
             .min(Duration::from_millis(200));
-        let wake = waiter.wait(timeout)?;
+        let wake = waiter.wait_for(&[&pose_sub, &hands_sub, &eos], timeout)?;
         if wake == Wake::Shutdown {
             break;
         }
         eos.poll()?;
-        pose_sub.clear_notifications()?;
-        hands_sub.clear_notifications()?;
         // Hands first: a pose that arrives in this same wake-up then finds its hands at once.
         while let Some(h) = hands_sub.receive()? {
             joiner.push_hands(h, monotonic_ns());

@@ -1,5 +1,7 @@
 //! Publishes a recording's topics back onto the pipeline, in log-time order, at the recorded
-//! pace (scaled) or as fast as possible. Samples go out byte-for-byte as recorded except for the
+//! pace (scaled) or as fast as possible. Landmarks, angles, goals and robot state are delivered
+//! losslessly: a subscriber with a full queue holds the replay back (iceoryx2's blocking
+//! delivery). Frames are not held back: the perception stages take the newest frame by design. Samples go out byte-for-byte as recorded except for the
 //! stamps: capture/received stamps are shifted by one constant (so latencies stay meaningful
 //! in a new recording) and the publish stamp is the new one.
 
@@ -7,7 +9,9 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use mimic_common::clock::monotonic_ns;
-use mimic_common::transport::{self, FramePublisher, MetaSample, SamplePublisher, Stage, StageEventKind, Transport};
+use mimic_common::transport::{
+    self, Delivery, FramePublisher, MetaSample, SamplePublisher, Stage, StageEventKind, Transport,
+};
 use mimic_common::{ArmAngles, FrameHeader, HandLandmarks, MotorGoals, PoseLandmarks, RobotState};
 
 use crate::reader::Recording;
@@ -22,13 +26,22 @@ pub struct ReplayOptions {
     pub wait_subscribers: usize,
     /// Keep the publishers this long after the last sample so queued samples are taken.
     pub linger: Duration,
+    /// A sample subscriber that takes nothing for this long (its queue full) fails the replay.
+    pub stall_timeout: Duration,
 }
 
 #[derive(Debug, Clone, Default)]
 pub struct ReplaySummary {
     pub published: std::collections::BTreeMap<String, u64>,
     pub last_frame_id: Option<u64>,
+    /// Sample sends that missed a subscriber (0 when the replay was lossless).
+    pub undelivered: u64,
 }
+
+/// After waking the subscribers, the time they get to attach to the replay's queues (they do
+/// within one pass of their loop; a subscriber still busy after it can lose the first samples,
+/// which [`ReplaySummary::undelivered`] then counts).
+const CONNECT_GRACE: Duration = Duration::from_millis(100);
 
 /// The topics replayed when none are named: what the source side published.
 pub const DEFAULT_TOPICS: [TopicKind; 3] = [TopicKind::Frames, TopicKind::Pose, TopicKind::Hands];
@@ -66,14 +79,29 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
         Vec::new()
     };
     let max_bytes = images.iter().map(|(_, _, px)| px.len()).max().unwrap_or(0);
+    // Lossless: a subscriber whose queue is full holds the replay back (at any speed; as fast
+    // as possible then means as fast as the slowest subscriber), one that stalls fails it.
+    let delivery = Delivery::WaitWhenFull { stall_timeout: opts.stall_timeout };
     let pubs = Publishers {
         frames: if frames_wanted { Some(transport.frame_publisher(max_bytes).context("frame topic")?) } else { None },
-        pose: if wanted(TopicKind::Pose) { Some(transport.sample_publisher(&cfg.topics.pose)?) } else { None },
-        hands: if wanted(TopicKind::Hands) { Some(transport.sample_publisher(&cfg.topics.hands)?) } else { None },
-        angles: if wanted(TopicKind::Angles) { Some(transport.sample_publisher(&cfg.topics.angles)?) } else { None },
-        goals: if wanted(TopicKind::Goals) { Some(transport.sample_publisher(&cfg.topics.goals)?) } else { None },
+        pose: if wanted(TopicKind::Pose) { Some(transport.sample_publisher_with(&cfg.topics.pose, delivery)?) } else { None },
+        hands: if wanted(TopicKind::Hands) {
+            Some(transport.sample_publisher_with(&cfg.topics.hands, delivery)?)
+        } else {
+            None
+        },
+        angles: if wanted(TopicKind::Angles) {
+            Some(transport.sample_publisher_with(&cfg.topics.angles, delivery)?)
+        } else {
+            None
+        },
+        goals: if wanted(TopicKind::Goals) {
+            Some(transport.sample_publisher_with(&cfg.topics.goals, delivery)?)
+        } else {
+            None
+        },
         state: if wanted(TopicKind::RobotState) {
-            Some(transport.sample_publisher(&cfg.topics.robot_state)?)
+            Some(transport.sample_publisher_with(&cfg.topics.robot_state, delivery)?)
         } else {
             None
         },
@@ -104,6 +132,21 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
             std::thread::sleep(Duration::from_millis(5));
         }
     }
+
+    // Let every subscriber attach to the new publishers' queues before the first sample.
+    for p in [
+        pubs.pose.as_ref().map(|p| p.wake_subscribers()),
+        pubs.hands.as_ref().map(|p| p.wake_subscribers()),
+        pubs.angles.as_ref().map(|p| p.wake_subscribers()),
+        pubs.goals.as_ref().map(|p| p.wake_subscribers()),
+        pubs.state.as_ref().map(|p| p.wake_subscribers()),
+    ]
+    .into_iter()
+    .flatten()
+    {
+        p?;
+    }
+    std::thread::sleep(CONNECT_GRACE);
 
     let t0 = selected[0].log_time;
     let start_ns = monotonic_ns();
@@ -182,6 +225,19 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
         }
     }
     summary.last_frame_id = last_frame;
+    summary.undelivered = [
+        pubs.pose.as_ref().map(|p| p.undelivered()),
+        pubs.hands.as_ref().map(|p| p.undelivered()),
+        pubs.angles.as_ref().map(|p| p.undelivered()),
+        pubs.goals.as_ref().map(|p| p.undelivered()),
+        pubs.state.as_ref().map(|p| p.undelivered()),
+    ]
+    .into_iter()
+    .flatten()
+    .sum();
+    if summary.undelivered > 0 {
+        tracing::warn!(undelivered = summary.undelivered, "some samples did not reach every subscriber");
+    }
     if let Some(last) = last_frame {
         control.send(StageEventKind::EndOfStream, last)?;
     }

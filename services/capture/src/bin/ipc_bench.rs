@@ -1,15 +1,21 @@
 //! `mimic-ipc-bench`: one-way IPC latency between two processes with blocking waits, for a
 //! landmark sample (PoseLandmarks, 2.7 KB) and a 1280x720 RGB frame (2.76 MB, written in
-//! place). The publisher stamps `published_ns` right before `send`; the subscriber process
-//! blocks in a WaitSet and stamps when it holds the sample. Prints p50/p99/max; asserts nothing.
+//! place), through the pipeline's own transport (the services' `Waiter::wait_for` loop).
+//!
+//! Latency is from the publisher's `published_ns` stamp (taken after the frame is filled, right
+//! before `send`) to the moment the subscriber process holds the sample. Also printed: the
+//! publisher's own cost of send + notify, and the same wake-up through a bare Unix datagram
+//! socket between two processes (iceoryx2's event mechanism without iceoryx2: the machine's
+//! floor for this kind of wake-up). Prints p50/p95/p99/max; asserts nothing.
 
+use std::os::unix::net::UnixDatagram;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use mimic_common::clock::monotonic_ns;
 use mimic_common::config::PipelineConfig;
-use mimic_common::transport::{Transport, Waiter, Wake};
+use mimic_common::transport::{set_realtime_priority, Transport, Waiter, Wake};
 use mimic_common::{FrameHeader, PixelFormat, PoseLandmarks};
 
 #[derive(Parser)]
@@ -25,6 +31,13 @@ struct Args {
     /// listener's own timed wait, one input only).
     #[arg(long, default_value = "waitset")]
     wait: String,
+    /// Run both processes under SCHED_FIFO at this priority (1-99; 0 = normal scheduling).
+    /// Needs CAP_SYS_NICE; keeps a loaded machine's other work from delaying the wake-up.
+    #[arg(long, default_value_t = 0)]
+    realtime_priority: i32,
+    /// Kinds to measure, comma separated: pose, frame, socket (the bare-socket floor).
+    #[arg(long, default_value = "pose,frame,socket")]
+    kinds: String,
     /// Internal: run as the subscriber of `kind` in `domain`.
     #[arg(long, hide = true)]
     subscriber: Option<String>,
@@ -39,8 +52,27 @@ fn config(domain: &str) -> Result<PipelineConfig> {
 }
 
 fn percentile(sorted: &[u64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
     let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
     sorted[rank - 1] as f64 / 1000.0
+}
+
+fn summary(what: &str, mut ns: Vec<u64>) -> String {
+    ns.sort_unstable();
+    format!(
+        "{what}: n={} p50={:.1} us p95={:.1} us p99={:.1} us max={:.1} us",
+        ns.len(),
+        percentile(&ns, 0.5),
+        percentile(&ns, 0.95),
+        percentile(&ns, 0.99),
+        *ns.last().unwrap_or(&0) as f64 / 1000.0
+    )
+}
+
+fn socket_path(domain: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("{domain}-floor.sock"))
 }
 
 fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool) -> Result<()> {
@@ -49,7 +81,7 @@ fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool) -> R
     let waiter = Waiter::new()?;
     let mut lat = Vec::with_capacity(samples);
     let mut last_sample = std::time::Instant::now();
-    match kind {
+    let label = match kind {
         "pose" => {
             let sub = t.sample_subscriber::<PoseLandmarks>(&cfg.topics.pose, 4)?;
             let _g = waiter.attach(sub.listener())?;
@@ -60,12 +92,10 @@ fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool) -> R
                     lat.push(monotonic_ns().saturating_sub(s.meta.published_ns));
                     continue;
                 }
-                // Like the services: drain after every wake, notified or not (a lost wake-up
-                // then shows as a long latency instead of a stall).
-                if waiter.wait(Duration::from_millis(200))? == Wake::Shutdown {
+                // Like the services: block unless something is queued, then drain.
+                if waiter.wait_for(&[&sub], Duration::from_millis(200))? == Wake::Shutdown {
                     bail!("interrupted");
                 }
-                sub.clear_notifications()?;
                 while let Some(s) = sub.receive()? {
                     lat.push(monotonic_ns().saturating_sub(s.meta.published_ns));
                     last_sample = std::time::Instant::now();
@@ -74,44 +104,56 @@ fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool) -> R
                     bail!("no sample for 10 s");
                 }
             }
+            "pose landmarks (2.7 KB)"
         }
         "frame" => {
             let sub = t.frame_subscriber(2)?;
             let _g = waiter.attach(sub.listener())?;
             println!("ready");
             while lat.len() < samples {
-                if waiter.wait(Duration::from_millis(200))? == Wake::Shutdown {
+                if waiter.wait_for(&[&sub], Duration::from_millis(200))? == Wake::Shutdown {
                     bail!("interrupted");
                 }
-                if last_sample.elapsed() > Duration::from_secs(10) {
-                    bail!("no frame for 10 s");
-                }
-                sub.clear_notifications()?;
                 while let Some(f) = sub.receive()? {
                     last_sample = std::time::Instant::now();
                     let now = monotonic_ns();
                     // Touch the pixels so the frame is really there.
-                    let probe = f.payload()[f.payload().len() / 2];
-                    std::hint::black_box(probe);
+                    std::hint::black_box(f.payload()[f.payload().len() / 2]);
                     lat.push(now.saturating_sub(f.user_header().published_ns));
                 }
+                if last_sample.elapsed() > Duration::from_secs(10) {
+                    bail!("no frame for 10 s");
+                }
             }
+            "1280x720 RGB frame (2.76 MB)"
+        }
+        "socket" => {
+            let path = socket_path(domain);
+            let _ = std::fs::remove_file(&path);
+            let socket = UnixDatagram::bind(&path).context("binding the floor socket")?;
+            socket.set_read_timeout(Some(Duration::from_secs(10)))?;
+            println!("ready");
+            let mut buf = [0u8; 8];
+            while lat.len() < samples {
+                let n = socket.recv(&mut buf).context("no datagram for 10 s")?;
+                if n == 8 {
+                    lat.push(monotonic_ns().saturating_sub(u64::from_ne_bytes(buf)));
+                }
+            }
+            let _ = std::fs::remove_file(&path);
+            "floor: bare unix datagram wake-up, no iceoryx2"
         }
         other => bail!("unknown kind {other}"),
-    }
-    lat.sort_unstable();
-    println!(
-        "{kind}: n={} p50={:.1} us p99={:.1} us max={:.1} us",
-        lat.len(),
-        percentile(&lat, 0.5),
-        percentile(&lat, 0.99),
-        *lat.last().unwrap_or(&0) as f64 / 1000.0
-    );
+    };
+    println!("{}", summary(label, lat));
     Ok(())
 }
 
 fn main() -> Result<()> {
     let args = Args::parse();
+    if args.realtime_priority > 0 {
+        set_realtime_priority(args.realtime_priority).context("--realtime-priority")?;
+    }
     if let (Some(kind), Some(domain)) = (&args.subscriber, &args.domain) {
         return subscriber(kind, domain, args.samples, args.wait == "listener");
     }
@@ -119,7 +161,14 @@ fn main() -> Result<()> {
     let cfg = config(&domain)?;
     let t = Transport::open(&cfg, "bench-pub")?;
     let period = Duration::from_secs_f64(1.0 / args.rate_hz);
-    for kind in ["pose", "frame"] {
+    println!(
+        "{} samples per kind at {} Hz, subscriber waits on {}, {}",
+        args.samples,
+        args.rate_hz,
+        args.wait,
+        if args.realtime_priority > 0 { format!("SCHED_FIFO {}", args.realtime_priority) } else { "normal scheduling".into() }
+    );
+    for kind in args.kinds.split(',').map(str::trim).filter(|k| !k.is_empty()) {
         let mut child = std::process::Command::new(std::env::current_exe()?)
             .args([
                 "--subscriber",
@@ -130,6 +179,8 @@ fn main() -> Result<()> {
                 &args.samples.to_string(),
                 "--wait",
                 &args.wait,
+                "--realtime-priority",
+                &args.realtime_priority.to_string(),
             ])
             .stdout(std::process::Stdio::piped())
             .spawn()
@@ -140,6 +191,8 @@ fn main() -> Result<()> {
         if line.trim() != "ready" {
             bail!("subscriber did not start: {line}");
         }
+        // The publisher's own time in send + notify (the subscriber cannot see the sample sooner).
+        let mut publish_cost = Vec::with_capacity(args.samples);
         match kind {
             "pose" => {
                 let p = t.sample_publisher::<PoseLandmarks>(&cfg.topics.pose)?;
@@ -149,11 +202,12 @@ fn main() -> Result<()> {
                 let mut pose = PoseLandmarks { person_present: 1, ..Default::default() };
                 for i in 0..args.samples {
                     pose.meta.frame_id = i as u64;
-                    p.publish(&pose)?;
+                    let stamp = p.publish(&pose)?;
+                    publish_cost.push(monotonic_ns().saturating_sub(stamp));
                     std::thread::sleep(period);
                 }
             }
-            _ => {
+            "frame" => {
                 let p = t.frame_publisher(1280 * 720 * 3)?;
                 while p.subscriber_count() == 0 {
                     std::thread::sleep(Duration::from_millis(1));
@@ -167,21 +221,36 @@ fn main() -> Result<()> {
                         pixel_format: PixelFormat::Rgb8 as u32,
                         ..FrameHeader::default()
                     };
-                    // A decoder writes the slot in place; here one byte per row stands in for it.
-                    p.publish_with(header, |px| {
-                        for row in px.chunks_mut(1280 * 3) {
-                            row[0] = i as u8;
-                        }
-                        Ok::<(), ()>(())
-                    })?
-                    .map_err(|_| anyhow::anyhow!("fill failed"))?;
+                    // A decoder writes the slot in place; here one byte per row stands in for it
+                    // (before the stamp: filling is not part of the latency).
+                    let sent = p
+                        .publish_with(header, |px| {
+                            for row in px.chunks_mut(1280 * 3) {
+                                row[0] = i as u8;
+                            }
+                            Ok::<(), ()>(())
+                        })?
+                        .map_err(|_| anyhow::anyhow!("fill failed"))?;
+                    publish_cost.push(monotonic_ns().saturating_sub(sent.published_ns));
                     std::thread::sleep(period);
                 }
             }
+            "socket" => {
+                let socket = UnixDatagram::unbound()?;
+                let path = socket_path(&domain);
+                for _ in 0..args.samples {
+                    let stamp = monotonic_ns();
+                    socket.send_to(&stamp.to_ne_bytes(), &path).context("sending to the floor socket")?;
+                    publish_cost.push(monotonic_ns().saturating_sub(stamp));
+                    std::thread::sleep(period);
+                }
+            }
+            other => bail!("unknown kind {other}"),
         }
         let mut rest = String::new();
         std::io::Read::read_to_string(&mut out, &mut rest)?;
         print!("{rest}");
+        println!("  {}", summary("publisher's send + notify", publish_cost));
         child.wait()?;
     }
     Ok(())
