@@ -21,10 +21,10 @@ use std::time::Duration;
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::port::listener::Listener;
-use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
@@ -93,22 +93,6 @@ pub fn shutdown_requested() -> bool {
 /// Makes [`shutdown_requested`] true, e.g. when a stage decides to end itself.
 pub fn request_shutdown() {
     SHUTDOWN.store(true, Ordering::SeqCst);
-}
-
-/// Runs the calling thread (and processes it spawns afterwards) under SCHED_FIFO at `priority`
-/// (1-99), so that a wake-up preempts ordinary work at once instead of waiting for its time
-/// slice. Needs CAP_SYS_NICE (or an RLIMIT_RTPRIO); the kernel's RT throttling still leaves
-/// 5% of each second to ordinary tasks.
-pub fn set_realtime_priority(priority: i32) -> Result<()> {
-    let param = libc::sched_param { sched_priority: priority };
-    // SAFETY: plain syscall on the calling thread with a valid parameter struct.
-    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-        return Err(TransportError::Invalid(format!(
-            "cannot switch to SCHED_FIFO priority {priority}: {} (needs CAP_SYS_NICE)",
-            std::io::Error::last_os_error()
-        )));
-    }
-    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1081,10 +1065,9 @@ mod tests {
     /// the live publisher's extra samples are lost, the waiting publisher loses none.
     #[test]
     fn wait_when_full_delivers_every_sample_to_a_slow_subscriber() {
-        for (delivery, tag) in [
-            (Delivery::DropWhenFull, "dd"),
-            (Delivery::WaitWhenFull { stall_timeout: Duration::from_secs(10) }, "dw"),
-        ] {
+        for (delivery, tag) in
+            [(Delivery::DropWhenFull, "dd"), (Delivery::WaitWhenFull { stall_timeout: Duration::from_secs(10) }, "dw")]
+        {
             let cfg = test_config(tag);
             let sub_transport = Transport::open(&cfg, "slow").unwrap();
             let sub = sub_transport.sample_subscriber::<ArmAngles>(&cfg.topics.angles, 2).unwrap();

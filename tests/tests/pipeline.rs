@@ -72,6 +72,7 @@ fn launch_records_every_channel_and_replay_through_reconstruct_is_bit_identical(
         "/pose/annotations",
         "/hands/annotations",
         "/pose/skeleton",
+        "/hands/skeleton",
         "/angles",
         "/goals",
         "/robot_state",

@@ -84,7 +84,11 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
     let delivery = Delivery::WaitWhenFull { stall_timeout: opts.stall_timeout };
     let pubs = Publishers {
         frames: if frames_wanted { Some(transport.frame_publisher(max_bytes).context("frame topic")?) } else { None },
-        pose: if wanted(TopicKind::Pose) { Some(transport.sample_publisher_with(&cfg.topics.pose, delivery)?) } else { None },
+        pose: if wanted(TopicKind::Pose) {
+            Some(transport.sample_publisher_with(&cfg.topics.pose, delivery)?)
+        } else {
+            None
+        },
         hands: if wanted(TopicKind::Hands) {
             Some(transport.sample_publisher_with(&cfg.topics.hands, delivery)?)
         } else {

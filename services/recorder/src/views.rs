@@ -154,6 +154,68 @@ pub fn pose_scene(pose: &PoseLandmarks) -> SceneUpdate {
     }
 }
 
+/// MediaPipe pose indices of the wrists (left, right).
+const POSE_WRISTS: [usize; 2] = [15, 16];
+
+/// The hands' world landmarks (metres, origin near the hand's centre) as 3D line skeletons in
+/// the pose's body frame: each hand is moved so that its wrist sits on the pose's wrist nearest
+/// to it in the image (the same frame's pose; handedness labels are mirrored, positions are
+/// not). Without a person in the pose the hands have no anchor and the entity is empty.
+pub fn hands_scene(pose: &PoseLandmarks, hands: &HandLandmarks) -> SceneUpdate {
+    let ts = timestamp(hands.meta.capture_ns);
+    let mut lines = Vec::new();
+    if pose.is_present() {
+        let (w, h) = (pose.image_width.max(1) as f32, pose.image_height.max(1) as f32);
+        for hand in hands.present_hands() {
+            let (hx, hy) = (
+                hand.landmarks[0].x * hands.image_width.max(1) as f32,
+                hand.landmarks[0].y * hands.image_height.max(1) as f32,
+            );
+            let image_distance = |i: usize| {
+                let l = &pose.landmarks[i];
+                (l.x * w - hx).powi(2) + (l.y * h - hy).powi(2)
+            };
+            let wrist = if image_distance(POSE_WRISTS[0]) <= image_distance(POSE_WRISTS[1]) {
+                POSE_WRISTS[0]
+            } else {
+                POSE_WRISTS[1]
+            };
+            let anchor = pose.world_landmarks_m[wrist];
+            let origin = hand.world_landmarks_m[0];
+            let p3 = |i: usize| {
+                let l = &hand.world_landmarks_m[i];
+                let (x, y, z) = (anchor.x + l.x - origin.x, anchor.y + l.y - origin.y, anchor.z + l.z - origin.z);
+                // As in pose_scene: MediaPipe (x right, y down, z towards the camera) to z-up.
+                Point3 { x: -z as f64, y: -x as f64, z: -y as f64 }
+            };
+            let c = if wrist == POSE_WRISTS[0] { color(1.0, 0.6, 0.1) } else { color(0.2, 0.6, 1.0) };
+            lines.push(LinePrimitive {
+                r#type: line_primitive::Type::LineList as i32,
+                pose: Some(Pose {
+                    position: Some(Vector3 { x: 0.0, y: 0.0, z: 0.0 }),
+                    orientation: Some(Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }),
+                }),
+                thickness: 0.006,
+                scale_invariant: false,
+                points: HAND_EDGES.iter().flat_map(|&(a, b)| [p3(a), p3(b)]).collect(),
+                color: Some(c),
+                ..Default::default()
+            });
+        }
+    }
+    SceneUpdate {
+        entities: vec![SceneEntity {
+            timestamp: Some(ts),
+            frame_id: BODY_FRAME.into(),
+            id: "hands".into(),
+            frame_locked: false,
+            lines,
+            ..Default::default()
+        }],
+        ..Default::default()
+    }
+}
+
 fn joint_values(get: impl Fn(ArmJoint) -> Option<f64>) -> Value {
     let mut m = serde_json::Map::new();
     for j in ArmJoint::ALL {
@@ -283,6 +345,32 @@ mod tests {
         assert!((v["left"]["elbow_bend_deg"].as_f64().unwrap() - 90.0).abs() < 1e-4);
         assert!(v["right"]["elbow_bend_deg"].is_null());
         assert!(angles_schema()["properties"]["left"]["properties"]["elbow_bend_deg"].is_object());
+    }
+
+    #[test]
+    fn hands_sit_on_the_nearest_pose_wrist_in_3d() {
+        let mut pose = PoseLandmarks { image_width: 100, image_height: 100, person_present: 1, ..Default::default() };
+        // Left wrist on the image's left, right wrist on its right; world wrists apart in x.
+        pose.landmarks[15].x = 0.2;
+        pose.landmarks[16].x = 0.8;
+        pose.world_landmarks_m[15].x = 0.3;
+        pose.world_landmarks_m[16].x = -0.3;
+        let mut hands = HandLandmarks { image_width: 100, image_height: 100, hand_count: 1, ..Default::default() };
+        let hand = &mut hands.hands[0];
+        hand.present = 1;
+        hand.landmarks[0].x = 0.75; // near the right wrist in the image
+        hand.world_landmarks_m[0].x = 0.05; // hand-centred: the wrist is off the origin
+        hand.world_landmarks_m[4].x = 0.15; // thumb tip 10 cm right of the wrist
+        let scene = hands_scene(&pose, &hands);
+        let lines = &scene.entities[0].lines;
+        assert_eq!(lines.len(), 1);
+        // Hand edge (0, 1) starts at the wrist: on the pose's right wrist (y = -x in the scene).
+        let wrist = lines[0].points[0];
+        assert!((wrist.y - 0.3).abs() < 1e-6 && wrist.x.abs() < 1e-6 && wrist.z.abs() < 1e-6, "{wrist:?}");
+        let thumb_tip = HAND_EDGES.iter().position(|&(_, b)| b == 4).map(|i| lines[0].points[2 * i + 1]).unwrap();
+        assert!((thumb_tip.y - (0.3 - 0.10)).abs() < 1e-6, "{thumb_tip:?}");
+        // No person: no anchor, an empty entity (clears the previous hands).
+        assert!(hands_scene(&PoseLandmarks::default(), &hands).entities[0].lines.is_empty());
     }
 
     #[test]

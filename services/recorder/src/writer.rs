@@ -26,6 +26,8 @@ pub mod topics {
     pub const POSE_ANNOTATIONS: &str = "/pose/annotations";
     pub const HANDS_ANNOTATIONS: &str = "/hands/annotations";
     pub const POSE_SCENE: &str = "/pose/skeleton";
+    /// The hands' 3D landmarks, each hand placed at the pose's wrist of the same frame.
+    pub const HANDS_SCENE: &str = "/hands/skeleton";
     /// NICO's arm chains at the servos' present positions (forward kinematics).
     pub const ROBOT_TRANSFORMS: &str = "/robot/transforms";
     pub const ROBOT_SCENE: &str = "/robot/skeleton";
@@ -43,6 +45,10 @@ pub struct SessionWriter {
     sequence: u32,
     written: BTreeMap<String, u64>,
     buf: Vec<u8>,
+    /// The latest pose and the hands still waiting for their frame's pose: the 3D hands are
+    /// anchored at the pose's wrists, and either sample may come first.
+    last_pose: Option<Box<mimic_common::PoseLandmarks>>,
+    pending_hands: Option<Box<mimic_common::HandLandmarks>>,
 }
 
 impl SessionWriter {
@@ -113,7 +119,7 @@ impl SessionWriter {
                 foxglove::messages::ImageAnnotations::get_message_encoding(),
             )?;
         }
-        for topic in [topics::POSE_SCENE, topics::ROBOT_SCENE] {
+        for topic in [topics::POSE_SCENE, topics::HANDS_SCENE, topics::ROBOT_SCENE] {
             add_foxglove(
                 &mut writer,
                 topic,
@@ -148,6 +154,8 @@ impl SessionWriter {
             sequence: 0,
             written: BTreeMap::new(),
             buf: Vec::with_capacity(64 << 10),
+            last_pose: None,
+            pending_hands: None,
         })
     }
 
@@ -189,9 +197,20 @@ impl SessionWriter {
             AnySample::Pose(p) => {
                 self.put_foxglove(topics::POSE_ANNOTATIONS, log_time, &views::image_annotations(Some(p), None))?;
                 self.put_foxglove(topics::POSE_SCENE, log_time, &views::pose_scene(p))?;
+                if let Some(h) = self.pending_hands.take_if(|h| h.meta.frame_id == p.meta.frame_id) {
+                    self.put_foxglove(topics::HANDS_SCENE, h.meta.published_ns, &views::hands_scene(p, &h))?;
+                }
+                self.last_pose = Some(Box::new(*p));
             }
             AnySample::Hands(h) => {
                 self.put_foxglove(topics::HANDS_ANNOTATIONS, log_time, &views::image_annotations(None, Some(h)))?;
+                match self.last_pose.take_if(|p| p.meta.frame_id == h.meta.frame_id) {
+                    Some(p) => {
+                        self.put_foxglove(topics::HANDS_SCENE, log_time, &views::hands_scene(&p, h))?;
+                        self.last_pose = Some(p);
+                    }
+                    None => self.pending_hands = Some(Box::new(*h)),
+                }
             }
             AnySample::Angles(a) => self.put_json(topics::ANGLES, log_time, &views::angles_json(a))?,
             AnySample::Goals(g) => self.put_json(topics::GOALS, log_time, &views::goals_json(g))?,

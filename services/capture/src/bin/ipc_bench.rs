@@ -15,7 +15,7 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use mimic_common::clock::monotonic_ns;
 use mimic_common::config::PipelineConfig;
-use mimic_common::transport::{set_realtime_priority, Transport, Waiter, Wake};
+use mimic_common::transport::{Transport, Waiter, Wake};
 use mimic_common::{FrameHeader, PixelFormat, PoseLandmarks};
 
 #[derive(Parser)]
@@ -31,10 +31,6 @@ struct Args {
     /// listener's own timed wait, one input only).
     #[arg(long, default_value = "waitset")]
     wait: String,
-    /// Run both processes under SCHED_FIFO at this priority (1-99; 0 = normal scheduling).
-    /// Needs CAP_SYS_NICE; keeps a loaded machine's other work from delaying the wake-up.
-    #[arg(long, default_value_t = 0)]
-    realtime_priority: i32,
     /// Kinds to measure, comma separated: pose, frame, socket (the bare-socket floor).
     #[arg(long, default_value = "pose,frame,socket")]
     kinds: String,
@@ -151,9 +147,6 @@ fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool) -> R
 
 fn main() -> Result<()> {
     let args = Args::parse();
-    if args.realtime_priority > 0 {
-        set_realtime_priority(args.realtime_priority).context("--realtime-priority")?;
-    }
     if let (Some(kind), Some(domain)) = (&args.subscriber, &args.domain) {
         return subscriber(kind, domain, args.samples, args.wait == "listener");
     }
@@ -161,13 +154,7 @@ fn main() -> Result<()> {
     let cfg = config(&domain)?;
     let t = Transport::open(&cfg, "bench-pub")?;
     let period = Duration::from_secs_f64(1.0 / args.rate_hz);
-    println!(
-        "{} samples per kind at {} Hz, subscriber waits on {}, {}",
-        args.samples,
-        args.rate_hz,
-        args.wait,
-        if args.realtime_priority > 0 { format!("SCHED_FIFO {}", args.realtime_priority) } else { "normal scheduling".into() }
-    );
+    println!("{} samples per kind at {} Hz, subscriber waits on {}", args.samples, args.rate_hz, args.wait);
     for kind in args.kinds.split(',').map(str::trim).filter(|k| !k.is_empty()) {
         let mut child = std::process::Command::new(std::env::current_exe()?)
             .args([
@@ -179,8 +166,6 @@ fn main() -> Result<()> {
                 &args.samples.to_string(),
                 "--wait",
                 &args.wait,
-                "--realtime-priority",
-                &args.realtime_priority.to_string(),
             ])
             .stdout(std::process::Stdio::piped())
             .spawn()
