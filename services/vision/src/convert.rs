@@ -11,7 +11,8 @@
 //! Speed: ONNX Runtime's CPU speed on these models comes from its blocked-channel (NCHWc)
 //! layout, which covers Conv, MaxPool, Add, Relu, Concat and Resize but not Pad or PRelu. PRELU
 //! and channel-only PAD are therefore written as the equivalent depthwise / 1x1 convolutions
-//! (exact: see `prelu_as_convs`, `channel_pad_as_conv`). Tried and not kept (no gain measured
+//! (exact: see `prelu_as_convs`, `channel_pad_as_conv`); narrow convolutions are kept out of it
+//! ([`NARROW_CONV_CHANNELS`]). Tried and not kept (no gain measured
 //! under ORT 1.31.1): Relu6 after Add as 6-Relu(6-Relu(x)) with depthwise 1x1 convolutions
 //! (slower, and inexact), widening 8- and 24-channel tensors to the 16-channel block, folding
 //! spatial PADs into the following convolutions' pads. [`prune_to_outputs`] drops outputs a
@@ -27,7 +28,7 @@ use crate::onnx::{self, attr_float, attr_int, attr_ints, attr_str, NodeProto};
 use crate::tflite::{self, op, Activation, Options, Padding, TensorType};
 
 /// Bumped whenever converted graphs change, so cached conversions are not reused across versions.
-pub const CONVERTER_VERSION: u32 = 3;
+pub const CONVERTER_VERSION: u32 = 4;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConvertError {
@@ -81,6 +82,8 @@ struct Ctx<'m> {
     emitted: HashSet<usize>,
     fresh: usize,
     boundary: HashMap<usize, String>,
+    /// Initialisers also declared as graph inputs (see [`NARROW_CONV_CHANNELS`]).
+    overridable: Vec<onnx::ValueInfoProto>,
 }
 
 pub fn convert(m: &tflite::Model, model: &str) -> Result<onnx::ModelProto, ConvertError> {
@@ -103,6 +106,7 @@ pub fn convert(m: &tflite::Model, model: &str) -> Result<onnx::ModelProto, Conve
         emitted: HashSet::new(),
         fresh: 0,
         boundary,
+        overridable: Vec::new(),
     };
     for &i in &m.inputs {
         let t = &m.tensors[i];
@@ -125,6 +129,7 @@ pub fn convert(m: &tflite::Model, model: &str) -> Result<onnx::ModelProto, Conve
     for &i in &m.inputs {
         graph_inputs.push(onnx::value_info_f32(&cx.boundary[&i], &shape_i64(&m.tensors[i].shape)));
     }
+    graph_inputs.append(&mut cx.overridable);
     let mut graph_outputs = Vec::new();
     for &i in &m.outputs {
         let name = cx.boundary[&i].clone();
@@ -189,7 +194,11 @@ pub fn prune_to_outputs(model: &mut onnx::ModelProto, keep: &[usize]) -> Result<
         k += 1;
         live[k - 1]
     });
+    let initializers: HashSet<String> = graph.initializer.iter().map(|t| t.name.clone()).collect();
     graph.initializer.retain(|t| needed.contains(&t.name));
+    // An initialiser declared as a graph input too goes with it (else it would become a required
+    // input without a value).
+    graph.input.retain(|v| !initializers.contains(&v.name) || needed.contains(&v.name));
     graph.value_info.retain(|v| needed.contains(&v.name));
     graph.output = outputs;
     Ok(())
@@ -215,6 +224,15 @@ fn node(
         ..Default::default()
     }
 }
+
+/// Convolutions with fewer output channels than this keep ONNX Runtime's plain NCHW kernels
+/// instead of its blocked-channel (NCHWc) ones: their weights are also declared as graph inputs
+/// (ONNX "overridable initialisers", which ORT's NCHWc pass leaves alone because they are not
+/// constant; the session's inputs stay the model's own). Why: NCHWc pads channels to its block
+/// (16 with AVX-512), so an 8-channel layer does twice the work plus a reorder on each side;
+/// in pose_landmark's segmentation head at 256x256 that made ORT slower than TFLite (1 thread,
+/// thread CPU time: 19.8 -> 15.3 ms for the full model; the other models unchanged).
+pub const NARROW_CONV_CHANNELS: i64 = 16;
 
 /// TFLite's padding for one spatial dimension: (output size, pad before, pad after).
 /// SAME: out = ceil(in / stride), the total padding split with the odd pixel at the end
@@ -721,13 +739,21 @@ impl Ctx<'_> {
             }
         }
         let w_name = self.add_init_f32("weight", &[cout, wi, kh, kw], &w);
+        let narrow = cout < NARROW_CONV_CHANNELS;
+        if narrow {
+            self.overridable.push(onnx::value_info_f32(&w_name, &[cout, wi, kh, kw]));
+        }
         let mut ins = vec![self.input_as_nchw(o)?, w_name];
         if let Some(&b) = o.inputs.get(2).filter(|&&b| b >= 0) {
             let bc = self.constant(b as usize)?;
             if bc.values.len() as i64 != cout {
                 return Err(self.invalid(format!("bias of {} values for {cout} channels", bc.values.len())));
             }
-            ins.push(self.add_init_f32("bias", &[cout], &bc.values));
+            let b_name = self.add_init_f32("bias", &[cout], &bc.values);
+            if narrow {
+                self.overridable.push(onnx::value_info_f32(&b_name, &[cout]));
+            }
+            ins.push(b_name);
         }
         let (oh, pt, pb) = tflite_padding(padding, xs[1], kh, stride[0] as i64, dilation[0] as i64);
         let (ow, pl, pr) = tflite_padding(padding, xs[2], kw, stride[1] as i64, dilation[1] as i64);

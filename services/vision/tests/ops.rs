@@ -429,6 +429,52 @@ fn pad_reshape_concatenation_logistic() {
 }
 
 #[test]
+fn narrow_and_wide_convolutions_match_reference_and_take_only_the_image() {
+    // 8 output channels: weights declared as overridable graph inputs (kept out of NCHWc);
+    // 32: ordinary initialisers. Both must compute the reference, and the session's inputs are
+    // the model's image only.
+    let mut rng = StdRng::seed_from_u64(17);
+    for cout in [8usize, 32] {
+        let (h, w, cin, k) = (12usize, 10usize, 16usize, 3usize);
+        let x = rand_vec(&mut rng, h * w * cin);
+        let f = rand_vec(&mut rng, cout * k * k * cin);
+        let b = rand_vec(&mut rng, cout);
+        let (oh, ow, _, want) = conv_ref(
+            &Nhwc { v: &x, h, w, c: cin },
+            &f,
+            [cout, k, k, cin],
+            &b,
+            false,
+            Padding::Same,
+            [1, 1],
+            [1, 1],
+            Activation::Relu6,
+        );
+        let mut g = Graph::new();
+        let xi = g.input(&[1, h as i32, w as i32, cin as i32]);
+        let fi = g.cf(&[cout as i32, k as i32, k as i32, cin as i32], &f);
+        let bi = g.cf(&[cout as i32], &b);
+        let o = g.output(&[1, oh as i32, ow as i32, cout as i32]);
+        let conv = Options::Conv2d {
+            padding: Padding::Same,
+            stride_w: 1,
+            stride_h: 1,
+            activation: Activation::Relu6,
+            dilation_w: 1,
+            dilation_h: 1,
+        };
+        g.op(op::CONV_2D, &[xi, fi, bi], &[o], conv);
+        let proto = convert::convert(&g.m, "test.tflite").unwrap();
+        let graph = proto.graph.as_ref().unwrap();
+        let narrow = (cout as i64) < convert::NARROW_CONV_CHANNELS;
+        assert_eq!(graph.input.len(), if narrow { 3 } else { 1 }, "cout {cout}: graph inputs");
+        let model = Model::from_onnx_bytes(&proto.to_bytes(), "test", &RuntimeOptions::default()).unwrap();
+        assert_eq!(model.inputs().len(), 1, "cout {cout}: session inputs");
+        assert_close(&g.run(&[&x])[0], &want, 1e-4, &format!("conv cout {cout}"));
+    }
+}
+
+#[test]
 fn channel_only_pad_is_exact() {
     // Converted to a 1x1 identity convolution (no Pad node): values must still be exactly
     // Pad's, zeros before and after the channels, for blocked (16) and odd channel counts.
