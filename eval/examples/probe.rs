@@ -22,6 +22,10 @@ fn main() {
         }
         return;
     }
+    if std::env::args().any(|a| a == "--no-hand") {
+        no_hand_report();
+        return;
+    }
     let sets = [
         ("dev", "data/dev/manifest.jsonl", "data/dev/mediapipe_reference.jsonl"),
         (
@@ -117,4 +121,56 @@ fn depth_report(params: &mimic_reconstruct::improved::LiftParams) {
         sum[1] / n,
         sum[3] / n
     );
+}
+
+/// Every arm of the dev set without a matched hand: its pose, true and predicted forearm rotation
+/// and wrist bend (degrees), the default method with and without the neutral-palm gating.
+fn no_hand_report() {
+    use mimic_eval::evaluate::{evaluate, Reference, Run};
+    use mimic_reconstruct::improved::Ingredients;
+    let shared = mimic_common::config::shared_dir();
+    for (name, m, l) in [
+        ("dev", "data/dev/manifest.jsonl", "data/dev/mediapipe_reference.jsonl"),
+        ("dev-sequence video", "data/dev-sequence/manifest.jsonl", "data/dev-sequence/mediapipe_reference_video.jsonl"),
+    ] {
+        let manifest = read_manifest(&shared.join(m)).expect("manifest");
+        let lm = LandmarkFile::read(&shared.join(l)).expect("landmarks");
+        let ungated = Ingredients { neutral_unobserved_wrist: false, ..Default::default() };
+        let method = ablation::ImprovedVariant {
+            opts: ReconstructOptions::default(),
+            ingredients: ungated,
+            calibration_by_body: Default::default(),
+        };
+        let outcomes = evaluate(&manifest, |r| lm.observe(r), &method, &indicatif::ProgressBar::hidden());
+        println!("== {name}: arms without a hand (pose arm: true / predicted forearm rot., wrist; |err|)");
+        let (mut n, mut sum_pred, mut sum_neutral) = (0usize, [0.0f64; 2], [0.0f64; 2]);
+        for o in outcomes.iter().filter(|o| o.detected() && !o.hand_used) {
+            let e = o.errors_deg(Reference::Truth, Run::WithHands);
+            let (Some(tf), Some(tw)) = (o.truth_deg[3], o.truth_deg[4]) else { continue };
+            let ef = e[3].unwrap_or(f64::NAN);
+            let ew = e[4].unwrap_or(f64::NAN);
+            let nf = mimic_eval::metrics::angle_error_deg(mimic_common::ArmJoint::ForearmRotation, 180.0, tf);
+            let nw = (tw - 180.0).abs();
+            n += 1;
+            sum_pred[0] += ef;
+            sum_pred[1] += ew;
+            sum_neutral[0] += nf;
+            sum_neutral[1] += nw;
+            println!(
+                "{:28} {:?} truth {tf:6.1} {tw:6.1} pred {:6.1} {:6.1} err {ef:6.1} {ew:6.1} neutral err {nf:6.1} {nw:6.1}",
+                o.image,
+                o.arm,
+                o.predicted_deg[3].unwrap_or(f64::NAN),
+                o.predicted_deg[4].unwrap_or(f64::NAN)
+            );
+        }
+        let k = n as f64;
+        println!(
+            "{n} arms: MAE forearm/wrist predicted {:.1} / {:.1}, neutral {:.1} / {:.1}",
+            sum_pred[0] / k,
+            sum_pred[1] / k,
+            sum_neutral[0] / k,
+            sum_neutral[1] / k
+        );
+    }
 }

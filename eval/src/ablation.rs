@@ -94,6 +94,7 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
         ),
         ("+ hand chirality check only".into(), Ingredients { hand_chirality: all.hand_chirality, ..none }),
         ("+ elbow noise-bias correction only".into(), Ingredients { elbow_noise_debias: true, ..none }),
+        ("+ neutral wrist without a hand only".into(), Ingredients { neutral_unobserved_wrist: true, ..none }),
         ("improved (all)".into(), all),
         ("improved - lifted depth".into(), Ingredients { lift_depth: false, ..all }),
         (
@@ -123,6 +124,15 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
         (
             "improved - elbow-uncertainty band (fixed 10-30 deg band)".into(),
             Ingredients { elbow_uncertainty_band: false, ..all },
+        ),
+        ("improved - neutral wrist without a hand".into(), Ingredients { neutral_unobserved_wrist: false, ..all }),
+        (
+            "improved + neutral forearm rotation without a hand".into(),
+            Ingredients { neutral_unobserved_forearm: true, ..all },
+        ),
+        (
+            "improved + pose palm solution nearest neutral".into(),
+            Ingredients { pose_palm_nearest_neutral: true, ..all },
         ),
         ("improved - elbow noise-bias correction".into(), Ingredients { elbow_noise_debias: false, ..all }),
         ("improved + depth noise-bias correction".into(), Ingredients { depth_noise_debias: true, ..all }),

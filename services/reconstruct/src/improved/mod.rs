@@ -43,6 +43,14 @@
 //!    sqrt(max(0, d^2 - sigma^2)) with sigma the elbow's uncertainty of ingredient 5, whose 2D
 //!    part scales with the person's image size ([`LANDMARK_2D_SIGMA_TORSO_FRACTION`]). Costs a
 //!    clear bend sigma^2 / (2 d) (under a degree at 90 degrees) on noise-free input.
+//! 8. **Neutral wrist without a hand** ([`UNOBSERVED_WRIST_BEND_RAD`]): an arm without a
+//!    matched hand (`AngleSource::PoseOnly`) has only the pose model's two knuckle points, too
+//!    close to the wrist to resolve a flexion, so its wrist bend is not observed. Those arms
+//!    report the joint's neutral posture (the robot's resting wrist, NICO's `neutral_deg` mapped
+//!    back through its angle -> motor map), flagged by the arm's `PoseOnly` source. The same
+//!    gating of forearm rotation ([`UNOBSERVED_FOREARM_ROTATION_RAD`]) is an option, off:
+//!    measured, the pose-only palm's rotation is no better than the neutral on the dev set and
+//!    better on the dev sequence (eval/RESULTS.md).
 //!
 //! Options off by default: perspective lifting (`focal_px`: needs the camera's focal length;
 //! exact on perfect landmarks), per-person T-pose limb calibration ([`BodyCalibration`]), the
@@ -118,6 +126,17 @@ pub fn elbow_sigma_deg(
     s.is_finite().then(|| s.min(1.0).to_degrees())
 }
 
+/// Forearm rotation reported where the palm is not observed (no matched hand): 180 degrees, the
+/// forearm's mid-position between pronation and supination in the paper's convention (palm down
+/// in the T-pose, palm toward the thigh with the arm hanging), which config/nico.toml maps to
+/// `l_wrist_z` / `r_wrist_z` at their `neutral_deg` 0 (analytic [90, 270] -> motor [-90, 90]).
+pub const UNOBSERVED_FOREARM_ROTATION_RAD: f64 = PI;
+
+/// Wrist bend reported where the palm is not observed: 180 degrees, the straight wrist, which
+/// config/nico.toml maps to `l_wrist_x` / `r_wrist_x` at their `neutral_deg` 0 (analytic
+/// [145, 230] -> motor [-35, 50]).
+pub const UNOBSERVED_WRIST_BEND_RAD: f64 = PI;
+
 /// Which ingredients are on ([`Default`]: all, the method as shipped).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ingredients {
@@ -174,6 +193,15 @@ pub struct Ingredients {
     /// noisy direction from a fixed one ([`debias_about`]), sigma the upper arm's direction
     /// uncertainty.
     pub roll_noise_debias: bool,
+    /// Arms without a matched hand report the neutral wrist bend ([`UNOBSERVED_WRIST_BEND_RAD`])
+    /// instead of the pose-only palm's guess; their `PoseOnly` source flags it as not observed.
+    pub neutral_unobserved_wrist: bool,
+    /// The same for forearm rotation ([`UNOBSERVED_FOREARM_ROTATION_RAD`]).
+    pub neutral_unobserved_forearm: bool,
+    /// Arms without a matched hand: of the palm's two depth solutions (as for
+    /// `pose_palm_mirror_average`) the one whose forearm rotation is nearer the neutral
+    /// [`UNOBSERVED_FOREARM_ROTATION_RAD`] (the least twisted posture).
+    pub pose_palm_nearest_neutral: bool,
 }
 
 impl Default for Ingredients {
@@ -198,6 +226,9 @@ impl Default for Ingredients {
             hand_lift: false,
             depth_noise_debias: false,
             roll_noise_debias: false,
+            neutral_unobserved_wrist: true,
+            neutral_unobserved_forearm: false,
+            pose_palm_nearest_neutral: false,
         }
     }
 }
@@ -225,6 +256,9 @@ impl Ingredients {
             hand_lift: false,
             depth_noise_debias: false,
             roll_noise_debias: false,
+            neutral_unobserved_wrist: false,
+            neutral_unobserved_forearm: false,
+            pose_palm_nearest_neutral: false,
         }
     }
 }
@@ -518,8 +552,7 @@ pub fn reconstruct_with(
     let Ok(body) = prepare::prepare(&pose_r, hands_r.as_ref(), &opts_r) else { return out };
     // The palm's other depth solution for arms without a hand (same 2D, knuckles mirrored in
     // depth about the wrist).
-    let mirrored_body = ing
-        .pose_palm_mirror_average
+    let mirrored_body = (ing.pose_palm_mirror_average || ing.pose_palm_nearest_neutral)
         .then(|| prepare::prepare(&mirror_pose_knuckle_depth(&pose_r), hands_r.as_ref(), &opts_r).ok())
         .flatten();
     let sigma_2d = landmark_sigma_2d_px(pose);
@@ -541,7 +574,12 @@ pub fn reconstruct_with(
         if let Some(mb) = &mirrored_body {
             let other = mb.arm(arm);
             if points.source == mimic_common::AngleSource::PoseOnly && other.source == points.source {
-                angles = combine_mirror_solutions(&angles, &arm_angles_with_elbow_band(other, ing, elbow_band));
+                let other = arm_angles_with_elbow_band(other, ing, elbow_band);
+                angles = if ing.pose_palm_nearest_neutral {
+                    nearest_neutral_solution(&angles, &other)
+                } else {
+                    combine_mirror_solutions(&angles, &other)
+                };
             }
         }
         if ing.roll_noise_debias {
@@ -555,9 +593,36 @@ pub fn reconstruct_with(
         if let (true, Some(sd)) = (ing.elbow_noise_debias, sigma_deg) {
             angles.elbow_bend = angles.elbow_bend.map(|e| debias_elbow(e, sd.to_radians()));
         }
+        if points.source == mimic_common::AngleSource::PoseOnly {
+            angles = gate_unobserved_palm(&angles, ing.neutral_unobserved_forearm, ing.neutral_unobserved_wrist);
+        }
         *out.arm_mut(arm) = angles.to_sample(points.source);
     }
     out
+}
+
+/// The angles of an arm whose palm is not observed: forearm rotation (`forearm`) and wrist bend
+/// (`wrist`) at their neutral values wherever the forearm itself is known (the elbow bend is
+/// valid), the other angles unchanged.
+pub fn gate_unobserved_palm(a: &PaperArmAngles, forearm: bool, wrist: bool) -> PaperArmAngles {
+    let known = a.elbow_bend.is_some();
+    PaperArmAngles {
+        forearm_rotation: if forearm { known.then_some(UNOBSERVED_FOREARM_ROTATION_RAD) } else { a.forearm_rotation },
+        wrist_bend: if wrist { known.then_some(UNOBSERVED_WRIST_BEND_RAD) } else { a.wrist_bend },
+        ..*a
+    }
+}
+
+/// Of two palm solutions, the one whose forearm rotation is nearer the neutral
+/// [`UNOBSERVED_FOREARM_ROTATION_RAD`] (circular distance; `a` on a tie or when either is unknown).
+pub fn nearest_neutral_solution(a: &PaperArmAngles, b: &PaperArmAngles) -> PaperArmAngles {
+    let dist = |r: f64| ((r - UNOBSERVED_FOREARM_ROTATION_RAD + PI).rem_euclid(2.0 * PI) - PI).abs();
+    match (a.forearm_rotation, b.forearm_rotation) {
+        (Some(x), Some(y)) if dist(y) < dist(x) => {
+            PaperArmAngles { forearm_rotation: Some(y), wrist_bend: b.wrist_bend, ..*a }
+        }
+        _ => *a,
+    }
 }
 
 /// The pose with each arm's pose knuckles (17/19, 18/20) mirrored in depth about their wrist:

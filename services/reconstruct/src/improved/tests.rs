@@ -88,8 +88,70 @@ fn exact_round_trip_on_noise_free_landmarks() {
 fn pose_only_round_trip_uses_the_pose_knuckles() {
     let t = ArmTarget::table_row(3).unwrap();
     let (pose, _) = frame(&t, 30.0, false);
-    let a = reconstruct_with(&pose, None, &ReconstructOptions::default(), &exact());
+    let ing = Ingredients { neutral_unobserved_wrist: false, ..exact() };
+    let a = reconstruct_with(&pose, None, &ReconstructOptions::default(), &ing);
     assert!(errors(&a, &t).iter().all(|e| *e < 0.1));
+}
+
+/// Without a hand the wrist bend is the neutral 180 (a flexed wrist is not seen) and flagged by
+/// the arm's PoseOnly source; forearm rotation keeps the pose palm's estimate unless its gating
+/// is on; with the hand the flexion is measured exactly.
+#[test]
+fn unobserved_wrist_reports_neutral_and_observed_wrist_is_exact() {
+    let t = ArmTarget::new(45.0, 135.0, 180.0, 0.0, 240.0);
+    let (pose, hands) = frame(&t, 30.0, false);
+    let opts = ReconstructOptions::default();
+    let a = reconstruct_with(&pose, None, &opts, &exact());
+    for arm in Arm::BOTH {
+        let set = a.arm(arm);
+        assert_eq!(set.source(), mimic_common::AngleSource::PoseOnly);
+        assert!((set.get_deg(ArmJoint::WristBend).unwrap() - 180.0).abs() < 1e-4);
+        // The other angles are the pose's own (exact here: the pose knuckles are noise-free).
+        assert!(circ(ArmJoint::ForearmRotation, set.get_deg(ArmJoint::ForearmRotation).unwrap(), 0.0) < 0.1);
+        assert!((set.get_deg(ArmJoint::ElbowBend).unwrap() - 180.0).abs() < 0.1);
+    }
+    let gated = reconstruct_with(&pose, None, &opts, &Ingredients { neutral_unobserved_forearm: true, ..exact() });
+    for arm in Arm::BOTH {
+        assert!((gated.arm(arm).get_deg(ArmJoint::ForearmRotation).unwrap() - 180.0).abs() < 1e-4);
+    }
+    let with_hands = reconstruct_with(&pose, Some(&hands), &opts, &exact());
+    assert!(errors(&with_hands, &t).iter().all(|e| *e < 0.1));
+    // No forearm, no neutral: the gating never invents an arm.
+    let none =
+        PaperArmAngles { elbow_bend: None, forearm_rotation: Some(1.0), wrist_bend: Some(2.0), ..Default::default() };
+    let g = gate_unobserved_palm(&none, true, true);
+    assert_eq!((g.forearm_rotation, g.wrist_bend), (None, None));
+}
+
+/// The neutral angles are the robot's resting wrist: config/nico.toml maps them onto each wrist
+/// joint's `neutral_deg`.
+#[test]
+fn unobserved_neutral_angles_map_to_nicos_neutral_wrist() {
+    let nico = mimic_common::config::NicoConfig::load_default().expect("config/nico.toml");
+    for (name, neutral_rad) in [
+        ("l_wrist_z", UNOBSERVED_FOREARM_ROTATION_RAD),
+        ("r_wrist_z", UNOBSERVED_FOREARM_ROTATION_RAD),
+        ("l_wrist_x", UNOBSERVED_WRIST_BEND_RAD),
+        ("r_wrist_x", UNOBSERVED_WRIST_BEND_RAD),
+    ] {
+        let joint = nico.joints.iter().find(|j| j.name == name).expect(name);
+        let motor = crate::mapping::linear_map_deg(joint, neutral_rad.to_degrees());
+        assert!((motor - joint.neutral_deg).abs() < 1e-9, "{name}: {motor} vs {}", joint.neutral_deg);
+    }
+}
+
+/// Of two palm solutions the one nearer the neutral forearm rotation wins, with its wrist bend.
+#[test]
+fn nearest_neutral_solution_by_hand() {
+    let a = PaperArmAngles { forearm_rotation: Some(20f64.to_radians()), wrist_bend: Some(1.0), ..Default::default() };
+    let b = PaperArmAngles { forearm_rotation: Some(200f64.to_radians()), wrist_bend: Some(2.0), ..Default::default() };
+    assert_eq!(nearest_neutral_solution(&a, &b), b);
+    assert_eq!(nearest_neutral_solution(&b, &a), b);
+    // Circular: 350 is 170 from neutral, 20 is 160.
+    let c = PaperArmAngles { forearm_rotation: Some(350f64.to_radians()), ..Default::default() };
+    assert_eq!(nearest_neutral_solution(&c, &a), a);
+    let unknown = PaperArmAngles { forearm_rotation: None, ..Default::default() };
+    assert_eq!(nearest_neutral_solution(&a, &unknown), a);
 }
 
 #[test]
