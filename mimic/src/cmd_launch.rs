@@ -27,12 +27,19 @@ pub struct Args {
     /// Capture rate for file sources in frames per second (overrides capture.rate_fps).
     #[arg(long)]
     rate_fps: Option<f64>,
+    /// Plays of a file source (overrides capture.loop_count; 0 = forever).
+    #[arg(long)]
+    loop_count: Option<u32>,
     /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
     #[arg(long)]
     domain: Option<String>,
     /// Folder of the service binaries (default: beside this executable).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
+    /// After the run, print the recording's latency profile (as `mimic profile`): with a file
+    /// source and `--rate-fps 0` this measures throughput and capture -> goal latency.
+    #[arg(long, requires = "record")]
+    profile: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -54,6 +61,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(fps) = args.rate_fps {
         capture_args.extend(["--rate-fps".to_string(), fps.to_string()]);
     }
+    if let Some(n) = args.loop_count {
+        capture_args.extend(["--loop-count".to_string(), n.to_string()]);
+    }
     let record = match (args.record, &only) {
         (None, Some(o)) if o.contains(&Stage::Recorder) => Some(mimic_recorder::record::default_session_path(&cfg)),
         (r, _) => r,
@@ -74,6 +84,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let outcome = launch(&opts)?;
     if let Some(path) = record {
         println!("recording: {}", path.display());
+        if args.profile {
+            let rec = mimic_recorder::reader::Recording::open(&path)?;
+            print!("{}", mimic_recorder::profile::profile(&rec).table());
+        }
     }
     eprintln!("stopped: {:?}", outcome.exit_codes);
     Ok(())

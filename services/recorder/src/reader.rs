@@ -58,8 +58,11 @@ impl RecordedImage {
 pub struct Recording {
     /// Raw samples of every topic, in log-time order (stable for equal times).
     pub samples: Vec<RecordedSample>,
-    /// Frame pixels in file order, by the index of their frame header in `samples`' frames.
+    /// Frame pixels in file order.
     pub images: Vec<RecordedImage>,
+    /// The capture stamp of each of `images` (its frame header's `capture_ns`): a frame whose
+    /// image the recorder could not keep up with has a header and no image.
+    pub image_capture_ns: Vec<u64>,
     /// Metadata records by name (e.g. "session", "recorder_stats").
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
     /// Messages per MCAP topic.
@@ -80,6 +83,7 @@ impl Recording {
         let stream = mcap::MessageStream::new(bytes).map_err(|e| corrupt(0, e.to_string()))?;
         let mut samples = Vec::new();
         let mut images = Vec::new();
+        let mut image_capture_ns = Vec::new();
         let mut channel_counts: BTreeMap<String, u64> = BTreeMap::new();
         let mut read = 0usize;
         for message in stream {
@@ -106,16 +110,25 @@ impl Recording {
                 samples.push(RecordedSample { log_time: message.log_time, sample });
             } else if topic == topics::IMAGE {
                 let schema = message.channel.schema.as_ref().map(|s| s.name.as_str()).unwrap_or("");
-                let image = if schema == "foxglove.RawImage" {
+                let ns = |t: Option<foxglove::messages::Timestamp>| {
+                    t.map(|t| t.sec() as u64 * 1_000_000_000 + t.nsec() as u64).unwrap_or(0)
+                };
+                let (image, stamp) = if schema == "foxglove.RawImage" {
                     let m = foxglove::messages::RawImage::decode(&message.data[..])
                         .map_err(|e| corrupt(read, format!("{topic}: {e}")))?;
-                    RecordedImage::Raw { width: m.width, height: m.height, step: m.step, data: m.data.to_vec() }
+                    let stamp = ns(m.timestamp);
+                    (
+                        RecordedImage::Raw { width: m.width, height: m.height, step: m.step, data: m.data.to_vec() },
+                        stamp,
+                    )
                 } else {
                     let m = foxglove::messages::CompressedImage::decode(&message.data[..])
                         .map_err(|e| corrupt(read, format!("{topic}: {e}")))?;
-                    RecordedImage::Jpeg(m.data.to_vec())
+                    let stamp = ns(m.timestamp);
+                    (RecordedImage::Jpeg(m.data.to_vec()), stamp)
                 };
                 images.push(image);
+                image_capture_ns.push(stamp);
             }
         }
         if read == 0 {
@@ -123,7 +136,7 @@ impl Recording {
         }
         samples.sort_by_key(|s| s.log_time);
         let metadata = read_metadata(bytes).unwrap_or_default();
-        Ok(Self { samples, images, metadata, channel_counts })
+        Ok(Self { samples, images, image_capture_ns, metadata, channel_counts })
     }
 
     /// Frame headers in file order, paired with their images where recorded.
@@ -140,6 +153,11 @@ impl Recording {
         frames.into_iter().map(|(_, h)| h).collect()
     }
 
+    /// The image recorded for a frame captured at `capture_ns`, if any.
+    pub fn image_of(&self, capture_ns: u64) -> Option<&RecordedImage> {
+        self.image_capture_ns.iter().position(|&t| t == capture_ns).map(|i| &self.images[i])
+    }
+
     pub fn of_kind(&self, kind: TopicKind) -> impl Iterator<Item = &RecordedSample> {
         self.samples.iter().filter(move |s| s.sample.kind() == kind)
     }
@@ -154,4 +172,42 @@ fn read_metadata(bytes: &[u8]) -> Option<BTreeMap<String, BTreeMap<String, Strin
         }
     }
     Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::writer::{SessionWriter, WriterOptions};
+    use mimic_common::config::ImageEncoding;
+
+    /// A frame whose image the recorder dropped keeps its header; images pair with headers by
+    /// capture stamp, not by position.
+    #[test]
+    fn frames_without_images_keep_their_headers_and_the_pairing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.mcap");
+        let opts = WriterOptions { image_encoding: ImageEncoding::Raw, jpeg_quality: 80, chunk_size_bytes: 4096 };
+        let mut w = SessionWriter::create(&path, opts, BTreeMap::new()).unwrap();
+        let header = |id: u64| FrameHeader {
+            frame_id: id,
+            capture_ns: 5_000_000_000 + id * 33_000_000,
+            published_ns: 6_000_000_000 + id,
+            width: 2,
+            height: 1,
+            stride: 6,
+            pixel_format: mimic_common::PixelFormat::Rgb8 as u32,
+            ..FrameHeader::default()
+        };
+        w.write_frame(&header(0), &[0; 6]).unwrap();
+        w.write_sample(&AnySample::Frame(header(1))).unwrap(); // image dropped
+        w.write_frame(&header(2), &[2; 6]).unwrap();
+        w.finish(BTreeMap::new()).unwrap();
+
+        let rec = Recording::open(&path).unwrap();
+        assert_eq!(rec.frames().iter().map(|h| h.frame_id).collect::<Vec<_>>(), vec![0, 1, 2]);
+        assert_eq!(rec.images.len(), 2);
+        assert!(rec.image_of(header(1).capture_ns).is_none());
+        let (_, _, px) = rec.image_of(header(2).capture_ns).unwrap().to_rgb8().unwrap();
+        assert_eq!(px, vec![2; 6]);
+    }
 }

@@ -26,7 +26,8 @@ enum Item {
 pub struct RecordSummary {
     pub path: PathBuf,
     pub received: BTreeMap<String, u64>,
-    /// Frames not recorded because the writer fell behind by more than the backlog.
+    /// Frames whose image was not recorded because the writer fell behind by more than the
+    /// backlog (their headers are recorded).
     pub dropped_frames: u64,
     /// Frame ids missing between consecutive samples of a topic (drops anywhere upstream,
     /// including overflow of the recorder's own queues).
@@ -91,6 +92,25 @@ fn writer_options(cfg: &PipelineConfig) -> WriterOptions {
     }
 }
 
+/// Nice value of the writer thread. JPEG encoding and zstd cost ~6 ms of CPU per 1280x720
+/// frame; on a small machine that competes with pose and hands for the same cores, so the
+/// writer yields to them (it has a backlog, then drops frames and counts them); taking samples
+/// out of shared memory stays on the normal-priority thread, so no landmark or goal is lost.
+const WRITER_NICE: i32 = 10;
+
+/// Lowers the calling thread's scheduling priority (Linux: a nice value is per thread). A
+/// failure only costs speed, so it is logged, not returned.
+fn lower_this_thread_priority(nice: i32) {
+    // SAFETY: gettid and setpriority on the calling thread; no memory is passed.
+    let r = unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, nice)
+    };
+    if r != 0 {
+        tracing::debug!("cannot lower the writer thread's priority: {}", std::io::Error::last_os_error());
+    }
+}
+
 struct GapCounter {
     last: BTreeMap<TopicKind, u64>,
     gaps: BTreeMap<String, u64>,
@@ -127,6 +147,7 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
     let writer_thread = std::thread::Builder::new()
         .name("mcap-writer".into())
         .spawn(move || -> Result<SessionWriter> {
+            lower_this_thread_priority(WRITER_NICE);
             let mut session = session;
             for item in rx {
                 match item {
@@ -173,7 +194,10 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
             *received.entry("frames".into()).or_default() += 1;
             gaps.see(TopicKind::Frames, header.frame_id);
             if frames_in_flight.load(Ordering::SeqCst) >= backlog {
+                // The image is dropped, the header is kept: the profile still sees every frame.
                 *dropped += 1;
+                drop(frame);
+                send(Item::Sample(AnySample::Frame(header)));
                 continue;
             }
             let len = header.payload_len().min(frame.payload().len());

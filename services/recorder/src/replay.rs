@@ -73,12 +73,18 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
     if frames_wanted && rec.images.is_empty() {
         bail!("the recording has frame headers but no images to replay");
     }
-    let images: Vec<(u32, u32, Vec<u8>)> = if frames_wanted {
-        rec.images.iter().map(|i| i.to_rgb8()).collect::<Result<_, String>>().map_err(|e| anyhow::anyhow!(e))?
+    // Decoded once up front, by capture stamp (a frame whose image was not recorded is skipped).
+    let images: std::collections::HashMap<u64, (u32, u32, Vec<u8>)> = if frames_wanted {
+        rec.images
+            .iter()
+            .zip(&rec.image_capture_ns)
+            .map(|(i, &t)| i.to_rgb8().map(|px| (t, px)))
+            .collect::<Result<_, String>>()
+            .map_err(|e| anyhow::anyhow!(e))?
     } else {
-        Vec::new()
+        Default::default()
     };
-    let max_bytes = images.iter().map(|(_, _, px)| px.len()).max().unwrap_or(0);
+    let max_bytes = images.values().map(|(_, _, px)| px.len()).max().unwrap_or(0);
     // Lossless: a subscriber whose queue is full holds the replay back (at any speed; as fast
     // as possible then means as fast as the slowest subscriber), one that stalls fails it.
     let delivery = Delivery::WaitWhenFull { stall_timeout: opts.stall_timeout };
@@ -155,8 +161,7 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
     let t0 = selected[0].log_time;
     let start_ns = monotonic_ns();
     let shift_ns = start_ns as i128 - t0 as i128;
-    // Frame headers of the recording in order; the i-th has the i-th image.
-    let mut frame_index = 0usize;
+    let mut frames_without_image = 0u64;
     let mut summary = ReplaySummary::default();
     let mut bump = |k: TopicKind| *summary.published.entry(k.name().to_string()).or_default() += 1;
     let mut last_frame = None;
@@ -178,10 +183,10 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
         match s.sample {
             AnySample::Frame(h) => {
                 let Some(p) = &pubs.frames else { continue };
-                let Some((w, hgt, px)) = images.get(frame_index) else {
-                    bail!("frame {} has no recorded image (recording has {} images)", h.frame_id, images.len());
+                let Some((w, hgt, px)) = images.get(&h.capture_ns) else {
+                    frames_without_image += 1;
+                    continue;
                 };
-                frame_index += 1;
                 let header = FrameHeader {
                     width: *w,
                     height: *hgt,
@@ -229,6 +234,9 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
         }
     }
     summary.last_frame_id = last_frame;
+    if frames_without_image > 0 {
+        tracing::warn!(frames_without_image, "frames whose image the recorder had dropped were skipped");
+    }
     summary.undelivered = [
         pubs.pose.as_ref().map(|p| p.undelivered()),
         pubs.hands.as_ref().map(|p| p.undelivered()),
