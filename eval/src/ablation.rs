@@ -95,6 +95,16 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
         ("+ hand chirality check only".into(), Ingredients { hand_chirality: all.hand_chirality, ..none }),
         ("+ elbow noise-bias correction only".into(), Ingredients { elbow_noise_debias: true, ..none }),
         ("+ neutral wrist without a hand only".into(), Ingredients { neutral_unobserved_wrist: true, ..none }),
+        (
+            "+ anatomical depth signs (with lifted depth)".into(),
+            Ingredients {
+                anatomical_signs: true,
+                lift_depth: true,
+                length_bound: true,
+                depth_magnitude: DepthMagnitude::Fused,
+                ..none
+            },
+        ),
         ("improved (all)".into(), all),
         ("improved - lifted depth".into(), Ingredients { lift_depth: false, ..all }),
         (
@@ -130,6 +140,7 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
             "improved + neutral forearm rotation without a hand".into(),
             Ingredients { neutral_unobserved_forearm: true, ..all },
         ),
+        ("improved - anatomical depth signs".into(), Ingredients { anatomical_signs: false, ..all }),
         (
             "improved + pose palm solution nearest neutral".into(),
             Ingredients { pose_palm_nearest_neutral: true, ..all },

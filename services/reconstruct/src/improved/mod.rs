@@ -63,6 +63,7 @@
 //! ([`lift::hand_depth_lifted`]), the noise-bias correction on shoulder roll near 180
 //! ([`debias_about`]).
 
+pub mod anatomy;
 pub mod lift;
 #[cfg(test)]
 mod tests;
@@ -202,6 +203,11 @@ pub struct Ingredients {
     /// `pose_palm_mirror_average`) the one whose forearm rotation is nearer the neutral
     /// [`UNOBSERVED_FOREARM_ROTATION_RAD`] (the least twisted posture).
     pub pose_palm_nearest_neutral: bool,
+    /// Each arm's two depth signs (upper arm, forearm) chosen among their four combinations by
+    /// the world landmarks' evidence plus a penalty for leaving the anatomical range of the
+    /// elbow, forearm, wrist and shoulder ([`anatomy`]); off: the world landmarks' signs.
+    /// Scaled-orthographic lift only.
+    pub anatomical_signs: bool,
 }
 
 impl Default for Ingredients {
@@ -229,6 +235,7 @@ impl Default for Ingredients {
             neutral_unobserved_wrist: true,
             neutral_unobserved_forearm: false,
             pose_palm_nearest_neutral: false,
+            anatomical_signs: true,
         }
     }
 }
@@ -259,6 +266,7 @@ impl Ingredients {
             neutral_unobserved_wrist: false,
             neutral_unobserved_forearm: false,
             pose_palm_nearest_neutral: false,
+            anatomical_signs: false,
         }
     }
 }
@@ -556,9 +564,44 @@ pub fn reconstruct_with(
         .then(|| prepare::prepare(&mirror_pose_knuckle_depth(&pose_r), hands_r.as_ref(), &opts_r).ok())
         .flatten();
     let sigma_2d = landmark_sigma_2d_px(pose);
+    // The other three depth-sign combinations of every arm (upper arm, forearm flipped), for the
+    // anatomical choice.
+    let flipped_bodies: Vec<(anatomy::SignFlip, prepare::PreparedBody)> = if ing.anatomical_signs
+        && ing.lift_depth
+        && ing.focal_px.is_none()
+        && opts_r.landmark_source == LandmarkSource::Image
+    {
+        anatomy::SignFlip::ALTERNATIVES
+            .iter()
+            .filter_map(|f| {
+                let mut p = pose_r;
+                for raw_arm in Arm::BOTH {
+                    anatomy::flip_arm_depth(&mut p, prepare::ArmIndices::of(raw_arm), *f);
+                }
+                prepare::prepare(&p, hands_r.as_ref(), &opts_r).ok().map(|b| (*f, b))
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
     for arm in Arm::BOTH {
-        let points = body.arm(arm);
         let raw = prepare::ArmIndices::of(if opts.image_mirrored { other_arm(arm) } else { arm });
+        let mut points = body.arm(arm);
+        if !flipped_bodies.is_empty() {
+            let evidence = anatomy::SignEvidence::of(pose, &pose_r, raw);
+            let cost = |pts: &ArmPoints, f: anatomy::SignFlip| {
+                let a = arm_angles_with_elbow_band(pts, ing, ing.straight_blend_deg);
+                evidence.flip_cost(f) + anatomy::penalty(&a, pts, ing.straight_blend_deg.unwrap_or(STRAIGHT_BLEND_DEG))
+            };
+            let mut best = cost(points, anatomy::SignFlip::NONE);
+            for (f, b) in &flipped_bodies {
+                let c = cost(b.arm(arm), *f);
+                if c < best {
+                    best = c;
+                    points = b.arm(arm);
+                }
+            }
+        }
         let sigma_deg = elbow_sigma_deg(
             points.upper_arm().norm(),
             points.forearm().norm(),

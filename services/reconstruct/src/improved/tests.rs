@@ -423,6 +423,12 @@ fn moving_scaling_and_turning_the_body_changes_nothing() {
     let body = BodyModel::default();
     let mut worst = (0.0f64, String::new());
     for t in targets() {
+        // Targets outside the forearm's anatomical range (a bent arm's rotation beyond 90 +- 90)
+        // may, by design, get the in-range solution where the world's evidence is weak (a limb
+        // near the image plane at 60 degrees of yaw): the pure geometry is checked on them.
+        let bent = t.elbow_bend_deg < 150.0;
+        let out_of_range = bent && ((t.forearm_rotation_deg - 90.0 + 180.0).rem_euclid(360.0) - 180.0).abs() > 90.0;
+        let exact = || if out_of_range { Ingredients { anatomical_signs: false, ..exact() } } else { exact() };
         let reference = synthesize(&t, &t, &body, &Placement::default()).unwrap();
         let opts = ReconstructOptions::default();
         let a = reconstruct_with(&reference.pose, Some(&reference.hands), &opts, &exact());
@@ -440,7 +446,7 @@ fn moving_scaling_and_turning_the_body_changes_nothing() {
                 .unwrap();
                 let b = reconstruct_with(&moved.pose, Some(&moved.hands), &opts, &exact());
                 let mut pairs = vec![(a, b)];
-                if yaw == 0.0 {
+                if yaw == 0.0 && !out_of_range {
                     pairs.push((a_default, reconstruct(&moved.pose, Some(&moved.hands), &opts)));
                 }
                 for (arm, (a, b)) in Arm::BOTH.iter().flat_map(|&arm| pairs.iter().map(move |p| (arm, p))) {
@@ -631,4 +637,110 @@ fn debias_about_a_centre_by_hand() {
     assert_eq!(debias_about(2.0, PI, 0.0), 2.0);
     // The elbow's correction is the same about a straight arm.
     assert!((debias_about(2.0, PI, s) - debias_elbow(2.0, s)).abs() < 1e-12);
+}
+
+/// Weak, wrong-signed world evidence on one limb (its world depth difference reversed and cut to a
+/// quarter, as MediaPipe's often reads an arm out of the image plane) with exact lengths (a T-pose
+/// calibration, depth magnitudes from the lengths): the world's sign puts the forearm outside its
+/// pronation range, the anatomical choice recovers the posture exactly.
+#[test]
+fn anatomical_signs_repair_weak_wrong_world_signs() {
+    let tp = ArmTarget::table_row(1).unwrap();
+    let cal = BodyCalibration::from_t_pose(&frame(&tp, 0.0, false).0);
+    let base = Ingredients { depth_magnitude: DepthMagnitude::Lengths, calibration: cal, ..exact() };
+    let opts = ReconstructOptions::default();
+    let cases = [
+        (ArmTarget::new(30.0, 100.0, 60.0, 60.0, 180.0), anatomy::SignFlip { upper_arm: false, forearm: true }),
+        (ArmTarget::new(90.0, 160.0, 90.0, 170.0, 180.0), anatomy::SignFlip { upper_arm: true, forearm: false }),
+    ];
+    for (t, flip) in cases {
+        let (mut pose, hands) = frame(&t, 0.0, false);
+        for raw in Arm::BOTH {
+            let idx = prepare::ArmIndices::of(raw);
+            let wl = &mut pose.world_landmarks_m;
+            let hand = [idx.pinky, idx.index, idx.index + 2];
+            // -1.25 x the depth difference: reversed and a quarter of its size.
+            if flip.upper_arm {
+                let d = -1.25 * (wl[idx.elbow].z - wl[idx.shoulder].z);
+                for i in [idx.elbow, idx.wrist].into_iter().chain(hand) {
+                    wl[i].z += d;
+                }
+            }
+            if flip.forearm {
+                let d = -1.25 * (wl[idx.wrist].z - wl[idx.elbow].z);
+                for i in [idx.wrist].into_iter().chain(hand) {
+                    wl[i].z += d;
+                }
+            }
+        }
+        let on = errors(&reconstruct_with(&pose, Some(&hands), &opts, &base), &t);
+        assert!(on.iter().all(|e| *e < 0.1), "{t:?} {flip:?}: {on:?}");
+        let off =
+            errors(&reconstruct_with(&pose, Some(&hands), &opts, &Ingredients { anatomical_signs: false, ..base }), &t);
+        assert!(off.iter().any(|e| *e > 30.0), "{t:?} {flip:?}: the world's sign alone should fail: {off:?}");
+    }
+}
+
+#[test]
+fn flipping_an_arms_depth_twice_is_the_identity_and_keeps_the_2d() {
+    let t = ArmTarget::new(120.0, 140.0, 90.0, 60.0, 200.0);
+    let (pose, _) = frame(&t, 30.0, false);
+    let idx = prepare::ArmIndices::of(Arm::Left);
+    for flip in anatomy::SignFlip::ALTERNATIVES {
+        let mut p = pose;
+        anatomy::flip_arm_depth(&mut p, idx, flip);
+        for (a, b) in p.landmarks.iter().zip(pose.landmarks.iter()) {
+            assert_eq!((a.x, a.y), (b.x, b.y));
+        }
+        // The elbow mirrored about the shoulder in depth, the wrist about the elbow.
+        let lm = &pose.landmarks;
+        let (dz_u, dz_f) = (lm[13].z - lm[11].z, lm[15].z - lm[13].z);
+        let (fu, ff) = (p.landmarks[13].z - p.landmarks[11].z, p.landmarks[15].z - p.landmarks[13].z);
+        assert!((fu - if flip.upper_arm { -dz_u } else { dz_u }).abs() < 1e-6);
+        assert!((ff - if flip.forearm { -dz_f } else { dz_f }).abs() < 1e-6);
+        // The other arm is untouched.
+        for i in [12, 14, 16, 18, 20, 22] {
+            assert_eq!(p.landmarks[i], pose.landmarks[i]);
+        }
+        anatomy::flip_arm_depth(&mut p, idx, flip);
+        for (a, b) in p.landmarks.iter().zip(pose.landmarks.iter()) {
+            assert!((a.z - b.z).abs() < 1e-6);
+        }
+    }
+}
+
+#[test]
+fn anatomical_penalty_and_evidence_by_hand() {
+    use anatomy::*;
+    let (t, _) = frame(&ArmTarget::new(90.0, 180.0, 90.0, 90.0, 180.0), 0.0, false);
+    let body = prepare::prepare(&t, None, &ReconstructOptions::default()).unwrap();
+    let mut points = *body.arm(Arm::Left);
+    points.source = mimic_common::AngleSource::HandSubstituted;
+    let deg = |d: f64| Some(d.to_radians());
+    let angles = |elbow: f64, fr: f64, wrist: f64| PaperArmAngles {
+        elbow_bend: deg(elbow),
+        forearm_rotation: deg(fr),
+        wrist_bend: deg(wrist),
+        ..Default::default()
+    };
+    let band = STRAIGHT_BLEND_DEG;
+    // Inside every range: free.
+    assert_eq!(penalty(&angles(90.0, 170.0, 110.0), &points, band), 0.0);
+    // Pronation 10 beyond its range: 1/2; far beyond: capped.
+    assert!((penalty(&angles(90.0, 190.0, 180.0), &points, band) - 0.5).abs() < 1e-9);
+    assert!((penalty(&angles(90.0, 300.0, 180.0), &points, band) - RANGE_COST_CAP).abs() < 1e-9);
+    // A straight arm has no pronation to limit; a pose-only palm is not judged.
+    assert_eq!(penalty(&angles(180.0, 300.0, 180.0), &points, band), 0.0);
+    let mut pose_only = points;
+    pose_only.source = mimic_common::AngleSource::PoseOnly;
+    assert_eq!(penalty(&angles(90.0, 300.0, 300.0), &pose_only, band), 0.0);
+    // Elbow flexed past 150 (interior 20): 10 beyond; wrist extended 80 (limit 70): 10 beyond.
+    assert!((penalty(&angles(20.0, 90.0, 180.0), &points, band) - 0.5).abs() < 1e-9);
+    assert!((penalty(&angles(90.0, 90.0, 260.0), &points, band) - 0.5).abs() < 1e-9);
+    // Evidence: flipping a limb costs 2 |w| m / sigma^2, nothing for a limb in the image plane.
+    let e = SignEvidence { world_sine: [-0.2, 0.5], lifted_sine: [0.3, 0.0] };
+    let s2 = lift::WORLD_SLOPE_SIGMA_RAD.powi(2);
+    assert_eq!(e.flip_cost(SignFlip::NONE), 0.0);
+    assert!((e.flip_cost(SignFlip { upper_arm: true, forearm: false }) - 2.0 * 0.2 * 0.3 / s2).abs() < 1e-12);
+    assert_eq!(e.flip_cost(SignFlip { upper_arm: false, forearm: true }), 0.0);
 }

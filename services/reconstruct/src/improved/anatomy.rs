@@ -1,0 +1,180 @@
+//! Depth signs chosen with the body's anatomy ([`super::Ingredients::anatomical_signs`]).
+//!
+//! The lift gives each limb's depth difference up to its sign (two solutions with the same 2D
+//! and the same length), and MediaPipe's world landmarks, which pick the sign, are often wrong
+//! where it matters. An arm has four sign combinations (upper arm, forearm). Each is scored by
+//! the evidence against it (the world landmarks' out-of-plane sine under the lift's own
+//! uncertainty model, [`SignEvidence::flip_cost`]) plus a penalty for each joint it puts outside
+//! its anatomical range ([`penalty`]); the cheapest wins, the world's signs on a tie.
+//!
+//! Ranges of motion (degrees) from the American Academy of Orthopaedic Surgeons' "Joint Motion:
+//! Method of Measuring and Recording" (1965), the values Norkin & White ("Measurement of Joint
+//! Motion", 4th ed.) list; not fitted to any data set:
+//! - elbow flexion 0-150 ([`ELBOW_FLEXION_MAX_DEG`]): interior angle at least 30;
+//! - forearm pronation 80 and supination 80 from the mid-position, here 90 each
+//!   ([`FOREARM_HALF_RANGE_DEG`]: the larger values other sources quote, e.g. Boone & Azen 1979,
+//!   so that the penalty starts only where every source agrees the posture is out of reach);
+//! - wrist flexion 80, extension 70 ([`WRIST_FLEXION_MAX_DEG`], [`WRIST_EXTENSION_MAX_DEG`]);
+//! - shoulder extension 60: the upper arm points behind the frontal plane by at most that
+//!   ([`SHOULDER_BEHIND_MAX_DEG`]; horizontal abduction behind the plane, 45 in Norkin & White, is
+//!   within it).
+
+use mimic_common::samples::PoseLandmarks;
+
+use super::lift::WORLD_SLOPE_SIGMA_RAD;
+use crate::geom::Vec3;
+use crate::paper::PaperArmAngles;
+use crate::prepare::{ArmIndices, ArmPoints};
+use mimic_common::AngleSource;
+
+/// Elbow flexion limit (AAOS 1965): the interior angle (180 = straight) is at least 180 - this.
+pub const ELBOW_FLEXION_MAX_DEG: f64 = 150.0;
+/// Pronation and supination each, from the forearm's mid-position (see the module documentation).
+pub const FOREARM_HALF_RANGE_DEG: f64 = 90.0;
+/// In the paper's convention a bent arm's forearm rotation is the palm's angle from the elbow's
+/// bending plane: the mid-position (palm facing along the hinge axis) is 90 (the goal-post pose
+/// of the paper's table, palms forward).
+pub const FOREARM_MID_DEG: f64 = 90.0;
+/// Wrist flexion (palm toward the forearm: the paper's wrist bend below 180) limit, AAOS 1965.
+pub const WRIST_FLEXION_MAX_DEG: f64 = 80.0;
+/// Wrist extension (wrist bend above 180) limit, AAOS 1965.
+pub const WRIST_EXTENSION_MAX_DEG: f64 = 70.0;
+/// Shoulder extension (AAOS 1965): the upper arm's angle behind the frontal plane.
+pub const SHOULDER_BEHIND_MAX_DEG: f64 = 60.0;
+/// Spread of individual ranges about the published means (degrees): an excess of one spread
+/// costs 1/2 (a Gaussian log-likelihood).
+pub const RANGE_SIGMA_DEG: f64 = 10.0;
+/// Most one joint's excess can cost (nats): ranges are population figures and the measured
+/// angles are noisy, so no single joint vetoes strong evidence (prior odds of about 1 : 20 that a
+/// posture lies outside them).
+pub const RANGE_COST_CAP: f64 = 3.0;
+
+/// Which of an arm's two lifted depth differences are flipped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SignFlip {
+    pub upper_arm: bool,
+    pub forearm: bool,
+}
+
+impl SignFlip {
+    pub const NONE: SignFlip = SignFlip { upper_arm: false, forearm: false };
+    /// The three combinations other than the lift's own.
+    pub const ALTERNATIVES: [SignFlip; 3] = [
+        SignFlip { upper_arm: true, forearm: false },
+        SignFlip { upper_arm: false, forearm: true },
+        SignFlip { upper_arm: true, forearm: true },
+    ];
+}
+
+/// Flips an arm's depth differences in place (image z, units of image width): the elbow mirrored
+/// in depth about the shoulder, the wrist about the elbow; the points below each move with it
+/// (a matched hand follows the pose wrist when it is substituted).
+pub fn flip_arm_depth(pose: &mut PoseLandmarks, idx: ArmIndices, flip: SignFlip) {
+    let lm = &mut pose.landmarks;
+    // The knuckle points of this arm's pose hand: 17/19/21 (left) or 18/20/22 (right).
+    let hand = [idx.pinky, idx.index, idx.index + 2];
+    if flip.upper_arm {
+        let delta = -2.0 * (lm[idx.elbow].z - lm[idx.shoulder].z);
+        for i in [idx.elbow, idx.wrist].into_iter().chain(hand) {
+            lm[i].z += delta;
+        }
+    }
+    if flip.forearm {
+        let delta = -2.0 * (lm[idx.wrist].z - lm[idx.elbow].z);
+        for i in [idx.wrist].into_iter().chain(hand) {
+            lm[i].z += delta;
+        }
+    }
+}
+
+/// The world landmarks' evidence on an arm's two depth signs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SignEvidence {
+    /// Per limb (upper arm, forearm): the world landmarks' signed out-of-plane sine w and the
+    /// lifted one's magnitude m.
+    pub world_sine: [f64; 2],
+    pub lifted_sine: [f64; 2],
+}
+
+impl SignEvidence {
+    /// From the original pose's world landmarks and the lifted pose (raw landmark indices).
+    pub fn of(pose: &PoseLandmarks, lifted: &PoseLandmarks, idx: ArmIndices) -> Self {
+        let (w, h) = (lifted.image_width as f64, lifted.image_height as f64);
+        let world = |a: usize, b: usize| {
+            let (qa, qb) = (&pose.world_landmarks_m[a], &pose.world_landmarks_m[b]);
+            let d = Vec3::new((qb.x - qa.x) as f64, (qb.y - qa.y) as f64, (qb.z - qa.z) as f64);
+            let n = d.norm();
+            if n > 0.0 && n.is_finite() {
+                d.z / n
+            } else {
+                0.0
+            }
+        };
+        let lift = |a: usize, b: usize| {
+            let (la, lb) = (&lifted.landmarks[a], &lifted.landmarks[b]);
+            let d = Vec3::new((lb.x - la.x) as f64 * w, (lb.y - la.y) as f64 * h, (lb.z - la.z) as f64 * w);
+            let n = d.norm();
+            if n > 0.0 && n.is_finite() {
+                (d.z / n).abs()
+            } else {
+                0.0
+            }
+        };
+        Self {
+            world_sine: [world(idx.shoulder, idx.elbow), world(idx.elbow, idx.wrist)],
+            lifted_sine: [lift(idx.shoulder, idx.elbow), lift(idx.elbow, idx.wrist)],
+        }
+    }
+
+    /// Cost (nats) of flipping: the world sine w ~ N(true sine, sigma^2) with the true sine +m
+    /// (the world's sign) or -m (flipped), so flipping costs ((w + m)^2 - (w - m)^2) / (2 sigma^2)
+    /// = 2 |w| m / sigma^2, sigma the lift's world-angle uncertainty [`WORLD_SLOPE_SIGMA_RAD`].
+    pub fn flip_cost(&self, flip: SignFlip) -> f64 {
+        let s2 = WORLD_SLOPE_SIGMA_RAD * WORLD_SLOPE_SIGMA_RAD;
+        let limb = |k: usize| 2.0 * self.world_sine[k].abs() * self.lifted_sine[k] / s2;
+        (if flip.upper_arm { limb(0) } else { 0.0 }) + (if flip.forearm { limb(1) } else { 0.0 })
+    }
+}
+
+fn smoothstep(t: f64) -> f64 {
+    let t = t.clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// Cost (nats) of an excess over a range limit (degrees).
+pub fn excess_cost(excess_deg: f64) -> f64 {
+    if excess_deg > 0.0 {
+        (0.5 * (excess_deg / RANGE_SIGMA_DEG).powi(2)).min(RANGE_COST_CAP)
+    } else {
+        0.0
+    }
+}
+
+/// Penalty (nats) for an arm's angles leaving the anatomical ranges. Forearm rotation is a
+/// pronation only for a bent arm (weight rising over the straight-arm blend `straight_blend_deg`
+/// of the elbow's deviation from straight); forearm and wrist count only where the palm comes from
+/// a matched hand (the pose's own knuckles do not resolve it).
+pub fn penalty(a: &PaperArmAngles, points: &ArmPoints, straight_blend_deg: (f64, f64)) -> f64 {
+    let mut cost = 0.0;
+    let v_la = points.upper_arm();
+    let n = v_la.norm();
+    if n > 0.0 && v_la.z > 0.0 {
+        let behind_deg = (v_la.z / n).clamp(-1.0, 1.0).asin().to_degrees();
+        cost += excess_cost(behind_deg - SHOULDER_BEHIND_MAX_DEG);
+    }
+    let Some(elbow_deg) = a.elbow_bend.map(f64::to_degrees) else { return cost };
+    cost += excess_cost((180.0 - ELBOW_FLEXION_MAX_DEG) - elbow_deg);
+    if points.source != AngleSource::HandSubstituted {
+        return cost;
+    }
+    if let Some(r) = a.forearm_rotation.map(f64::to_degrees) {
+        let (lo, hi) = straight_blend_deg;
+        let bent = smoothstep(((180.0 - elbow_deg) - lo) / (hi - lo).max(1e-9));
+        let off = ((r - FOREARM_MID_DEG + 180.0).rem_euclid(360.0) - 180.0).abs();
+        cost += bent * excess_cost(off - FOREARM_HALF_RANGE_DEG);
+    }
+    if let Some(w) = a.wrist_bend.map(f64::to_degrees) {
+        cost += excess_cost((180.0 - WRIST_FLEXION_MAX_DEG) - w) + excess_cost(w - (180.0 + WRIST_EXTENSION_MAX_DEG));
+    }
+    cost
+}
