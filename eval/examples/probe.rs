@@ -40,8 +40,23 @@ fn main() {
     for (name, m, l) in sets {
         let manifest = read_manifest(&shared.join(m)).expect("manifest");
         let lm = LandmarkFile::read(&shared.join(l)).expect("landmarks");
-        let rows =
+        let mut rows =
             ablation::run(&manifest, |r| lm.observe(r), &ReconstructOptions::default(), &variants, &Default::default());
+        if name.starts_with("dev-sequence") {
+            // Consecutive frames (30 fps): the temporal sign consistency applies.
+            use mimic_reconstruct::improved::Ingredients;
+            for (label, ing) in [
+                ("improved (all), video sign tracking", Ingredients::default()),
+                (
+                    "improved - anatomical depth signs, video sign tracking",
+                    Ingredients { anatomical_signs: false, ..Default::default() },
+                ),
+            ] {
+                let m = mimic_eval::filtered::SignTrackedMethod::new(ReconstructOptions::default(), ing, 30.0);
+                let out = mimic_eval::evaluate(&manifest, |r| lm.observe(r), &m, &indicatif::ProgressBar::hidden());
+                rows.push((label.to_string(), mimic_eval::summary::Summary::new(label, "", "", &out)));
+            }
+        }
         println!("== {name}: pitch roll elbow forearm wrist (MAE vs truth, degrees)");
         for (v, s) in &rows {
             let a = &s.overall.vs_truth;

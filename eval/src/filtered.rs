@@ -8,6 +8,7 @@ use crate::metrics::JOINTS;
 use crate::EvalError;
 use mimic_common::{Arm, ArmAngles, ArmJoint, HandLandmarks, PoseLandmarks};
 use mimic_reconstruct::filter::{is_circular, AngleFilter, FilterConfig};
+use mimic_reconstruct::improved::anatomy::SignTracker;
 use std::cell::RefCell;
 use std::path::Path;
 
@@ -164,6 +165,48 @@ impl Reconstructor for FilteredMethod<'_> {
         } else {
             s.pose_only.apply_at(&raw, t_ns)
         }
+    }
+}
+
+/// The improved method over a sequence with temporal depth-sign consistency
+/// ([`mimic_reconstruct::improved::anatomy::SignTracker`]): frame `k` is manifest line `k + 1` at
+/// `k x frame_period`, as for [`FilteredMethod`]; the two runs of each record (with hands, hands
+/// withheld) have their own trackers.
+pub struct SignTrackedMethod {
+    opts: mimic_reconstruct::ReconstructOptions,
+    ingredients: mimic_reconstruct::improved::Ingredients,
+    frame_period_ns: u64,
+    state: RefCell<(SignTracker, SignTracker, Option<usize>)>,
+}
+
+impl SignTrackedMethod {
+    pub fn new(
+        opts: mimic_reconstruct::ReconstructOptions,
+        ingredients: mimic_reconstruct::improved::Ingredients,
+        fps: f64,
+    ) -> Self {
+        Self {
+            opts,
+            ingredients,
+            frame_period_ns: (1e9 / fps).round() as u64,
+            state: RefCell::new((SignTracker::new(), SignTracker::new(), None)),
+        }
+    }
+}
+
+impl Reconstructor for SignTrackedMethod {
+    fn reconstruct(&self, pose: &PoseLandmarks, hands: &HandLandmarks) -> ArmAngles {
+        // No record, no time axis: a single frame.
+        mimic_reconstruct::improved::reconstruct_with(pose, Some(hands), &self.opts, &self.ingredients)
+    }
+
+    fn reconstruct_record(&self, record: &ManifestRecord, pose: &PoseLandmarks, hands: &HandLandmarks) -> ArmAngles {
+        let t_ns = record.line.saturating_sub(1) as u64 * self.frame_period_ns;
+        let mut s = self.state.borrow_mut();
+        let first_call = s.2 != Some(record.line);
+        s.2 = Some(record.line);
+        let tracker = if first_call { &mut s.0 } else { &mut s.1 };
+        tracker.reconstruct(pose, Some(hands), &self.opts, &self.ingredients, t_ns)
     }
 }
 

@@ -25,7 +25,7 @@ use super::lift::WORLD_SLOPE_SIGMA_RAD;
 use crate::geom::Vec3;
 use crate::paper::PaperArmAngles;
 use crate::prepare::{ArmIndices, ArmPoints};
-use mimic_common::AngleSource;
+use mimic_common::{AngleSource, Arm};
 
 /// Elbow flexion limit (AAOS 1965): the interior angle (180 = straight) is at least 180 - this.
 pub const ELBOW_FLEXION_MAX_DEG: f64 = 150.0;
@@ -177,4 +177,91 @@ pub fn penalty(a: &PaperArmAngles, points: &ArmPoints, straight_blend_deg: (f64,
         cost += excess_cost((180.0 - WRIST_FLEXION_MAX_DEG) - w) + excess_cost(w - (180.0 + WRIST_EXTENSION_MAX_DEG));
     }
     cost
+}
+
+/// Angular speed of a limb that one frame's direction change is measured against (degrees per
+/// second): a full turn per second, the order of the peak upper-arm and forearm speeds of fast
+/// gestures and reaching (a few hundred degrees per second); not fitted.
+pub const LIMB_SPEED_SIGMA_DPS: f64 = 360.0;
+
+/// Longest gap (seconds) over which the previous frame's directions still constrain the next.
+pub const TEMPORAL_PRIOR_MAX_GAP_S: f64 = 0.5;
+
+/// An arm's chosen limb directions (prepared frame: torso yaw removed, right arm mirrored), unit.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ArmDirections {
+    pub upper_arm: Option<Vec3>,
+    pub forearm: Option<Vec3>,
+}
+
+impl ArmDirections {
+    pub fn of(points: &ArmPoints) -> Self {
+        let unit = |v: Vec3| {
+            let n = v.norm();
+            (n > points.min_length && n.is_finite()).then(|| v / n)
+        };
+        Self { upper_arm: unit(points.upper_arm()), forearm: unit(points.forearm()) }
+    }
+}
+
+/// The previous frame's directions and the time since it, for [`super::reconstruct_with_prior`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TemporalPrior {
+    /// Indexed by [`Arm::index`].
+    pub previous: [ArmDirections; 2],
+    pub dt_s: f64,
+}
+
+impl TemporalPrior {
+    /// Cost (nats) of an arm's candidate points: per limb, the direction change since the
+    /// previous frame against [`LIMB_SPEED_SIGMA_DPS`] x dt, a Gaussian log-likelihood capped at
+    /// [`RANGE_COST_CAP`] (the previous choice may itself have been wrong). Nothing after a gap
+    /// longer than [`TEMPORAL_PRIOR_MAX_GAP_S`].
+    pub fn change_cost(&self, arm: Arm, points: &ArmPoints) -> f64 {
+        if !(self.dt_s > 0.0 && self.dt_s <= TEMPORAL_PRIOR_MAX_GAP_S) {
+            return 0.0;
+        }
+        let sigma_deg = LIMB_SPEED_SIGMA_DPS * self.dt_s;
+        let prev = self.previous[arm.index()];
+        let now = ArmDirections::of(points);
+        let limb = |a: Option<Vec3>, b: Option<Vec3>| match (a, b) {
+            (Some(a), Some(b)) => {
+                let deg = a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees();
+                (0.5 * (deg / sigma_deg).powi(2)).min(RANGE_COST_CAP)
+            }
+            _ => 0.0,
+        };
+        limb(prev.upper_arm, now.upper_arm) + limb(prev.forearm, now.forearm)
+    }
+}
+
+/// The improved method over a video: each frame's sign choice weighs the previous frame's limb
+/// directions ([`TemporalPrior`]). Frames must be consecutive in time; a missing person or a gap
+/// longer than [`TEMPORAL_PRIOR_MAX_GAP_S`] starts afresh.
+#[derive(Debug, Clone, Default)]
+pub struct SignTracker {
+    last: Option<(u64, [ArmDirections; 2])>,
+}
+
+impl SignTracker {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The angles of the frame captured at `t_ns`.
+    pub fn reconstruct(
+        &mut self,
+        pose: &PoseLandmarks,
+        hands: Option<&mimic_common::samples::HandLandmarks>,
+        opts: &crate::ReconstructOptions,
+        ing: &super::Ingredients,
+        t_ns: u64,
+    ) -> mimic_common::samples::ArmAngles {
+        let prior = self.last.and_then(|(t0, previous)| {
+            (t_ns > t0).then(|| TemporalPrior { previous, dt_s: (t_ns - t0) as f64 * 1e-9 })
+        });
+        let (angles, dirs) = super::reconstruct_with_prior(pose, hands, opts, ing, prior.as_ref());
+        self.last = pose.is_present().then_some((t_ns, dirs));
+        angles
+    }
 }

@@ -208,6 +208,10 @@ pub struct Ingredients {
     /// elbow, forearm, wrist and shoulder ([`anatomy`]); off: the world landmarks' signs.
     /// Scaled-orthographic lift only.
     pub anatomical_signs: bool,
+    /// In video (a prior frame given, [`reconstruct_with_prior`]): the anatomical sign choice also
+    /// weighs each combination's change of limb direction since the previous frame
+    /// ([`anatomy::TemporalPrior::change_cost`]). Needs `anatomical_signs`.
+    pub temporal_signs: bool,
 }
 
 impl Default for Ingredients {
@@ -236,6 +240,7 @@ impl Default for Ingredients {
             neutral_unobserved_forearm: false,
             pose_palm_nearest_neutral: false,
             anatomical_signs: true,
+            temporal_signs: true,
         }
     }
 }
@@ -267,6 +272,7 @@ impl Ingredients {
             neutral_unobserved_forearm: false,
             pose_palm_nearest_neutral: false,
             anatomical_signs: false,
+            temporal_signs: false,
         }
     }
 }
@@ -550,14 +556,28 @@ pub fn reconstruct_with(
     opts: &ReconstructOptions,
     ing: &Ingredients,
 ) -> ArmAngles {
+    reconstruct_with_prior(pose, hands, opts, ing, None).0
+}
+
+/// [`reconstruct_with`] in video: the anatomical sign choice also weighs each combination's
+/// change of limb direction since the previous frame (`prior`, [`anatomy::TemporalPrior`]).
+/// Returns the angles and each arm's chosen limb directions, the next frame's prior.
+pub fn reconstruct_with_prior(
+    pose: &PoseLandmarks,
+    hands: Option<&HandLandmarks>,
+    opts: &ReconstructOptions,
+    ing: &Ingredients,
+    prior: Option<&anatomy::TemporalPrior>,
+) -> (ArmAngles, [anatomy::ArmDirections; 2]) {
     let meta =
         SampleMeta { frame_id: pose.meta.frame_id, capture_ns: pose.meta.capture_ns, received_ns: 0, published_ns: 0 };
     let mut out = ArmAngles { meta, ..Default::default() };
+    let mut directions = [anatomy::ArmDirections::default(); 2];
     if !pose.is_present() {
-        return out;
+        return (out, directions);
     }
     let (pose_r, hands_r, opts_r, sigma_px) = refine_landmarks(pose, hands, opts, ing);
-    let Ok(body) = prepare::prepare(&pose_r, hands_r.as_ref(), &opts_r) else { return out };
+    let Ok(body) = prepare::prepare(&pose_r, hands_r.as_ref(), &opts_r) else { return (out, directions) };
     // The palm's other depth solution for arms without a hand (same 2D, knuckles mirrored in
     // depth about the wrist).
     let mirrored_body = (ing.pose_palm_mirror_average || ing.pose_palm_nearest_neutral)
@@ -591,7 +611,13 @@ pub fn reconstruct_with(
             let evidence = anatomy::SignEvidence::of(pose, &pose_r, raw);
             let cost = |pts: &ArmPoints, f: anatomy::SignFlip| {
                 let a = arm_angles_with_elbow_band(pts, ing, ing.straight_blend_deg);
-                evidence.flip_cost(f) + anatomy::penalty(&a, pts, ing.straight_blend_deg.unwrap_or(STRAIGHT_BLEND_DEG))
+                let temporal = match (ing.temporal_signs, prior) {
+                    (true, Some(p)) => p.change_cost(arm, pts),
+                    _ => 0.0,
+                };
+                evidence.flip_cost(f)
+                    + anatomy::penalty(&a, pts, ing.straight_blend_deg.unwrap_or(STRAIGHT_BLEND_DEG))
+                    + temporal
             };
             let mut best = cost(points, anatomy::SignFlip::NONE);
             for (f, b) in &flipped_bodies {
@@ -640,8 +666,9 @@ pub fn reconstruct_with(
             angles = gate_unobserved_palm(&angles, ing.neutral_unobserved_forearm, ing.neutral_unobserved_wrist);
         }
         *out.arm_mut(arm) = angles.to_sample(points.source);
+        directions[arm.index()] = anatomy::ArmDirections::of(points);
     }
-    out
+    (out, directions)
 }
 
 /// The angles of an arm whose palm is not observed: forearm rotation (`forearm`) and wrist bend

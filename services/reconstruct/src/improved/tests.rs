@@ -744,3 +744,54 @@ fn anatomical_penalty_and_evidence_by_hand() {
     assert!((e.flip_cost(SignFlip { upper_arm: true, forearm: false }) - 2.0 * 0.2 * 0.3 / s2).abs() < 1e-12);
     assert_eq!(e.flip_cost(SignFlip { upper_arm: false, forearm: true }), 0.0);
 }
+
+/// Reverses an arm's world depth differences (both limbs) and cuts them to a tenth: weak,
+/// wrong-signed evidence.
+fn reverse_world_depth(pose: &mut PoseLandmarks, raw: Arm) {
+    let idx = prepare::ArmIndices::of(raw);
+    let wl = &mut pose.world_landmarks_m;
+    let hand = [idx.pinky, idx.index, idx.index + 2];
+    let d = -1.1 * (wl[idx.elbow].z - wl[idx.shoulder].z);
+    for i in [idx.elbow, idx.wrist].into_iter().chain(hand) {
+        wl[i].z += d;
+    }
+    let d = -1.1 * (wl[idx.wrist].z - wl[idx.elbow].z);
+    for i in [idx.wrist].into_iter().chain(hand) {
+        wl[i].z += d;
+    }
+}
+
+/// A straight arm 30 degrees in front of the frontal plane: both depth solutions are anatomical
+/// (30 degrees behind is within the shoulder's extension), so only time can tell them apart. After
+/// a frame with the right evidence, a frame with weak wrong-signed world depth keeps the previous
+/// frame's side; alone, or after a long gap, it takes the world's (wrong) side.
+#[test]
+fn sign_tracker_keeps_the_previous_frames_side_against_weak_evidence() {
+    let t = ArmTarget::new(90.0, 150.0, 180.0, 180.0, 180.0);
+    let tp = ArmTarget::table_row(1).unwrap();
+    let cal = BodyCalibration::from_t_pose(&frame(&tp, 0.0, false).0);
+    let ing = Ingredients { depth_magnitude: DepthMagnitude::Lengths, calibration: cal, ..exact() };
+    let opts = ReconstructOptions::default();
+    let (good, hands) = frame(&t, 0.0, false);
+    let mut bad = good;
+    for raw in Arm::BOTH {
+        reverse_world_depth(&mut bad, raw);
+    }
+    let alone = errors(&reconstruct_with(&bad, Some(&hands), &opts, &ing), &t);
+    assert!(alone.iter().any(|e| *e > 30.0), "the wrong evidence alone should mislead: {alone:?}");
+    let mut tracker = anatomy::SignTracker::new();
+    let first = errors(&tracker.reconstruct(&good, Some(&hands), &opts, &ing, 0), &t);
+    assert!(first.iter().all(|e| *e < 0.1), "{first:?}");
+    let next = errors(&tracker.reconstruct(&bad, Some(&hands), &opts, &ing, 33_333_333), &t);
+    assert!(next.iter().all(|e| *e < 0.1), "{next:?}");
+    // A gap longer than the prior's reach: the frame stands alone.
+    let mut tracker = anatomy::SignTracker::new();
+    tracker.reconstruct(&good, Some(&hands), &opts, &ing, 0);
+    let late = errors(&tracker.reconstruct(&bad, Some(&hands), &opts, &ing, 2_000_000_000), &t);
+    assert_eq!(late, alone);
+    // Off: the tracker is the stateless method.
+    let off = Ingredients { temporal_signs: false, ..ing };
+    let mut tracker = anatomy::SignTracker::new();
+    tracker.reconstruct(&good, Some(&hands), &opts, &off, 0);
+    assert_eq!(errors(&tracker.reconstruct(&bad, Some(&hands), &opts, &off, 33_333_333), &t), alone);
+}
