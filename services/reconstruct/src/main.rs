@@ -67,12 +67,24 @@ struct Joiner {
     hands: BTreeMap<u64, (HandLandmarks, u64)>,
     /// Highest frame id emitted.
     emitted: Option<u64>,
+    /// Frame of the latest hands: the hands stage works in frame order and skips frames only
+    /// forward (it takes the newest frame when busy), so a pose of an earlier frame without
+    /// hands will get none and need not wait.
+    latest_hands: Option<u64>,
     late_hands: u64,
 }
 
 impl Joiner {
     fn new(wait: Duration, max_pending: usize) -> Self {
-        Self { wait, max_pending, poses: BTreeMap::new(), hands: BTreeMap::new(), emitted: None, late_hands: 0 }
+        Self {
+            wait,
+            max_pending,
+            poses: BTreeMap::new(),
+            hands: BTreeMap::new(),
+            emitted: None,
+            latest_hands: None,
+            late_hands: 0,
+        }
     }
 
     fn is_past(&self, frame_id: u64) -> bool {
@@ -84,6 +96,7 @@ impl Joiner {
         if self.is_past(id) {
             // A restarted source starts again at frame 0: begin a new run.
             self.emitted = None;
+            self.latest_hands = None;
             self.hands.retain(|k, _| *k >= id);
         }
         self.poses.insert(id, Pending { pose, received_ns, deadline: now + self.wait });
@@ -91,6 +104,7 @@ impl Joiner {
 
     fn push_hands(&mut self, hands: HandLandmarks, received_ns: u64) {
         let id = hands.meta.frame_id;
+        self.latest_hands = Some(id);
         if self.is_past(id) && !self.poses.contains_key(&id) {
             self.late_hands += 1;
             return;
@@ -108,7 +122,9 @@ impl Joiner {
         loop {
             let Some((&id, first)) = self.poses.first_key_value() else { break };
             let has_hands = self.hands.contains_key(&id);
-            let overdue = now >= first.deadline || self.poses.len() > self.max_pending || self.wait.is_zero();
+            let hands_skipped_it = self.latest_hands.is_some_and(|h| h > id);
+            let overdue =
+                now >= first.deadline || self.poses.len() > self.max_pending || self.wait.is_zero() || hands_skipped_it;
             if !has_hands && !overdue {
                 break;
             }
@@ -231,15 +247,31 @@ mod tests {
         let mut j = Joiner::new(Duration::from_millis(40), 8);
         j.push_pose(pose(1), 10, t0);
         j.push_pose(pose(2), 11, t0);
-        j.push_hands(hands(2), 12);
-        // Frame 2 is complete but frame 1 is still waiting: nothing leaves out of order.
-        assert!(j.ready(t0).is_empty());
+        // No hands yet for either: both wait until their deadline, then leave in order.
+        assert!(j.ready(t0 + Duration::from_millis(39)).is_empty());
         let out = j.ready(t0 + Duration::from_millis(41));
         assert_eq!(out.iter().map(|f| f.pose.meta.frame_id).collect::<Vec<_>>(), vec![1, 2]);
-        assert!(out[0].hands.is_none() && out[1].hands.is_some());
+        assert!(out[0].hands.is_none() && out[1].hands.is_none());
         // Hands of an emitted frame are late and dropped.
         j.push_hands(hands(1), 13);
         assert_eq!(j.late_hands, 1);
+    }
+
+    #[test]
+    fn a_pose_whose_frame_the_hands_stage_skipped_leaves_at_once() {
+        let t0 = Instant::now();
+        let mut j = Joiner::new(Duration::from_millis(40), 8);
+        j.push_pose(pose(1), 10, t0);
+        j.push_pose(pose(2), 11, t0);
+        assert!(j.ready(t0).is_empty(), "both wait for their hands");
+        // The hands stage skipped frame 1 (busy) and delivered frame 2: no hands will come for 1.
+        j.push_hands(hands(2), 12);
+        let out = j.ready(t0);
+        assert_eq!(out.iter().map(|f| f.pose.meta.frame_id).collect::<Vec<_>>(), vec![1, 2]);
+        assert!(out[0].hands.is_none() && out[1].hands.is_some());
+        // A restarted source (ids from 0 again) waits for its hands again.
+        j.push_pose(pose(0), 20, t0);
+        assert!(j.ready(t0).is_empty());
     }
 
     #[test]
