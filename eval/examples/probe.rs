@@ -22,6 +22,10 @@ fn main() {
         }
         return;
     }
+    if std::env::args().any(|a| a == "--hands") {
+        hand_report();
+        return;
+    }
     if std::env::args().any(|a| a == "--no-hand") {
         no_hand_report();
         return;
@@ -187,5 +191,51 @@ fn no_hand_report() {
             sum_neutral[0] / k,
             sum_neutral[1] / k
         );
+    }
+}
+
+/// Every arm of the dev set with a matched hand: the hand's presence and handedness scores,
+/// whether its label names the arm, and the default method's forearm rotation / wrist errors;
+/// then the errors pooled by label agreement and presence.
+fn hand_report() {
+    use mimic_eval::evaluate::{evaluate, Reference, Run};
+    use mimic_eval::Observation;
+    let shared = mimic_common::config::shared_dir();
+    let manifest = read_manifest(&shared.join("data/dev/manifest.jsonl")).expect("manifest");
+    let lm = LandmarkFile::read(&shared.join("data/dev/mediapipe_reference.jsonl")).expect("landmarks");
+    let opts = ReconstructOptions::default();
+    let method = mimic_eval::ReconstructMethod(opts);
+    let outcomes = evaluate(&manifest, |r| lm.observe(r), &method, &indicatif::ProgressBar::hidden());
+    let mut pooled: std::collections::BTreeMap<String, (usize, f64, f64)> = Default::default();
+    for (k, rec) in manifest.iter().enumerate() {
+        let Observation::Detected { pose, hands } = lm.observe(rec) else { continue };
+        let slots = mimic_reconstruct::prepare::match_hands(&pose, &hands, &opts);
+        for arm in mimic_common::Arm::BOTH {
+            let Some(slot) = slots[arm.index()] else { continue };
+            let hand = &hands.hands[slot];
+            let agrees =
+                hand.handedness().map(|l| mimic_reconstruct::prepare::arm_of_label(l, opts.image_mirrored) == arm);
+            let o = &outcomes[2 * k + arm.index()];
+            let e = o.errors_deg(Reference::Truth, Run::WithHands);
+            let (ef, ew) = (e[3].unwrap_or(f64::NAN), e[4].unwrap_or(f64::NAN));
+            println!(
+                "{:28} {:?} presence {:.2} handedness {:.2} label agrees {:?} err forearm {ef:6.1} wrist {ew:6.1}",
+                rec.image, arm, hand.presence_score, hand.handedness_score, agrees
+            );
+            let keys = [
+                format!("label agrees {agrees:?}"),
+                format!("presence {}", if hand.presence_score >= 0.9 { ">= 0.9" } else { "< 0.9" }),
+                format!("handedness score {}", if hand.handedness_score >= 0.9 { ">= 0.9" } else { "< 0.9" }),
+            ];
+            for key in keys {
+                let p = pooled.entry(key).or_default();
+                p.0 += 1;
+                p.1 += ef;
+                p.2 += ew;
+            }
+        }
+    }
+    for (key, (n, f, w)) in pooled {
+        println!("{key:28} {n:3} arms: MAE forearm {:.1} wrist {:.1}", f / n as f64, w / n as f64);
     }
 }
