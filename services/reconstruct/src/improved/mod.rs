@@ -51,6 +51,15 @@
 //!    gating of forearm rotation ([`UNOBSERVED_FOREARM_ROTATION_RAD`]) is an option, off:
 //!    measured, the pose-only palm's rotation is no better than the neutral on the dev set and
 //!    better on the dev sequence (eval/RESULTS.md).
+//! 9. **Anatomical depth signs** ([`anatomy`]): of each arm's four upper-arm / forearm depth-sign
+//!    combinations (the lift's two solutions per limb), the one with the least cost: the world
+//!    landmarks' evidence against it under the lift's own uncertainty, plus a capped penalty per
+//!    joint outside the published ranges of motion (elbow flexion, pronation/supination, wrist
+//!    flexion/extension, shoulder extension). A posture the anatomy allows both ways keeps the
+//!    world's signs.
+//! 10. **Temporal depth-sign consistency** (video only, [`reconstruct_with_prior`],
+//!    [`anatomy::SignTracker`]): the same choice also weighs each limb's direction change since
+//!    the previous frame.
 //!
 //! Options off by default: perspective lifting (`focal_px`: needs the camera's focal length;
 //! exact on perfect landmarks), per-person T-pose limb calibration ([`BodyCalibration`]), the
