@@ -54,6 +54,11 @@ pub struct Args {
     /// Frame rate of the sequence for `--filter`.
     #[arg(long, default_value_t = 30.0)]
     pub fps: f64,
+    /// `--method improved` over a video: the manifest's records in order are consecutive frames
+    /// (at `--fps`), and each frame's depth-sign choice also weighs the previous frame's limb
+    /// directions (temporal depth-sign consistency). Not with `--calibrate-pose`.
+    #[arg(long)]
+    pub track_signs: bool,
     /// Also run the improved method's ingredient ablation (writes ablation.md / ablation.json).
     #[arg(long)]
     pub ablation: bool,
@@ -102,7 +107,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         calibration_by_body: calibration_by_body.clone(),
     };
     let paper_like = ReconstructMethod(opts);
+    if args.track_signs && (method != Method::Improved || !calibration_by_body.is_empty()) {
+        bail!("--track-signs applies to --method improved without --calibrate-pose");
+    }
+    if !(args.fps.is_finite() && args.fps > 0.0) {
+        bail!("--fps must be positive");
+    }
+    let tracked = mimic_eval::filtered::SignTrackedMethod::new(opts, improved.ingredients, args.fps);
     let reconstructor: &dyn mimic_eval::Reconstructor = match method {
+        Method::Improved if args.track_signs => &tracked,
         Method::Improved => &improved,
         _ => {
             if args.focal_px.is_some() {
@@ -119,12 +132,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         use mimic_common::config::Validate;
         filter_config.validate().map_err(|e| anyhow::anyhow!("{}: {}", e.field, e.reason))?;
     }
-    if !(args.fps.is_finite() && args.fps > 0.0) {
-        bail!("--fps must be positive");
-    }
     let filtered = mimic_eval::filtered::FilteredMethod::new(reconstructor, filter_config, args.fps);
     let reconstructor: &dyn mimic_eval::Reconstructor = if args.filter { &filtered } else { reconstructor };
     let mut method_name = method.name().to_string();
+    if args.track_signs {
+        method_name.push_str(&format!(" (depth signs tracked over frames at {} fps)", args.fps));
+    }
     if args.filter {
         method_name.push_str(&format!(
             " (one-euro filter at {} fps: min cutoff {} Hz, beta {}, d cutoff {} Hz)",
