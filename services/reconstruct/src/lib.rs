@@ -162,3 +162,33 @@ pub fn reconstruct(pose: &PoseLandmarks, hands: Option<&HandLandmarks>, opts: &R
     }
     out
 }
+
+/// [`reconstruct`] over a video stream, frame after frame: the improved method's depth-sign
+/// choice also weighs the previous frame's limb directions (temporal depth-sign consistency,
+/// [`improved::anatomy::SignTracker`], timed by each pose's `meta.capture_ns`; a gap over
+/// [`improved::anatomy::TEMPORAL_PRIOR_MAX_GAP_S`] starts afresh). The paper's method is
+/// stateless. For consecutive frames of one camera only.
+#[derive(Debug, Clone, Default)]
+pub struct StreamReconstructor {
+    tracker: improved::anatomy::SignTracker,
+}
+
+impl StreamReconstructor {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn reconstruct(
+        &mut self,
+        pose: &PoseLandmarks,
+        hands: Option<&HandLandmarks>,
+        opts: &ReconstructOptions,
+    ) -> ArmAngles {
+        match opts.method {
+            Method::Improved => {
+                self.tracker.reconstruct(pose, hands, opts, &improved::Ingredients::default(), pose.meta.capture_ns)
+            }
+            Method::Paper => reconstruct(pose, hands, opts),
+        }
+    }
+}

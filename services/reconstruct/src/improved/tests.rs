@@ -795,3 +795,24 @@ fn sign_tracker_keeps_the_previous_frames_side_against_weak_evidence() {
     tracker.reconstruct(&good, Some(&hands), &opts, &off, 0);
     assert_eq!(errors(&tracker.reconstruct(&bad, Some(&hands), &opts, &off, 33_333_333), &t), alone);
 }
+
+/// The stream reconstructor on noise-free consecutive frames of anatomical postures gives every
+/// frame's own answer (the previous frame agrees with it), and the paper's method unchanged.
+#[test]
+fn stream_reconstructor_on_consecutive_noise_free_frames_is_exact() {
+    let mut stream = crate::StreamReconstructor::new();
+    let opts = ReconstructOptions::default();
+    let paper_opts = ReconstructOptions { method: crate::Method::Paper, ..ReconstructOptions::default() };
+    let mut paper_stream = crate::StreamReconstructor::new();
+    for (k, row) in [1, 3, 4, 7, 8, 11].into_iter().enumerate() {
+        let t = ArmTarget::table_row(row).unwrap();
+        let (mut pose, hands) = frame(&t, 30.0, false);
+        pose.meta.capture_ns = k as u64 * 33_333_333;
+        let a = stream.reconstruct(&pose, Some(&hands), &opts);
+        assert_eq!(a, reconstruct(&pose, Some(&hands), &opts), "row {row}");
+        assert_eq!(
+            paper_stream.reconstruct(&pose, Some(&hands), &paper_opts),
+            crate::reconstruct(&pose, Some(&hands), &paper_opts)
+        );
+    }
+}
