@@ -58,8 +58,8 @@
 //!    flexion/extension, shoulder extension). A posture the anatomy allows both ways keeps the
 //!    world's signs.
 //! 10. **Temporal depth-sign consistency** (video only, [`reconstruct_with_prior`],
-//!    [`anatomy::SignTracker`]): the same choice also weighs each limb's direction change since
-//!    the previous frame.
+//!     [`anatomy::SignTracker`]): the same choice also weighs each limb's direction change since
+//!     the previous frame.
 //!
 //! Options off by default: perspective lifting (`focal_px`: needs the camera's focal length;
 //! exact on perfect landmarks), per-person T-pose limb calibration ([`BodyCalibration`]), the
