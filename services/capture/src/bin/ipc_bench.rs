@@ -34,12 +34,19 @@ struct Args {
     /// Kinds to measure, comma separated: pose, frame, socket (the bare-socket floor).
     #[arg(long, default_value = "pose,frame,socket")]
     kinds: String,
+    /// The samples are taken in this many rounds that cycle through the kinds, so that every
+    /// kind sees the same machine load (on a shared machine the load changes within seconds).
+    #[arg(long, default_value_t = 8)]
+    rounds: usize,
     /// Internal: run as the subscriber of `kind` in `domain`.
     #[arg(long, hide = true)]
     subscriber: Option<String>,
     #[arg(long, hide = true)]
     domain: Option<String>,
 }
+
+/// Samples each subscriber process takes before its figures count.
+const WARMUP_SAMPLES: usize = 10;
 
 fn config(domain: &str) -> Result<PipelineConfig> {
     let mut cfg = PipelineConfig::load_with_overrides(None, Some(domain))?;
@@ -141,7 +148,10 @@ fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool) -> R
         }
         other => bail!("unknown kind {other}"),
     };
-    println!("{}", summary(label, lat));
+    // Raw values for the parent, which pools the rounds; the first samples of a fresh process
+    // (first touches of its mappings) are warm-up.
+    let values: Vec<String> = lat.iter().skip(WARMUP_SAMPLES).map(u64::to_string).collect();
+    println!("{label}\t{}", values.join(" "));
     Ok(())
 }
 
@@ -154,19 +164,27 @@ fn main() -> Result<()> {
     let cfg = config(&domain)?;
     let t = Transport::open(&cfg, "bench-pub")?;
     let period = Duration::from_secs_f64(1.0 / args.rate_hz);
-    println!("{} samples per kind at {} Hz, subscriber waits on {}", args.samples, args.rate_hz, args.wait);
-    for kind in args.kinds.split(',').map(str::trim).filter(|k| !k.is_empty()) {
+    let rounds = args.rounds.clamp(1, args.samples.max(1));
+    let per_round = args.samples.div_ceil(rounds);
+    println!(
+        "{} samples per kind at {} Hz in {rounds} rounds, subscriber waits on {}",
+        per_round * rounds,
+        args.rate_hz,
+        args.wait
+    );
+    let kinds: Vec<&str> = args.kinds.split(',').map(str::trim).filter(|k| !k.is_empty()).collect();
+    // Per kind: (label, latencies, publisher's send + notify).
+    let mut pooled: Vec<(String, Vec<u64>, Vec<u64>)> = vec![(String::new(), Vec::new(), Vec::new()); kinds.len()];
+    // The publishers outlive the rounds: samples still queued when a publisher goes away are
+    // lost with it (each round's subscriber exits before the next one starts).
+    let pose_pub =
+        kinds.contains(&"pose").then(|| t.sample_publisher::<PoseLandmarks>(&cfg.topics.pose)).transpose()?;
+    let frame_pub = kinds.contains(&"frame").then(|| t.frame_publisher(1280 * 720 * 3)).transpose()?;
+    for round in 0..rounds * kinds.len() {
+        let (slot, kind) = (round % kinds.len(), kinds[round % kinds.len()]);
+        let samples = per_round + WARMUP_SAMPLES;
         let mut child = std::process::Command::new(std::env::current_exe()?)
-            .args([
-                "--subscriber",
-                kind,
-                "--domain",
-                &domain,
-                "--samples",
-                &args.samples.to_string(),
-                "--wait",
-                &args.wait,
-            ])
+            .args(["--subscriber", kind, "--domain", &domain, "--samples", &samples.to_string(), "--wait", &args.wait])
             .stdout(std::process::Stdio::piped())
             .spawn()
             .context("spawning the subscriber process")?;
@@ -177,15 +195,15 @@ fn main() -> Result<()> {
             bail!("subscriber did not start: {line}");
         }
         // The publisher's own time in send + notify (the subscriber cannot see the sample sooner).
-        let mut publish_cost = Vec::with_capacity(args.samples);
+        let mut publish_cost = Vec::with_capacity(samples);
         match kind {
             "pose" => {
-                let p = t.sample_publisher::<PoseLandmarks>(&cfg.topics.pose)?;
+                let p = pose_pub.as_ref().context("pose publisher")?;
                 while p.subscriber_count() == 0 {
                     std::thread::sleep(Duration::from_millis(1));
                 }
                 let mut pose = PoseLandmarks { person_present: 1, ..Default::default() };
-                for i in 0..args.samples {
+                for i in 0..samples {
                     pose.meta.frame_id = i as u64;
                     let stamp = p.publish(&pose)?;
                     publish_cost.push(monotonic_ns().saturating_sub(stamp));
@@ -193,11 +211,11 @@ fn main() -> Result<()> {
                 }
             }
             "frame" => {
-                let p = t.frame_publisher(1280 * 720 * 3)?;
+                let p = frame_pub.as_ref().context("frame publisher")?;
                 while p.subscriber_count() == 0 {
                     std::thread::sleep(Duration::from_millis(1));
                 }
-                for i in 0..args.samples {
+                for i in 0..samples {
                     let header = FrameHeader {
                         frame_id: i as u64,
                         width: 1280,
@@ -223,7 +241,7 @@ fn main() -> Result<()> {
             "socket" => {
                 let socket = UnixDatagram::unbound()?;
                 let path = socket_path(&domain);
-                for _ in 0..args.samples {
+                for _ in 0..samples {
                     let stamp = monotonic_ns();
                     socket.send_to(&stamp.to_ne_bytes(), &path).context("sending to the floor socket")?;
                     publish_cost.push(monotonic_ns().saturating_sub(stamp));
@@ -234,9 +252,18 @@ fn main() -> Result<()> {
         }
         let mut rest = String::new();
         std::io::Read::read_to_string(&mut out, &mut rest)?;
-        print!("{rest}");
+        if !child.wait()?.success() {
+            bail!("the {kind} subscriber failed: {rest}");
+        }
+        let (label, values) = rest.trim_end().split_once('\t').context("subscriber printed no figures")?;
+        let entry = &mut pooled[slot];
+        entry.0 = label.to_string();
+        entry.1.extend(values.split_whitespace().filter_map(|v| v.parse::<u64>().ok()));
+        entry.2.extend(publish_cost.into_iter().skip(WARMUP_SAMPLES));
+    }
+    for (label, latencies, publish_cost) in pooled {
+        println!("{}", summary(&label, latencies));
         println!("  {}", summary("publisher's send + notify", publish_cost));
-        child.wait()?;
     }
     Ok(())
 }
