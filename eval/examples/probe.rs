@@ -52,6 +52,10 @@ fn main() {
             for (label, ing) in [
                 ("improved (all), video sign tracking", Ingredients::default()),
                 (
+                    "improved (all), video sign tracking - held palm",
+                    Ingredients { hold_unobserved_palm: false, ..Default::default() },
+                ),
+                (
                     "improved - anatomical depth signs, video sign tracking",
                     Ingredients { anatomical_signs: false, ..Default::default() },
                 ),

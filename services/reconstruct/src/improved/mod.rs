@@ -221,6 +221,10 @@ pub struct Ingredients {
     /// weighs each combination's change of limb direction since the previous frame
     /// ([`anatomy::TemporalPrior::change_cost`]). Needs `anatomical_signs`.
     pub temporal_signs: bool,
+    /// In video ([`anatomy::SignTracker`]): an arm whose hand is lost reports its last
+    /// hand-measured forearm rotation and wrist bend, fading into the frame's own values over
+    /// [`anatomy::HELD_PALM_DECAY_S`].
+    pub hold_unobserved_palm: bool,
 }
 
 impl Default for Ingredients {
@@ -250,6 +254,7 @@ impl Default for Ingredients {
             pose_palm_nearest_neutral: false,
             anatomical_signs: true,
             temporal_signs: true,
+            hold_unobserved_palm: true,
         }
     }
 }
@@ -282,6 +287,7 @@ impl Ingredients {
             pose_palm_nearest_neutral: false,
             anatomical_signs: false,
             temporal_signs: false,
+            hold_unobserved_palm: false,
         }
     }
 }

@@ -816,3 +816,31 @@ fn stream_reconstructor_on_consecutive_noise_free_frames_is_exact() {
         );
     }
 }
+
+/// In video, a hand lost for a frame: the wrist bend last measured with the hand fades into the
+/// neutral with [`anatomy::HELD_PALM_DECAY_S`]; after a long gap only the neutral is left; off,
+/// the frame alone.
+#[test]
+fn sign_tracker_holds_a_lost_hands_palm_and_fades_it() {
+    let t = ArmTarget::new(90.0, 180.0, 90.0, 90.0, 210.0);
+    let (pose, hands) = frame(&t, 0.0, false);
+    let opts = ReconstructOptions::default();
+    let wrist = |a: &ArmAngles| a.arm(Arm::Left).get_deg(ArmJoint::WristBend).unwrap();
+    for (dt_ns, ing) in [
+        (33_333_333u64, exact()),
+        (5_000_000_000, exact()),
+        (33_333_333, Ingredients { hold_unobserved_palm: false, ..exact() }),
+    ] {
+        let mut tracker = anatomy::SignTracker::new();
+        let seen = tracker.reconstruct(&pose, Some(&hands), &opts, &ing, 0);
+        assert!((wrist(&seen) - 210.0).abs() < 0.1);
+        let lost = tracker.reconstruct(&pose, None, &opts, &ing, dt_ns);
+        let w =
+            if ing.hold_unobserved_palm { (-(dt_ns as f64 * 1e-9) / anatomy::HELD_PALM_DECAY_S).exp() } else { 0.0 };
+        assert!((wrist(&lost) - (180.0 + 30.0 * w)).abs() < 0.1, "dt {dt_ns}: {}", wrist(&lost));
+        // The pose's own palm gives the same forearm rotation here (noise-free): held or not, exact.
+        let fr = lost.arm(Arm::Left).get_deg(ArmJoint::ForearmRotation).unwrap();
+        assert!(circ(ArmJoint::ForearmRotation, fr, 90.0) < 0.1, "{fr}");
+        assert_eq!(lost.arm(Arm::Left).source(), mimic_common::AngleSource::PoseOnly);
+    }
+}
