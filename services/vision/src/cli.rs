@@ -365,13 +365,16 @@ fn bench_input(name: &str, len: usize) -> Vec<f32> {
 }
 
 /// A Python interpreter that can import ai_edge_litert: `$MIMIC_TFLITE_PYTHON`, `$MIMIC_PYTHON`,
-/// the set-up's `.venv/bin/python`, `python3`, the first that works.
+/// `.venv-reference/bin/python` (scripts/setup.sh --reference), `.venv/bin/python`, `python3`,
+/// the first that works.
 pub fn tflite_python() -> Option<PathBuf> {
     let mut candidates: Vec<PathBuf> = ["MIMIC_TFLITE_PYTHON", "MIMIC_PYTHON"]
         .iter()
         .filter_map(|v| std::env::var_os(v).filter(|p| !p.is_empty()).map(PathBuf::from))
         .collect();
-    candidates.push(mimic_common::config::repo_root().join(".venv/bin/python"));
+    let root = mimic_common::config::repo_root();
+    candidates.push(root.join(".venv-reference/bin/python"));
+    candidates.push(root.join(".venv/bin/python"));
     candidates.push(PathBuf::from("python3"));
     candidates.into_iter().find(|py| python_imports(py, "ai_edge_litert, numpy"))
 }
@@ -673,6 +676,17 @@ pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), Cl
                 best.stats.median_ms,
                 best.stats.p95_ms,
                 best.stats.min_ms
+            ),
+        );
+    }
+    if let (Some(py), None) = (&python, interleave) {
+        w(out, String::new());
+        w(
+            out,
+            format!(
+                "ort and TFLite alternating in one process: not measured ({} has no onnxruntime: pip install \
+                 models/wheels/onnxruntime-1.31.1-*.whl)",
+                py.display()
             ),
         );
     }

@@ -3,7 +3,8 @@
 
 Needs `pip install ai-edge-litert numpy` (optional; used only for the comparison figures).
 `mimic models bench` runs this script itself with the first Python that can import
-ai_edge_litert ($MIMIC_TFLITE_PYTHON, $MIMIC_PYTHON, .venv/bin/python, python3).
+ai_edge_litert ($MIMIC_TFLITE_PYTHON, $MIMIC_PYTHON, .venv-reference/bin/python, .venv/bin/python,
+python3).
 
 Usage: tflite_bench.py [--iterations N] [--warmup W] [--threads 1,2] [--golden DIR] [--json]
                        MODEL.tflite...
