@@ -59,10 +59,12 @@ if [ $want_reference = 1 ]; then
     say "creating .venv-reference"
     python3 -m venv .venv-reference
   fi
-  if ! .venv-reference/bin/python -c "import mediapipe, ai_edge_litert" 2>/dev/null; then
-    say "installing mediapipe 0.10.14 (downloaded wheel) and ai-edge-litert into .venv-reference"
+  # onnxruntime too (the fetched wheel): the model bench then times ort and TFLite alternating in
+  # one process, so both see the same machine load.
+  if ! .venv-reference/bin/python -c "import mediapipe, ai_edge_litert, onnxruntime" 2>/dev/null; then
+    say "installing mediapipe 0.10.14 and onnxruntime 1.31.1 (downloaded wheels) and ai-edge-litert into .venv-reference"
     .venv-reference/bin/python -m pip install -q --disable-pip-version-check \
-      models/wheels/mediapipe-0.10.14-*.whl "ai-edge-litert==2.3.0" >&2
+      models/wheels/mediapipe-0.10.14-*.whl models/wheels/onnxruntime-1.31.1-*.whl "ai-edge-litert==2.3.0" >&2
   fi
   say "reference python: $root/.venv-reference/bin/python (benchmarks find it; MIMIC_PYTHON overrides)"
 fi
