@@ -45,6 +45,9 @@ struct Args {
     domain: Option<String>,
 }
 
+/// A subscriber that got samples and then none for this long reports what it got.
+const SILENCE: Duration = Duration::from_secs(1);
+
 /// Samples each subscriber process takes before its figures count.
 const WARMUP_SAMPLES: usize = 10;
 
@@ -91,8 +94,11 @@ fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool) -> R
             println!("ready");
             while lat.len() < samples {
                 if use_listener {
-                    let s = sub.receive_timeout(Duration::from_secs(10))?.context("no sample for 10 s")?;
-                    lat.push(monotonic_ns().saturating_sub(s.meta.published_ns));
+                    match sub.receive_timeout(Duration::from_secs(1))? {
+                        Some(s) => lat.push(monotonic_ns().saturating_sub(s.meta.published_ns)),
+                        None if !lat.is_empty() => break, // the rest were lost: reported
+                        None => bail!("no sample for 1 s"),
+                    }
                     continue;
                 }
                 // Like the services: block unless something is queued, then drain.
@@ -103,8 +109,11 @@ fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool) -> R
                     lat.push(monotonic_ns().saturating_sub(s.meta.published_ns));
                     last_sample = std::time::Instant::now();
                 }
-                if last_sample.elapsed() > Duration::from_secs(10) {
-                    bail!("no sample for 10 s");
+                if last_sample.elapsed() > SILENCE {
+                    if lat.is_empty() {
+                        bail!("no sample for {SILENCE:?}");
+                    }
+                    break; // the rest were lost: reported
                 }
             }
             "pose landmarks (2.7 KB)"
@@ -124,8 +133,11 @@ fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool) -> R
                     std::hint::black_box(f.payload()[f.payload().len() / 2]);
                     lat.push(now.saturating_sub(f.user_header().published_ns));
                 }
-                if last_sample.elapsed() > Duration::from_secs(10) {
-                    bail!("no frame for 10 s");
+                if last_sample.elapsed() > SILENCE {
+                    if lat.is_empty() {
+                        bail!("no frame for {SILENCE:?}");
+                    }
+                    break; // the rest were lost: reported
                 }
             }
             "1280x720 RGB frame (2.76 MB)"
@@ -262,7 +274,8 @@ fn main() -> Result<()> {
         entry.2.extend(publish_cost.into_iter().skip(WARMUP_SAMPLES));
     }
     for (label, latencies, publish_cost) in pooled {
-        println!("{}", summary(&label, latencies));
+        let lost = publish_cost.len().saturating_sub(latencies.len());
+        println!("{}{}", summary(&label, latencies), if lost > 0 { format!(" LOST {lost}") } else { String::new() });
         println!("  {}", summary("publisher's send + notify", publish_cost));
     }
     Ok(())
