@@ -56,7 +56,7 @@ fn launch_records_every_channel_and_replay_through_reconstruct_is_bit_identical(
     let bytes = std::fs::read(&first).unwrap();
     let summary = mcap::Summary::read(&bytes).unwrap().expect("finalised file has a summary");
     let topics: BTreeSet<String> = summary.channels.values().map(|c| c.topic.clone()).collect();
-    let messages = mcap::MessageStream::new(&bytes).unwrap().map(|m| m.unwrap()).count();
+    let messages = mcap::MessageStream::new(&bytes).unwrap().collect::<Result<Vec<_>, _>>().unwrap().len();
     assert_eq!(summary.stats.as_ref().unwrap().message_count as usize, messages);
 
     let rec = Recording::open(&first).unwrap();

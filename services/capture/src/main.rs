@@ -203,8 +203,8 @@ fn play(
             end_of_stream: end_of_stream as u8,
             ..FrameHeader::default()
         };
-        let info = if source.next_has_pixels() && out.frames.is_some() {
-            let frames = out.frames.as_ref().expect("checked above");
+        let frames = out.frames.as_ref().filter(|_| source.next_has_pixels());
+        let info = if let Some(frames) = frames {
             let mut info = None;
             let sent = frames.publish_with(header, |dst| source.read_into(dst).map(|i| info = Some(i)));
             match sent {

@@ -119,8 +119,7 @@ impl Joiner {
     /// Frames that may leave now, in order.
     fn ready(&mut self, now: Instant) -> Vec<Joined> {
         let mut out = Vec::new();
-        loop {
-            let Some((&id, first)) = self.poses.first_key_value() else { break };
+        while let Some((&id, first)) = self.poses.first_key_value() {
             let has_hands = self.hands.contains_key(&id);
             let hands_skipped_it = self.latest_hands.is_some_and(|h| h > id);
             let overdue =

@@ -146,7 +146,9 @@ pub fn sample_from_bytes<T: PlainSample>(bytes: &[u8]) -> Option<T> {
     Some(unsafe { std::ptr::read_unaligned(bytes.as_ptr() as *const T) })
 }
 
-/// One recorded sample of any topic, decoded from its raw channel.
+/// One recorded sample of any topic, decoded from its raw channel. Plain copies of the fixed
+/// layouts (Copy, compared byte for byte): not boxed.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum AnySample {
     Frame(FrameHeader),

@@ -16,6 +16,9 @@ use mimic_common::FrameHeader;
 use crate::writer::{SessionWriter, WriterOptions};
 use crate::{AnySample, TopicKind};
 
+// Samples are fixed-size copies of shared memory, moved once through the channel: boxing them
+// would cost an allocation per sample for no gain.
+#[allow(clippy::large_enum_variant)]
 enum Item {
     Sample(AnySample),
     Frame(FrameHeader, Vec<u8>),
