@@ -165,6 +165,9 @@ fn run(args: Args) -> Result<()> {
     let _g =
         [waiter.attach(pose_sub.listener())?, waiter.attach(hands_sub.listener())?, waiter.attach(eos.listener())?];
     let mut joiner = Joiner::new(wait, cfg.reconstruct.max_pending_frames);
+    // Frames leave the joiner in order: the improved method's temporal depth-sign consistency
+    // (timed by capture stamps, so a replay with shifted stamps reconstructs identically).
+    let mut stream = mimic_reconstruct::StreamReconstructor::new();
     eos.send_ready()?;
     tracing::info!(domain = %cfg.ipc.domain, hands_wait_ms = wait.as_millis() as u64, method = options.method.name(), "reconstruct ready");
 
@@ -195,7 +198,7 @@ fn run(args: Args) -> Result<()> {
             eos.on_idle()?;
         }
         for j in ready {
-            let mut angles = mimic_reconstruct::reconstruct(&j.pose, j.hands.as_ref(), &options);
+            let mut angles = stream.reconstruct(&j.pose, j.hands.as_ref(), &options);
             angles.meta = j.pose.meta;
             let mut angles = filter.apply(&angles);
             angles.meta.received_ns = j.received_ns;
