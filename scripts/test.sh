@@ -5,4 +5,9 @@ root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
 scripts/setup.sh --test
 export MIMIC_PYTHON="$root/.venv/bin/python"
-cargo test --workspace --no-fail-fast
+status=0
+cargo test --workspace --no-fail-fast || status=$?
+# The camera path (nokhwa, behind the `camera` feature so that the default build needs no V4L2
+# headers): build it and run capture's unit tests with it, including the "no such camera" error.
+cargo test -p mimic-capture --features camera --lib
+exit $status
