@@ -127,20 +127,9 @@ pub fn pose_scene(pose: &PoseLandmarks) -> SceneUpdate {
     }
     let p3 = |i: usize| {
         let l = &pose.world_landmarks_m[i];
-        Point3 { x: -l.z as f64, y: -l.x as f64, z: -l.y as f64 }
+        z_up(l.x, l.y, l.z)
     };
-    let line = LinePrimitive {
-        r#type: line_primitive::Type::LineList as i32,
-        pose: Some(Pose {
-            position: Some(Vector3 { x: 0.0, y: 0.0, z: 0.0 }),
-            orientation: Some(Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }),
-        }),
-        thickness: 0.02,
-        scale_invariant: false,
-        points: POSE_EDGES.iter().flat_map(|&(a, b)| [p3(a), p3(b)]).collect(),
-        color: Some(color(0.1, 0.9, 0.2)),
-        ..Default::default()
-    };
+    let line = line_list_3d(POSE_EDGES.iter().flat_map(|&(a, b)| [p3(a), p3(b)]).collect(), 0.02, color(0.1, 0.9, 0.2));
     SceneUpdate {
         entities: vec![SceneEntity {
             timestamp: Some(ts),
@@ -150,6 +139,27 @@ pub fn pose_scene(pose: &PoseLandmarks) -> SceneUpdate {
             lines: vec![line],
             ..Default::default()
         }],
+        ..Default::default()
+    }
+}
+
+/// MediaPipe's world axes (x right, y down, z towards the camera) to the body frame's z-up axes.
+fn z_up(x: f32, y: f32, z: f32) -> Point3 {
+    Point3 { x: -z as f64, y: -x as f64, z: -y as f64 }
+}
+
+/// Line segments (point pairs) in their entity's frame, fixed width in metres.
+fn line_list_3d(points: Vec<Point3>, thickness_m: f64, color: Color) -> LinePrimitive {
+    LinePrimitive {
+        r#type: line_primitive::Type::LineList as i32,
+        pose: Some(Pose {
+            position: Some(Vector3 { x: 0.0, y: 0.0, z: 0.0 }),
+            orientation: Some(Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }),
+        }),
+        thickness: thickness_m,
+        scale_invariant: false,
+        points,
+        color: Some(color),
         ..Default::default()
     }
 }
@@ -184,23 +194,10 @@ pub fn hands_scene(pose: &PoseLandmarks, hands: &HandLandmarks) -> SceneUpdate {
             let origin = hand.world_landmarks_m[0];
             let p3 = |i: usize| {
                 let l = &hand.world_landmarks_m[i];
-                let (x, y, z) = (anchor.x + l.x - origin.x, anchor.y + l.y - origin.y, anchor.z + l.z - origin.z);
-                // As in pose_scene: MediaPipe (x right, y down, z towards the camera) to z-up.
-                Point3 { x: -z as f64, y: -x as f64, z: -y as f64 }
+                z_up(anchor.x + l.x - origin.x, anchor.y + l.y - origin.y, anchor.z + l.z - origin.z)
             };
             let c = if wrist == POSE_WRISTS[0] { color(1.0, 0.6, 0.1) } else { color(0.2, 0.6, 1.0) };
-            lines.push(LinePrimitive {
-                r#type: line_primitive::Type::LineList as i32,
-                pose: Some(Pose {
-                    position: Some(Vector3 { x: 0.0, y: 0.0, z: 0.0 }),
-                    orientation: Some(Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }),
-                }),
-                thickness: 0.006,
-                scale_invariant: false,
-                points: HAND_EDGES.iter().flat_map(|&(a, b)| [p3(a), p3(b)]).collect(),
-                color: Some(c),
-                ..Default::default()
-            });
+            lines.push(line_list_3d(HAND_EDGES.iter().flat_map(|&(a, b)| [p3(a), p3(b)]).collect(), 0.006, c));
         }
     }
     SceneUpdate {
@@ -436,18 +433,7 @@ pub fn robot_scene(s: &RobotState) -> SceneUpdate {
             [a.shoulder, a.elbow, a.elbow, a.wrist, a.wrist, a.hand].map(p3)
         })
         .collect();
-    let line = LinePrimitive {
-        r#type: line_primitive::Type::LineList as i32,
-        pose: Some(Pose {
-            position: Some(Vector3 { x: 0.0, y: 0.0, z: 0.0 }),
-            orientation: Some(Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }),
-        }),
-        thickness: 0.015,
-        scale_invariant: false,
-        points,
-        color: Some(color(0.9, 0.3, 0.2)),
-        ..Default::default()
-    };
+    let line = line_list_3d(points, 0.015, color(0.9, 0.3, 0.2));
     SceneUpdate {
         entities: vec![SceneEntity {
             timestamp: Some(ts),
