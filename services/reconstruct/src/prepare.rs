@@ -130,18 +130,24 @@ fn to_vec(l: &Landmark, scale: &Vec3) -> Vec3 {
     }
 }
 
+/// The selected source's landmarks and the scale that takes them to its metric-like frame.
+fn source_landmarks<'a>(
+    pose: &'a PoseLandmarks,
+    opts: &ReconstructOptions,
+) -> Result<(&'a [Landmark; 33], Vec3), PrepareError> {
+    Ok(match opts.landmark_source {
+        LandmarkSource::Image => {
+            (&pose.landmarks, image_scale(pose.image_width, pose.image_height).ok_or(PrepareError::NoImageSize)?)
+        }
+        LandmarkSource::World => (&pose.world_landmarks_m, Vec3::new(1.0, 1.0, 1.0)),
+    })
+}
+
 /// Pose points in the selected source's metric-like frame: image (x W, y H, z W) or world
 /// metres; x negated and left/right swapped when the view is mirrored, so that everything
 /// downstream sees a non-mirrored view.
 pub fn pose_points(pose: &PoseLandmarks, opts: &ReconstructOptions) -> Result<[Vec3; 33], PrepareError> {
-    let scale = match opts.landmark_source {
-        LandmarkSource::Image => image_scale(pose.image_width, pose.image_height).ok_or(PrepareError::NoImageSize)?,
-        LandmarkSource::World => Vec3::new(1.0, 1.0, 1.0),
-    };
-    let src = match opts.landmark_source {
-        LandmarkSource::Image => &pose.landmarks,
-        LandmarkSource::World => &pose.world_landmarks_m,
-    };
+    let (src, scale) = source_landmarks(pose, opts)?;
     let mut pts = [Vec3::zeros(); 33];
     for (p, l) in pts.iter_mut().zip(src.iter()) {
         *p = to_vec(l, &scale);
@@ -155,14 +161,7 @@ pub fn pose_points(pose: &PoseLandmarks, opts: &ReconstructOptions) -> Result<[V
 /// The same as [`pose_points`] for indices 11..=20 (shoulders to knuckles, all the paper uses);
 /// the others stay zero. Converting only these keeps a frame well under a microsecond.
 fn arm_region_points(pose: &PoseLandmarks, opts: &ReconstructOptions) -> Result<[Vec3; 33], PrepareError> {
-    let scale = match opts.landmark_source {
-        LandmarkSource::Image => image_scale(pose.image_width, pose.image_height).ok_or(PrepareError::NoImageSize)?,
-        LandmarkSource::World => Vec3::new(1.0, 1.0, 1.0),
-    };
-    let src = match opts.landmark_source {
-        LandmarkSource::Image => &pose.landmarks,
-        LandmarkSource::World => &pose.world_landmarks_m,
-    };
+    let (src, scale) = source_landmarks(pose, opts)?;
     let mut pts = [Vec3::zeros(); 33];
     for (i, p) in pts.iter_mut().enumerate().take(21).skip(11) {
         if opts.image_mirrored {
