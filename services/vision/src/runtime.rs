@@ -230,12 +230,19 @@ fn normalised_selection(outputs: Option<&[usize]>) -> Option<Vec<usize>> {
 
 /// Prunes ONNX bytes to `outputs` (see [`convert::prune_to_outputs`]).
 pub fn pruned_onnx(onnx_bytes: &[u8], label: &str, outputs: &[usize]) -> Result<Vec<u8>, RuntimeError> {
-    let err =
-        |message: String| RuntimeError::OutputSelection { model: label.into(), outputs: outputs.to_vec(), message };
-    let mut proto =
-        crate::onnx::ModelProto::from_bytes(onnx_bytes).map_err(|e| err(format!("not an ONNX model: {e}")))?;
-    convert::prune_to_outputs(&mut proto, outputs).map_err(err)?;
+    let mut proto = crate::onnx::ModelProto::from_bytes(onnx_bytes)
+        .map_err(|e| selection_error(label, outputs, format!("not an ONNX model: {e}")))?;
+    prune(&mut proto, label, outputs)?;
     Ok(proto.to_bytes())
+}
+
+/// Prunes a graph to `outputs` in place, its failure named after the model and selection.
+fn prune(proto: &mut crate::onnx::ModelProto, label: &str, outputs: &[usize]) -> Result<(), RuntimeError> {
+    convert::prune_to_outputs(proto, outputs).map_err(|message| selection_error(label, outputs, message))
+}
+
+fn selection_error(label: &str, outputs: &[usize], message: String) -> RuntimeError {
+    RuntimeError::OutputSelection { model: label.into(), outputs: outputs.to_vec(), message }
 }
 
 /// ONNX bytes for TFLite bytes, from the cache when present.
@@ -262,11 +269,7 @@ pub fn converted_onnx_for_outputs(
     let t0 = std::time::Instant::now();
     let mut proto = convert::convert_tflite(tflite, label)?;
     if let Some(o) = &outputs {
-        convert::prune_to_outputs(&mut proto, o).map_err(|message| RuntimeError::OutputSelection {
-            model: label.into(),
-            outputs: o.clone(),
-            message,
-        })?;
+        prune(&mut proto, label, o)?;
     }
     let bytes = proto.to_bytes();
     tracing::debug!(model = label, ms = t0.elapsed().as_secs_f64() * 1e3, "converted TFLite to ONNX");
@@ -436,11 +439,7 @@ impl Model {
         let outputs: Vec<TensorInfo> = session.outputs().iter().map(info).collect();
         let output_indices = selection.unwrap_or_else(|| (0..outputs.len()).collect());
         if output_indices.len() != outputs.len() {
-            return Err(RuntimeError::OutputSelection {
-                model: label.into(),
-                outputs: output_indices,
-                message: format!("the session has {} outputs", outputs.len()),
-            });
+            return Err(selection_error(label, &output_indices, format!("the session has {} outputs", outputs.len())));
         }
         Ok(Model { session, label: label.into(), inputs, outputs, output_indices })
     }
