@@ -45,13 +45,7 @@ struct Args {
 
 fn main() -> std::process::ExitCode {
     mimic_common::service::init_logging();
-    match run(Args::parse()) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    mimic_common::service::exit_code(run(Args::parse()))
 }
 
 struct Outputs {
