@@ -1,8 +1,11 @@
 //! The ablation's variants on the development set and on the held-out dev sequence (static and
 //! video landmarks) side by side, overall MAE vs truth; `--per-pose` adds the dev set's poses,
 //! `--depth` prints each arm's lifted and MediaPipe-world out-of-plane sines against the true
-//! joints' (the evidence behind eval/RESULTS.md's "What limits it").
-//! `cargo run -p mimic-eval --release --example probe [-- --per-pose | --depth]`.
+//! joints' (the evidence behind eval/RESULTS.md's "What limits it"); `--palm` compares every
+//! hand-substituted arm's palm frame and forearm with the true joints' (where the wrist and
+//! forearm-rotation errors come from; `--own-scale` / `--fingers-thumb` change the hand
+//! ingredients it runs with); `--geometry` runs the hand-geometry variants instead of the ablation's.
+//! `cargo run -p mimic-eval --release --example probe [-- --per-pose | --depth | --palm | --geometry]`.
 use mimic_eval::{ablation, read_manifest, LandmarkFile};
 use mimic_reconstruct::ReconstructOptions;
 
@@ -26,6 +29,10 @@ fn main() {
         hand_report();
         return;
     }
+    if std::env::args().any(|a| a == "--palm") {
+        palm_report();
+        return;
+    }
     if std::env::args().any(|a| a == "--no-hand") {
         no_hand_report();
         return;
@@ -39,7 +46,8 @@ fn main() {
         ),
         ("dev-sequence video", "data/dev-sequence/manifest.jsonl", "data/dev-sequence/mediapipe_reference_video.jsonl"),
     ];
-    let variants = ablation::variants(None);
+    let variants =
+        if std::env::args().any(|a| a == "--geometry") { geometry_variants() } else { ablation::variants(None) };
     let per_pose = std::env::args().any(|a| a == "--per-pose");
     for (name, m, l) in sets {
         let manifest = read_manifest(&shared.join(m)).expect("manifest");
@@ -242,4 +250,215 @@ fn hand_report() {
     for (key, (n, f, w)) in pooled {
         println!("{key:28} {n:3} arms: MAE forearm {:.1} wrist {:.1}", f / n as f64, w / n as f64);
     }
+}
+
+/// Every dev-set arm with a matched hand: the palm frame and forearm the default method computes
+/// its wrist bend from against the true joints' (same prepared frame: our torso yaw removed, the
+/// right arm mirrored), and hybrids that tell where the wrist error comes from: the true forearm
+/// with our palm normal, our forearm with the true normal, our hand's 2D with the true
+/// out-of-plane sines of its wrist -> index / pinky MCP vectors, and our palm mirrored in depth.
+fn palm_report() {
+    use mimic_eval::Observation;
+    use mimic_reconstruct::geom::{unsigned_angle, Vec3};
+    use mimic_reconstruct::improved::{reconstruct_detailed, Ingredients};
+    let shared = mimic_common::config::shared_dir();
+    let manifest_path = shared.join("data/dev/manifest.jsonl");
+    let manifest = read_manifest(&manifest_path).unwrap();
+    let lm = LandmarkFile::read(&shared.join("data/dev/mediapipe_reference.jsonl")).unwrap();
+    let text = std::fs::read_to_string(&manifest_path).unwrap();
+    let joints: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let opts = ReconstructOptions::default();
+    let mut ing = Ingredients::default();
+    if std::env::args().any(|a| a == "--own-scale") {
+        ing.hand_own_scale = true;
+    }
+    if std::env::args().any(|a| a == "--fingers-thumb") {
+        ing.hand_chirality = Some(mimic_reconstruct::improved::PalmarCue::FingersAndThumb);
+    }
+    let wrist = |f: &Vec3, n: &Vec3| unsigned_angle(n, &(-f)).map(|a| 90.0 + a.to_degrees()).unwrap_or(f64::NAN);
+    let ang = |a: &Vec3, b: &Vec3| unsigned_angle(a, b).map(f64::to_degrees).unwrap_or(f64::NAN);
+    let sine = |v: &Vec3| v.z / v.norm();
+    let mut sums: std::collections::BTreeMap<String, (usize, [f64; 12])> = Default::default();
+    println!(
+        "image arm | wrist truth pred | f err n err | w(f_t,n_o) w(f_o,n_t) w(2D+true dz) w(mirror) | sin I/P/M truth -> ours | sin F truth ours"
+    );
+    for (rec, js) in manifest.iter().zip(joints.iter()) {
+        let Observation::Detected { pose, hands } = lm.observe(rec) else { continue };
+        let d = reconstruct_detailed(&pose, Some(&hands), &opts, &ing, None);
+        let (s, c) = d.yaw_compensation_rad.sin_cos();
+        let j = &js["joints_3d_cam_m"];
+        for arm in mimic_common::Arm::BOTH {
+            let Some(p) = d.points[arm.index()] else { continue };
+            if p.source != mimic_common::AngleSource::HandSubstituted {
+                continue;
+            }
+            let side = if arm == mimic_common::Arm::Left { "left" } else { "right" };
+            let t = |name: &str| {
+                let v = Vec3::new(
+                    j[format!("{side}_{name}")][0].as_f64().unwrap(),
+                    j[format!("{side}_{name}")][1].as_f64().unwrap(),
+                    j[format!("{side}_{name}")][2].as_f64().unwrap(),
+                );
+                let r = Vec3::new(c * v.x - s * v.z, v.y, s * v.x + c * v.z);
+                if arm == mimic_common::Arm::Right {
+                    Vec3::new(-r.x, r.y, r.z)
+                } else {
+                    r
+                }
+            };
+            let (te, tw, ti, tp, tm) = (t("elbow"), t("wrist"), t("index_mcp"), t("pinky_mcp"), t("middle_mcp"));
+            let f_t = tw - te;
+            let n_t = (tp - tw).cross(&(ti - tw));
+            let f_o = p.forearm();
+            let n_o = p.palm_normal();
+            let (vi, vp) = (p.index - p.wrist, p.pinky - p.wrist);
+            // Our 2D with the true out-of-plane sine of each knuckle vector.
+            let with_true_dz = |v: &Vec3, truth: &Vec3| {
+                let d2 = v.x.hypot(v.y);
+                let st = sine(truth).clamp(-0.999, 0.999);
+                Vec3::new(v.x, v.y, d2 * st / (1.0 - st * st).sqrt())
+            };
+            let n_h = with_true_dz(&vp, &(tp - tw)).cross(&with_true_dz(&vi, &(ti - tw)));
+            let flip = |v: &Vec3| Vec3::new(v.x, v.y, -v.z);
+            let n_m = flip(&vp).cross(&flip(&vi));
+            // The flexion as the long axis' angle to the forearm in the plane of the normal
+            // (atan2(f.n, f.d)): the same as the paper's on the forward model.
+            let alt = |f: &Vec3, pts: (Vec3, Vec3, Vec3)| {
+                let (w, i, p) = pts;
+                let n = (p - w).cross(&(i - w)).normalize();
+                let dl = 0.5 * (i + p) - w;
+                let dl = (dl - n * n.dot(&dl)).normalize();
+                180.0 + f.dot(&n).atan2(f.dot(&dl)).to_degrees()
+            };
+            let ours = (p.wrist, p.index, p.pinky);
+            let d_o = 0.5 * (p.index + p.pinky) - p.wrist;
+            let d_t = 0.5 * (ti + tp) - tw;
+            let truth_w = rec.truth_deg[arm.index()][4].unwrap_or(f64::NAN);
+            // Forearm rotation: our arm with the true palm, the true arm with our palm (true
+            // directions at our lengths), the true arm and palm.
+            let other = if side == "left" { "right" } else { "left" };
+            let to = {
+                let v = Vec3::new(
+                    j[format!("{other}_shoulder")][0].as_f64().unwrap(),
+                    j[format!("{other}_shoulder")][1].as_f64().unwrap(),
+                    j[format!("{other}_shoulder")][2].as_f64().unwrap(),
+                );
+                let r = Vec3::new(c * v.x - s * v.z, v.y, s * v.x + c * v.z);
+                if arm == mimic_common::Arm::Right {
+                    Vec3::new(-r.x, r.y, r.z)
+                } else {
+                    r
+                }
+            };
+            let ts = t("shoulder");
+            let at = |v: Vec3, len: f64| v.normalize() * len;
+            let rot = |q: &mimic_reconstruct::ArmPoints| {
+                mimic_reconstruct::improved::arm_angles_with_elbow_band(q, &ing, d.elbow_band_deg[arm.index()])
+                    .forearm_rotation
+                    .map(f64::to_degrees)
+            };
+            let truth_r = rec.truth_deg[arm.index()][3].unwrap_or(f64::NAN);
+            let circ = |x: Option<f64>| {
+                x.map(|x| {
+                    let d = (x - truth_r).rem_euclid(360.0);
+                    d.min(360.0 - d)
+                })
+                .unwrap_or(f64::NAN)
+            };
+            let palm_scale = (p.index - p.wrist).norm() / (ti - tw).norm();
+            let true_palm = mimic_reconstruct::ArmPoints {
+                index: p.wrist + (ti - tw) * palm_scale,
+                pinky: p.wrist + (tp - tw) * palm_scale,
+                ..p
+            };
+            let mut true_arm = p;
+            true_arm.other_shoulder = p.shoulder + at(to - ts, p.shoulder_line().norm());
+            true_arm.elbow = p.shoulder + at(te - ts, p.upper_arm().norm());
+            true_arm.wrist = true_arm.elbow + at(tw - te, p.forearm().norm());
+            true_arm.index = true_arm.wrist + (p.index - p.wrist);
+            true_arm.pinky = true_arm.wrist + (p.pinky - p.wrist);
+            let mut true_both = true_arm;
+            true_both.index = true_arm.wrist + (ti - tw) * palm_scale;
+            true_both.pinky = true_arm.wrist + (tp - tw) * palm_scale;
+            let rot_row = [circ(rot(&p)), circ(rot(&true_palm)), circ(rot(&true_arm)), circ(rot(&true_both))];
+            let extra = [
+                alt(&f_o, ours) - truth_w,
+                alt(&f_t, ours) - truth_w,
+                ang(&d_o, &d_t),
+                alt(&f_t, (tw, ti, tp)) - truth_w,
+            ];
+            let pred = wrist(&f_o, &n_o);
+            let row = [
+                pred - truth_w,
+                ang(&f_o, &f_t),
+                ang(&n_o, &n_t),
+                wrist(&f_t, &n_o) - truth_w,
+                wrist(&f_o, &n_t) - truth_w,
+                wrist(&f_o, &n_h) - truth_w,
+                wrist(&f_o, &n_m) - truth_w,
+                wrist(&f_t, &n_t) - truth_w,
+            ];
+            println!(
+                "rot {:26} {side:5} truth {truth_r:5.0} err ours {:5.1} true palm {:5.1} true arm {:5.1} both {:5.1}",
+                rec.image, rot_row[0], rot_row[1], rot_row[2], rot_row[3]
+            );
+            for key in ["rot all".to_string(), format!("rot pose {:>2}", rec.pose)] {
+                let e = sums.entry(key).or_default();
+                e.0 += 1;
+                for (acc, x) in e.1.iter_mut().zip(rot_row) {
+                    *acc += x;
+                }
+            }
+            println!(
+                "{:26} {side:5} | {truth_w:5.0} {pred:5.0} | alt {:6.1} {:6.1} d err {:5.1} {:4.1} | {:5.1} {:5.1} | {:6.1} {:6.1} {:6.1} {:6.1} | {:5.2}/{:5.2}/{:5.2} -> {:5.2}/{:5.2} | {:5.2} {:5.2}",
+                rec.image,
+                extra[0],
+                extra[1],
+                extra[2],
+                extra[3],
+                row[1],
+                row[2],
+                row[3],
+                row[4],
+                row[5],
+                row[6],
+                sine(&(ti - tw)),
+                sine(&(tp - tw)),
+                sine(&(tm - tw)),
+                sine(&vi),
+                sine(&vp),
+                sine(&f_t),
+                sine(&f_o),
+            );
+            for key in ["all".to_string(), format!("pose {:>2}", rec.pose)] {
+                let e = sums.entry(key).or_default();
+                e.0 += 1;
+                // The forearm and normal angles are unsigned already; the wrist differences signed.
+                for (acc, x) in e.1.iter_mut().zip(row.iter().chain(extra.iter())) {
+                    *acc += x.abs();
+                }
+            }
+        }
+    }
+    println!("mean |err| of wrist: pred, f angle, n angle, w(f_t,n_o), w(f_o,n_t), w(2D+true dz), w(mirror), w(truth joints), alt(f_o), alt(f_t), d angle, alt(truth)");
+    for (k, (n, v)) in sums {
+        let v: Vec<String> = v.iter().map(|x| format!("{:6.1}", x / n as f64)).collect();
+        println!("{k:8} {n:3} {}", v.join(" "));
+    }
+}
+
+/// The hand-geometry variants of issue 6's wrist work (`--geometry`), against the default.
+fn geometry_variants() -> Vec<(String, mimic_reconstruct::improved::Ingredients)> {
+    use mimic_reconstruct::improved::{Ingredients, PalmarCue};
+    let all = Ingredients::default();
+    vec![
+        ("improved (all)".into(), all),
+        ("chirality fingers and thumb".into(), Ingredients { hand_chirality: Some(PalmarCue::FingersAndThumb), ..all }),
+        ("own scale".into(), Ingredients { hand_own_scale: true, ..all }),
+        (
+            "own scale + chirality fingers and thumb".into(),
+            Ingredients { hand_own_scale: true, hand_chirality: Some(PalmarCue::FingersAndThumb), ..all },
+        ),
+        ("own scale - chirality".into(), Ingredients { hand_own_scale: true, hand_chirality: None, ..all }),
+    ]
 }

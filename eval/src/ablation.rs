@@ -129,6 +129,10 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
             "improved, hand chirality from the thumb only".into(),
             Ingredients { hand_chirality: Some(PalmarCue::Thumb), ..all },
         ),
+        (
+            "improved, hand chirality from all five tips (no agreement needed)".into(),
+            Ingredients { hand_chirality: Some(PalmarCue::AllTips), ..all },
+        ),
         ("improved - frontal band".into(), Ingredients { frontal_band_sin: None, ..all }),
         ("improved - continuous forearm reference".into(), Ingredients { straight_blend_deg: None, ..all }),
         (

@@ -64,4 +64,4 @@ fn improved_method_beats_the_paper_on_the_dev_set() {
 }
 
 /// The improved method's MAE vs truth on the dev set with MediaPipe's reference landmarks.
-const IMPROVED_DEV_MAE_DEG: [f64; 5] = [6.549, 21.348, 14.126, 41.297, 22.601];
+const IMPROVED_DEV_MAE_DEG: [f64; 5] = [6.549, 21.353, 14.126, 41.735, 20.020];

@@ -511,6 +511,12 @@ pub enum PalmarCue {
     AllTips,
     /// The thumb tip only (it rests in front of the palm).
     Thumb,
+    /// Two independent anatomical cues that must agree: the four fingertips (fingers flex
+    /// palmar; their MCP joints hyperextend little) and the thumb tip (the thumb opposes
+    /// palmar). An open hand can hold either in the palm's plane or slightly dorsal of it, but
+    /// rarely both, so a hand is called mirrored only where both say dorsal: the offset is the
+    /// weaker of the two when their signs agree, 0 (abstain) when they disagree.
+    FingersAndThumb,
 }
 
 /// How far the tips lie on the side of the normal n = (index MCP - wrist) x (pinky MCP - wrist)
@@ -528,11 +534,21 @@ pub fn palmar_offset(points: &[[f64; 3]; HAND_LANDMARK_COUNT], cue: PalmarCue) -
     if !(n_len > 0.0 && palm_len > 0.0) {
         return None;
     }
-    let tips: &[usize] = match cue {
-        PalmarCue::AllTips => &[4, 8, 12, 16, 20],
-        PalmarCue::Thumb => &[4],
+    let offset = |tips: &[usize]| {
+        tips.iter().map(|&t| dot(sub(points[t], w), n)).sum::<f64>() / (tips.len() as f64 * n_len * palm_len)
     };
-    let s = tips.iter().map(|&t| dot(sub(points[t], w), n)).sum::<f64>() / (tips.len() as f64 * n_len * palm_len);
+    let s = match cue {
+        PalmarCue::AllTips => offset(&[4, 8, 12, 16, 20]),
+        PalmarCue::Thumb => offset(&[4]),
+        PalmarCue::FingersAndThumb => {
+            let (fingers, thumb) = (offset(&[8, 12, 16, 20]), offset(&[4]));
+            if fingers * thumb > 0.0 {
+                fingers.signum() * fingers.abs().min(thumb.abs())
+            } else {
+                0.0
+            }
+        }
+    };
     s.is_finite().then_some(s)
 }
 

@@ -35,8 +35,10 @@
 //! 6. **Hand chirality check** ([`lift::palmar_offset`]): a palm seen edge-on has two depth
 //!    solutions with the same 2D (mirrored about the wrist's depth), and the hand model sometimes
 //!    returns the mirrored one, which has the anatomy of the other hand. A matched hand whose
-//!    thumb tip and fingertips lie on the dorsal side for the arm it is attached to (by more
-//!    than [`lift::PALMAR_OFFSET_MIN`] of the palm's length; flat hands abstain) is mirrored back.
+//!    four fingertips and thumb tip both lie on the dorsal side for the arm it is attached to
+//!    (each by more than [`lift::PALMAR_OFFSET_MIN`] of the palm's length;
+//!    [`PalmarCue::FingersAndThumb`]: two independent cues must agree, a flat hand or one whose
+//!    cues disagree abstains) is mirrored back.
 //! 7. **Elbow noise-bias correction** ([`debias_elbow`]): the deviation from a straight arm is
 //!    the length of a 2D direction error, so noise alone makes every straight arm read as bent
 //!    (Rice's bias: E[d^2] = d_true^2 + sigma^2). The reported deviation is
@@ -236,7 +238,7 @@ impl Default for Ingredients {
             depth_sign: DepthSign::World,
             hand_world_depth: true,
             hand_world_shape: false,
-            hand_chirality: Some(PalmarCue::AllTips),
+            hand_chirality: Some(PalmarCue::FingersAndThumb),
             frontal_band_sin: Some(FRONTAL_BAND_SIN),
             straight_blend_deg: Some(STRAIGHT_BLEND_DEG),
             knuckle_line: false,
@@ -584,15 +586,59 @@ pub fn reconstruct_with_prior(
     ing: &Ingredients,
     prior: Option<&anatomy::TemporalPrior>,
 ) -> (ArmAngles, [anatomy::ArmDirections; 2]) {
+    let d = reconstruct_detailed(pose, hands, opts, ing, prior);
+    (d.angles, d.directions)
+}
+
+/// What [`reconstruct_detailed`] found: the angles, each arm's chosen limb directions (the next
+/// frame's prior), and the points the angles were computed from (for diagnostics).
+#[derive(Debug, Clone, Copy)]
+pub struct Detailed {
+    pub angles: ArmAngles,
+    pub directions: [anatomy::ArmDirections; 2],
+    /// Each arm's final points (prepared frame, [`prepare::ArmPoints`]); `None` where the frame
+    /// could not be prepared.
+    pub points: [Option<ArmPoints>; 2],
+    /// The torso-yaw rotation of the prepared frame ([`prepare::PreparedBody::yaw_compensation_rad`]).
+    pub yaw_compensation_rad: f64,
+    /// Each arm's straight-to-bent blend band (degrees) after the elbow-uncertainty widening.
+    pub elbow_band_deg: [Option<(f64, f64)>; 2],
+}
+
+/// [`reconstruct_with_prior`] with the points behind the angles.
+pub fn reconstruct_detailed(
+    pose: &PoseLandmarks,
+    hands: Option<&HandLandmarks>,
+    opts: &ReconstructOptions,
+    ing: &Ingredients,
+    prior: Option<&anatomy::TemporalPrior>,
+) -> Detailed {
+    let (angles, directions, points, yaw, bands) = reconstruct_inner(pose, hands, opts, ing, prior);
+    Detailed { angles, directions, points, yaw_compensation_rad: yaw, elbow_band_deg: bands }
+}
+
+type Inner = (ArmAngles, [anatomy::ArmDirections; 2], [Option<ArmPoints>; 2], f64, [Option<(f64, f64)>; 2]);
+
+fn reconstruct_inner(
+    pose: &PoseLandmarks,
+    hands: Option<&HandLandmarks>,
+    opts: &ReconstructOptions,
+    ing: &Ingredients,
+    prior: Option<&anatomy::TemporalPrior>,
+) -> Inner {
+    let mut chosen = [None; 2];
+    let mut bands = [None; 2];
     let meta =
         SampleMeta { frame_id: pose.meta.frame_id, capture_ns: pose.meta.capture_ns, received_ns: 0, published_ns: 0 };
     let mut out = ArmAngles { meta, ..Default::default() };
     let mut directions = [anatomy::ArmDirections::default(); 2];
     if !pose.is_present() {
-        return (out, directions);
+        return (out, directions, chosen, 0.0, bands);
     }
     let (pose_r, hands_r, opts_r, sigma_px) = refine_landmarks(pose, hands, opts, ing);
-    let Ok(body) = prepare::prepare(&pose_r, hands_r.as_ref(), &opts_r) else { return (out, directions) };
+    let Ok(body) = prepare::prepare(&pose_r, hands_r.as_ref(), &opts_r) else {
+        return (out, directions, chosen, 0.0, bands);
+    };
     // The palm's other depth solution for arms without a hand (same 2D, knuckles mirrored in
     // depth about the wrist).
     let mirrored_body = (ing.pose_palm_mirror_average || ing.pose_palm_nearest_neutral)
@@ -682,8 +728,10 @@ pub fn reconstruct_with_prior(
         }
         *out.arm_mut(arm) = angles.to_sample(points.source);
         directions[arm.index()] = anatomy::ArmDirections::of(points);
+        chosen[arm.index()] = Some(*points);
+        bands[arm.index()] = elbow_band;
     }
-    (out, directions)
+    (out, directions, chosen, body.yaw_compensation_rad, bands)
 }
 
 /// The angles of an arm whose palm is not observed: forearm rotation (`forearm`) and wrist bend

@@ -371,7 +371,7 @@ fn palmar_offset_tells_a_right_hand_from_its_depth_mirror() {
     for (tip, x) in [(8, 20.0), (12, 0.0), (16, -18.0), (20, -35.0)] {
         p[tip] = [x, -140.0, -25.0];
     }
-    for cue in [PalmarCue::AllTips, PalmarCue::Thumb] {
+    for cue in [PalmarCue::AllTips, PalmarCue::Thumb, PalmarCue::FingersAndThumb] {
         let right = lift::palmar_offset(&p, cue).unwrap();
         assert!(right > 0.1, "{cue:?}: {right}");
         let mirrored = p.map(|q| [q[0], q[1], -q[2]]);
@@ -382,6 +382,89 @@ fn palmar_offset_tells_a_right_hand_from_its_depth_mirror() {
     }
     // Degenerate palm: no normal.
     assert_eq!(lift::palmar_offset(&[[0.0; 3]; 21], PalmarCue::AllTips), None);
+    // The combined cue is the weaker of the two when they agree (here the fingertips' 25 of an
+    // 85-long palm against the thumb's 15), and abstains when they disagree: fingers curled
+    // palmar with the thumb swung dorsal of the palm is not read as a mirrored hand.
+    let both = lift::palmar_offset(&p, PalmarCue::FingersAndThumb).unwrap();
+    let thumb = lift::palmar_offset(&p, PalmarCue::Thumb).unwrap();
+    assert!((both - thumb).abs() < 1e-12 && both < lift::palmar_offset(&p, PalmarCue::AllTips).unwrap());
+    let mut disagree = p;
+    disagree[4][2] = 15.0;
+    assert!(lift::palmar_offset(&disagree, PalmarCue::Thumb).unwrap() < -0.1);
+    assert!(lift::palmar_offset(&disagree, PalmarCue::AllTips).unwrap() > 0.1);
+    assert_eq!(lift::palmar_offset(&disagree, PalmarCue::FingersAndThumb), Some(0.0));
+}
+
+/// A forward-model hand with its fingertips and thumb tip curled toward the palmar side of the
+/// arm it belongs to (`by`: fraction of the palm's length), in the image and the world landmarks
+/// alike; 0, 5, 9 and 17 (all the angles use) unchanged.
+fn curl_tips(hand: &mut mimic_common::samples::Hand, palmar_sign: f64, by: f64, w: f64, h: f64) {
+    let pts =
+        |l: &mimic_common::samples::Landmark, s: [f64; 3]| [l.x as f64 * s[0], l.y as f64 * s[1], l.z as f64 * s[2]];
+    for (world, s) in [(false, [w, h, w]), (true, [1.0, 1.0, 1.0])] {
+        let lms = if world { &mut hand.world_landmarks_m } else { &mut hand.landmarks };
+        let p: Vec<[f64; 3]> = lms.iter().map(|l| pts(l, s)).collect();
+        let sub = |a: [f64; 3], b: [f64; 3]| Vec3::new(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+        let n = sub(p[5], p[0]).cross(&sub(p[17], p[0])).normalize() * palmar_sign;
+        let palm = sub(p[9], p[0]).norm();
+        for tip in [4, 8, 12, 16, 20] {
+            let q = Vec3::new(p[tip][0], p[tip][1], p[tip][2]) + n * (by * palm);
+            lms[tip].x = (q.x / s[0]) as f32;
+            lms[tip].y = (q.y / s[1]) as f32;
+            lms[tip].z = (q.z / s[2]) as f32;
+        }
+    }
+}
+
+/// The combined fingers-and-thumb check on hands with curled tips: a correct hand is kept (exact
+/// round trip), its depth mirror (the other hand's anatomy, as the hand model sometimes returns
+/// it) is repaired to the exact angles, and with depth noise on the hand's 3D a correct hand is
+/// still never mirrored while the mirrored one is still repaired.
+#[test]
+fn fingers_and_thumb_check_repairs_a_mirrored_curled_hand_and_keeps_a_correct_one() {
+    let ing = Ingredients { hand_chirality: Some(PalmarCue::FingersAndThumb), ..exact() };
+    let mut rng = Lcg(11);
+    for t in targets() {
+        for (yaw, mirrored) in [(0.0, false), (30.0, false), (45.0, true)] {
+            let (pose, mut hands) = frame(&t, yaw, mirrored);
+            let (w, h) = (pose.image_width as f64, pose.image_height as f64);
+            for slot in 0..2 {
+                // Slot 0 is the subject's left hand (palmar side -n in image axes), 1 the right
+                // (+n); a mirrored view shows each as the other.
+                let right = (slot == 1) != mirrored;
+                curl_tips(&mut hands.hands[slot], if right { 1.0 } else { -1.0 }, 0.3, w, h);
+            }
+            let opts = ReconstructOptions { image_mirrored: mirrored, ..ReconstructOptions::default() };
+            let a = reconstruct_with(&pose, Some(&hands), &opts, &ing);
+            assert!(errors(&a, &t).iter().all(|x| *x < 0.1), "{t:?} yaw {yaw}: {:?}", errors(&a, &t));
+            let mut flipped = hands;
+            for slot in 0..2 {
+                flipped.hands[slot] = lift::mirror_hand_depth(&hands.hands[slot]);
+            }
+            let a = reconstruct_with(&pose, Some(&flipped), &opts, &ing);
+            assert!(errors(&a, &t).iter().all(|x| *x < 0.1), "mirrored {t:?} yaw {yaw}: {:?}", errors(&a, &t));
+            // Depth noise of 10% of the palm's length on every hand landmark (world and image).
+            for (src, must_mirror) in [(hands, false), (flipped, true)] {
+                let mut noisy = src;
+                for hand in noisy.hands.iter_mut() {
+                    for k in 0..21 {
+                        let dz = 0.1 * rng.next();
+                        hand.world_landmarks_m[k].z += (dz * 0.09) as f32;
+                        hand.landmarks[k].z += (dz * 0.09 * 700.0 / w) as f32;
+                    }
+                }
+                for (slot, arm) in [(0usize, Arm::Left), (1, Arm::Right)] {
+                    let raw_arm = if mirrored { other_arm(arm) } else { arm };
+                    let expected = if raw_arm == Arm::Right { 1.0 } else { -1.0 };
+                    let off =
+                        lift::hand_palmar_offset(&noisy.hands[slot], w as u32, h as u32, PalmarCue::FingersAndThumb)
+                            .unwrap()
+                            * expected;
+                    assert_eq!(off < -lift::PALMAR_OFFSET_MIN, must_mirror, "{t:?} yaw {yaw} slot {slot}: {off}");
+                }
+            }
+        }
+    }
 }
 
 #[test]
@@ -401,7 +484,7 @@ fn mirroring_a_hand_twice_is_the_identity_and_keeps_its_2d() {
 /// The forward model's hands are flat (tips in the palm plane): the check must abstain.
 #[test]
 fn hand_chirality_check_keeps_the_exact_round_trip() {
-    for cue in [PalmarCue::AllTips, PalmarCue::Thumb] {
+    for cue in [PalmarCue::AllTips, PalmarCue::Thumb, PalmarCue::FingersAndThumb] {
         let ing = Ingredients { hand_chirality: Some(cue), ..exact() };
         for t in targets() {
             for (yaw, mirrored) in [(0.0, false), (30.0, false), (45.0, true)] {
