@@ -46,7 +46,8 @@ fetch_wheel() { # spec
 }
 
 need_mp=0
-for m in pose_detection pose_landmark_full palm_detection_full palm_detection_lite hand_landmark_full hand_landmark_lite; do
+for m in pose_detection pose_landmark_full palm_detection_full palm_detection_lite hand_landmark_full hand_landmark_lite \
+         hand_recrop; do
   ok "models/mediapipe/$m.tflite" || need_mp=1
 done
 echo "fetch-models: [1/3] MediaPipe models" >&2
@@ -61,7 +62,8 @@ import sys, zipfile
 whl, out = sys.argv[1], sys.argv[2]
 want = {"pose_detection/pose_detection.tflite", "pose_landmark/pose_landmark_full.tflite",
         "palm_detection/palm_detection_full.tflite", "palm_detection/palm_detection_lite.tflite",
-        "hand_landmark/hand_landmark_full.tflite", "hand_landmark/hand_landmark_lite.tflite"}
+        "hand_landmark/hand_landmark_full.tflite", "hand_landmark/hand_landmark_lite.tflite",
+        "holistic_landmark/hand_recrop.tflite"}
 with zipfile.ZipFile(whl) as z:
     for n in z.namelist():
         if n.startswith("mediapipe/modules/") and n[len("mediapipe/modules/"):] in want:

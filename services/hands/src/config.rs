@@ -38,6 +38,26 @@ pub struct HandsConfig {
     /// Hand presence threshold (`min_tracking_confidence`), in both modes.
     pub min_tracking_confidence: f32,
     pub intra_threads: usize,
+    /// Hands from the pose (MediaPipe Holistic's hand path) for arms the palm path missed.
+    pub from_pose: FromPoseConfig,
+}
+
+/// `[from_pose]` of `config/hands.toml`: MediaPipe Holistic's hand ROI from the pose's wrist,
+/// pinky and index landmarks, refined by `hand_recrop`, for a side no palm-path hand covers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FromPoseConfig {
+    /// Off: the palm path alone (MediaPipe's legacy Hands exactly).
+    pub enabled: bool,
+    /// Hands service, video mode: how long a hands frame waits for the same frame's pose before
+    /// it is published without hands from the pose (the pose runs in parallel on the same frames).
+    pub max_pose_wait_ms: u64,
+}
+
+impl Default for FromPoseConfig {
+    fn default() -> Self {
+        Self { enabled: true, max_pose_wait_ms: 20 }
+    }
 }
 
 impl Default for HandsConfig {
@@ -50,6 +70,7 @@ impl Default for HandsConfig {
             min_detection_confidence: 0.5,
             min_tracking_confidence: 0.5,
             intra_threads: 1,
+            from_pose: FromPoseConfig::default(),
         }
     }
 }
@@ -74,6 +95,14 @@ impl Validate for HandsConfig {
         }
         if self.intra_threads == 0 {
             return Err(FieldError::new("intra_threads", "must be at least 1"));
+        }
+        // A pose frame comes at most one frame period (33 ms at 30 fps) plus the pose stage's
+        // latency after the hands frame; waiting longer than a second only stalls the stream.
+        if self.from_pose.max_pose_wait_ms > 1000 {
+            return Err(FieldError::new(
+                "from_pose.max_pose_wait_ms",
+                format!("must be at most 1000, got {}", self.from_pose.max_pose_wait_ms),
+            ));
         }
         Ok(())
     }
@@ -109,5 +138,12 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("min_detection_confidence"), "{e}");
+        let e = parse_toml::<HandsConfig>("[from_pose]\nmax_pose_wait_ms = 5000", Path::new("hands.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("from_pose.max_pose_wait_ms"), "{e}");
+        let e =
+            parse_toml::<HandsConfig>("[from_pose]\nenable = true", Path::new("hands.toml")).unwrap_err().to_string();
+        assert!(e.contains("enable"), "{e}");
     }
 }

@@ -2,11 +2,13 @@
 
 use std::time::Instant;
 
-use mimic_common::samples::{Hand, HandLandmarks, Handedness, Landmark, HAND_LANDMARK_COUNT, MAX_HANDS};
-use mimic_vision::image_ops::{crop_to_tensor, letterbox, ImageError, ImageView, NormRect, TensorSpec};
+use mimic_common::samples::{Hand, HandLandmarks, Handedness, Landmark, PoseLandmarks, HAND_LANDMARK_COUNT, MAX_HANDS};
+use mimic_common::Arm;
+use mimic_vision::image_ops::{crop_to_tensor, letterbox, rect_iou, ImageError, ImageView, NormRect, TensorSpec};
 use mimic_vision::ssd::{generate_anchors, Anchor, AnchorOptions};
 
 use crate::config::{HandsConfig, RunMode};
+use crate::from_pose;
 use crate::pipeline::{self, DecodeError, HandLandmarkResult};
 
 /// Runs one model: float32 NHWC inputs, outputs in MediaPipe's (interpreter) order.
@@ -60,6 +62,17 @@ impl HandResult {
     }
 }
 
+/// A hand found from the pose ([`HandEstimator::hands_from_pose`]), with Holistic's ROIs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HandFromPose {
+    /// The pose side it was derived from (the pose's left = landmarks 15/17/19).
+    pub arm: Arm,
+    /// `HandLandmarksFromPoseToRecropRoi`: the ROI the re-crop model searched.
+    pub roi_from_pose: NormRect,
+    /// The hand: `roi` is the re-crop ROI the landmark model ran on.
+    pub hand: HandResult,
+}
+
 /// Wall-clock time of the last `process` call's stages, in milliseconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct HandsTiming {
@@ -77,6 +90,9 @@ pub struct HandEstimator {
     landmark_model: ModelRunner,
     landmark_input: TensorSpec,
     anchors: Vec<Anchor>,
+    /// Holistic's `hand_recrop` (hands from the pose); `None`: not loaded.
+    recrop_model: Option<ModelRunner>,
+    recrop_buf: Vec<f32>,
     palm_buf: Vec<f32>,
     landmark_buf: Vec<f32>,
     /// Video mode: next-frame ROIs from this frame's landmarks.
@@ -87,9 +103,19 @@ pub struct HandEstimator {
 }
 
 impl HandEstimator {
+    /// Loads the configured models (and `hand_recrop` when `from_pose.enabled`).
     pub fn new(cfg: &HandsConfig) -> Result<Self, HandsError> {
         let (palm, landmarks, side) = crate::models::load(cfg)?;
-        Ok(Self::with_models(cfg, palm, landmarks, side))
+        let est = Self::with_models(cfg, palm, landmarks, side);
+        Ok(if cfg.from_pose.enabled { est.with_recrop_model(crate::models::load_recrop(cfg)?) } else { est })
+    }
+
+    /// Adds the `hand_recrop` model runner (1x256x256x3 in, 4 floats out) for
+    /// [`Self::hands_from_pose`].
+    pub fn with_recrop_model(mut self, recrop_model: ModelRunner) -> Self {
+        self.recrop_model = Some(recrop_model);
+        self.recrop_buf = vec![0.0; from_pose::RECROP_INPUT.len()];
+        self
     }
 
     /// With explicit model runners; `landmark_input_size` is the landmark model's input side
@@ -108,6 +134,8 @@ impl HandEstimator {
             landmark_model,
             landmark_input,
             anchors: generate_anchors(&AnchorOptions::palm_detection()),
+            recrop_model: None,
+            recrop_buf: Vec::new(),
             palm_buf: vec![0.0; pipeline::PALM_INPUT.len()],
             landmark_buf: vec![0.0; landmark_input.len()],
             tracked: Vec::new(),
@@ -206,16 +234,96 @@ impl HandEstimator {
         Ok(hands)
     }
 
-    /// One frame as the fixed-layout sample (the first [`MAX_HANDS`] hands). `_timestamp_ns` is
-    /// accepted for symmetry with pose: legacy Hands has no time-dependent filter.
-    pub fn process(&mut self, image: ImageView<'_>, _timestamp_ns: u64) -> Result<HandLandmarks, HandsError> {
-        let hands = self.process_all(image)?;
+    /// `HandRecropByRoiCpu`: the refined hand ROI within `roi` (a ROI from the pose).
+    pub fn recrop_roi(&mut self, image: ImageView<'_>, roi: &NormRect) -> Result<NormRect, HandsError> {
+        let Some(model) = self.recrop_model.as_mut() else {
+            return Err(HandsError::Inference { what: "hand re-crop", message: "model not loaded".into() });
+        };
+        let pad = crop_to_tensor(image, Some(roi), &from_pose::RECROP_INPUT, &mut self.recrop_buf)?;
+        let out =
+            model(&[&self.recrop_buf]).map_err(|message| HandsError::Inference { what: "hand re-crop", message })?;
+        let first = out.first().map(Vec::as_slice).unwrap_or(&[]);
+        Ok(from_pose::decode_recrop(first, roi, &pad, image.width(), image.height())?)
+    }
+
+    /// Hands from the pose, as MediaPipe Holistic finds them: for each side whose pose wrist is
+    /// visible, the ROI from the pose's wrist, pinky and index, refined by `hand_recrop`, then
+    /// the landmark model there, kept when its presence flag passes `min_tracking_confidence`
+    /// (Holistic's `HandLandmarkCpu` threshold, 0.5 as legacy Hands'). A side is skipped when
+    /// one of `covered` (the palm path's ROIs of this frame's hands) overlaps its re-crop ROI by
+    /// IoU > 0.5 (`AssociationNormRectCalculator`'s threshold: the same hand).
+    pub fn hands_from_pose(
+        &mut self,
+        image: ImageView<'_>,
+        pose: &PoseLandmarks,
+        covered: &[NormRect],
+    ) -> Result<Vec<HandFromPose>, HandsError> {
+        let mut out = Vec::new();
+        for arm in Arm::BOTH {
+            let Some(palm) = from_pose::pose_palm(pose, arm) else { continue };
+            let roi_from_pose = from_pose::roi_from_pose(&palm, image.width(), image.height());
+            let roi = self.recrop_roi(image, &roi_from_pose)?;
+            if covered.iter().any(|c| rect_iou(c, &roi) > pipeline::ASSOCIATION_IOU_THRESHOLD) {
+                continue;
+            }
+            let decoded = self.landmarks_in_roi(image, &roi)?;
+            if decoded.flag > self.cfg.min_tracking_confidence {
+                out.push(HandFromPose { arm, roi_from_pose, hand: HandResult { decoded, roi } });
+            }
+        }
+        Ok(out)
+    }
+
+    /// Video mode: the ROI the next frame tracks for each pose side no tracked hand covers
+    /// (Holistic's re-crop ROI from this frame's pose), appended to the tracked ROIs so the
+    /// next frame's landmark model runs there (and keeps tracking it if the hand is present).
+    /// Returns how many ROIs were added; none when `max_num_hands` hands are tracked already.
+    pub fn seed_from_pose(&mut self, image: ImageView<'_>, pose: &PoseLandmarks) -> Result<usize, HandsError> {
+        let mut added = 0;
+        for arm in Arm::BOTH {
+            if self.tracked.len() >= self.cfg.max_num_hands {
+                break;
+            }
+            let Some(palm) = from_pose::pose_palm(pose, arm) else { continue };
+            let roi = self.recrop_roi(image, &from_pose::roi_from_pose(&palm, image.width(), image.height()))?;
+            if !self.tracked.iter().any(|t| rect_iou(t, &roi) > pipeline::ASSOCIATION_IOU_THRESHOLD) {
+                self.tracked.push(roi);
+                added += 1;
+            }
+        }
+        Ok(added)
+    }
+
+    /// One image in static mode with hands from the pose: the palm path's hands, then those
+    /// [`Self::hands_from_pose`] finds for sides they do not cover (when `from_pose.enabled`
+    /// and the re-crop model is loaded), as the fixed-layout sample (first [`MAX_HANDS`]).
+    pub fn process_with_pose(
+        &mut self,
+        image: ImageView<'_>,
+        pose: &PoseLandmarks,
+    ) -> Result<HandLandmarks, HandsError> {
+        let mut hands = self.process_all(image)?;
+        if self.cfg.from_pose.enabled && self.recrop_model.is_some() {
+            let covered: Vec<NormRect> = hands.iter().map(|h| h.roi).collect();
+            hands.extend(self.hands_from_pose(image, pose, &covered)?.into_iter().map(|h| h.hand));
+        }
+        Ok(Self::sample(&hands, image))
+    }
+
+    fn sample(hands: &[HandResult], image: ImageView<'_>) -> HandLandmarks {
         let mut out =
             HandLandmarks { image_width: image.width(), image_height: image.height(), ..HandLandmarks::default() };
         for (slot, h) in out.hands.iter_mut().zip(hands.iter().take(MAX_HANDS)) {
             *slot = h.to_sample();
         }
         out.hand_count = hands.len().min(MAX_HANDS) as u32;
-        Ok(out)
+        out
+    }
+
+    /// One frame as the fixed-layout sample (the first [`MAX_HANDS`] hands). `_timestamp_ns` is
+    /// accepted for symmetry with pose: legacy Hands has no time-dependent filter.
+    pub fn process(&mut self, image: ImageView<'_>, _timestamp_ns: u64) -> Result<HandLandmarks, HandsError> {
+        let hands = self.process_all(image)?;
+        Ok(Self::sample(&hands, image))
     }
 }

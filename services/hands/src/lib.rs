@@ -12,6 +12,10 @@
 //! while fewer than `max_num_hands` hands are tracked and its ROIs are associated with the
 //! tracked ones (IoU > 0.5 replaced). Legacy Hands has no smoothing.
 //!
+//! Hands from the pose ([`from_pose`], [`HandEstimator::hands_from_pose`]): MediaPipe Holistic's
+//! hand path (pose wrist/pinky/index -> ROI -> `hand_recrop` -> landmark model) for sides no
+//! palm-path hand covers; `process` and `process_all` stay the legacy Hands graph exactly.
+//!
 //! Models run through `mimic_vision`'s runtime ([`HandEstimator::new`]);
 //! [`HandEstimator::with_models`] takes any model runners (tests replay recorded tensors).
 //!
@@ -31,9 +35,10 @@
 
 pub mod config;
 pub mod estimator;
+pub mod from_pose;
 pub mod models;
 pub mod pipeline;
 
-pub use config::{HandModelChoice, HandsConfig, RunMode};
-pub use estimator::{HandEstimator, HandResult, HandsError, HandsTiming, ModelRunner};
+pub use config::{FromPoseConfig, HandModelChoice, HandsConfig, RunMode};
+pub use estimator::{HandEstimator, HandFromPose, HandResult, HandsError, HandsTiming, ModelRunner};
 pub use mimic_vision::image_ops::ImageView;

@@ -73,3 +73,20 @@ pub(crate) fn load(cfg: &HandsConfig) -> Result<(ModelRunner, ModelRunner, u32),
     }
     Ok((runner(palm), runner(landmarks), side))
 }
+
+/// Loads Holistic's `hand_recrop` model (catalog entry `hand_recrop`): 1x256x256x3 in.
+pub(crate) fn load_recrop(cfg: &HandsConfig) -> Result<ModelRunner, HandsError> {
+    let opts = RuntimeOptions { intra_threads: cfg.intra_threads, ..RuntimeOptions::default() };
+    let err = |path: &dyn std::fmt::Display, message: String| HandsError::ModelLoad {
+        what: "hand re-crop",
+        path: path.to_string(),
+        message,
+    };
+    let catalog = ModelCatalog::load_default().map_err(|e| err(&"config/models.toml", e.to_string()))?;
+    let path = catalog.path("hand_recrop").map_err(|e| err(&"config/models.toml", e.to_string()))?;
+    let model = Model::load(&path, &opts).map_err(|e| err(&path.display(), e.to_string()))?;
+    if input_side(&model) != Some(crate::from_pose::RECROP_INPUT.width) {
+        return Err(err(&path.display(), format!("input {:?} is not 1x256x256x3", model.inputs())));
+    }
+    Ok(runner(model))
+}
