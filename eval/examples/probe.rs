@@ -21,6 +21,7 @@ fn main() {
                 magnitude,
                 calibration: None,
                 depth_noise_debias: false,
+                image_length_noise: false,
             });
         }
         return;
@@ -460,5 +461,10 @@ fn geometry_variants() -> Vec<(String, mimic_reconstruct::improved::Ingredients)
             Ingredients { hand_own_scale: true, hand_chirality: Some(PalmarCue::FingersAndThumb), ..all },
         ),
         ("own scale - chirality".into(), Ingredients { hand_own_scale: true, hand_chirality: None, ..all }),
+        ("exact fusion + image length noise".into(), Ingredients { depth_image_length_noise: true, ..all }),
+        (
+            "linearised fusion (previous)".into(),
+            Ingredients { depth_magnitude: mimic_reconstruct::improved::DepthMagnitude::Fused, ..all },
+        ),
     ]
 }

@@ -111,6 +111,14 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
             "improved, own world lengths (no symmetry / projection bound)".into(),
             Ingredients { length_bound: false, ..all },
         ),
+        (
+            "improved, depth fused linearised (previous rounds)".into(),
+            Ingredients { depth_magnitude: DepthMagnitude::Fused, ..all },
+        ),
+        (
+            "improved + image length noise in the depth fusion".into(),
+            Ingredients { depth_image_length_noise: true, ..all },
+        ),
         ("improved, depth from lengths only".into(), Ingredients { depth_magnitude: DepthMagnitude::Lengths, ..all }),
         (
             "improved, depth from lengths only, own world lengths".into(),

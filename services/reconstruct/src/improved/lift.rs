@@ -95,6 +95,9 @@ pub struct LiftParams {
     pub calibration: Option<BodyCalibration>,
     /// Each depth magnitude m reported as sqrt(max(0, m^2 - sigma^2)), sigma its uncertainty.
     pub depth_noise_debias: bool,
+    /// [`DepthMagnitude::FusedExact`] also weighs the image length's own 2D error (two landmarks'
+    /// [`super::landmark_sigma_2d_px`]); off: the image length is exact.
+    pub image_length_noise: bool,
 }
 
 /// The same limb on the other side of the body (bilateral symmetry), for the length bound.
@@ -180,6 +183,78 @@ pub enum DepthMagnitude {
     WorldSlope,
     /// Both, weighted by their uncertainties ([`fused_depth`]).
     Fused,
+    /// Both, by the same uncertainty model without its linearisation: the elevation maximising
+    /// the joint likelihood of the image length (L cos(theta) against d, sigma
+    /// [`LENGTH_REL_SIGMA`] L) and the world angle (sigma [`WORLD_SLOPE_SIGMA_RAD`])
+    /// ([`fused_depth_exact`]).
+    FusedExact,
+}
+
+/// [`fused_depth`] without linearising, and with the image length's own noise: the elevation
+/// theta of largest likelihood given the image length d (d = l cos(theta) + e: the limb's length
+/// l ~ N(L, ([`LENGTH_REL_SIGMA`] L)^2), e ~ N(0, sigma_d^2) from the two landmarks' 2D error,
+/// so d ~ N(L cos(theta), (s L cos(theta))^2 + sigma_d^2)) and the world angle (theta_w ~
+/// N(theta, [`WORLD_SLOPE_SIGMA_RAD`]^2)); the depth l_hat sin(theta) with l_hat the length's
+/// posterior mean at that theta. Near the image plane sqrt(L^2 - d^2) has an unbounded slope in
+/// L, so the linearised fusion all but ignores the length there and takes the world angle; the
+/// exact likelihood keeps the length's bound (a limb as long in the image as its length cannot
+/// point far out of the plane). `sigma_d` 0: the length's uncertainty alone.
+pub fn fused_depth_exact(length: f64, d: f64, world_elevation_rad: f64, sigma_d: f64) -> f64 {
+    if !(length > 0.0 && d >= 0.0 && world_elevation_rad.is_finite() && sigma_d >= 0.0) {
+        return fused_depth(length, d, world_elevation_rad);
+    }
+    let tw = world_elevation_rad.abs().min(std::f64::consts::FRAC_PI_2);
+    let sl = LENGTH_REL_SIGMA * length;
+    // An exact image length, as the limit of a tiny error: keeps the limb pointing at the camera
+    // (d = 0, every theta below 90 degrees equally unlikely) defined, and the truth the exact
+    // minimum on noise-free input.
+    let sigma_d = sigma_d.max(1e-6 * length);
+    // Weighted squared residuals. Not the full negative log-likelihood: its ln(variance) term
+    // would pull theta toward the camera axis, where the image length's variance is smallest,
+    // and so bias even noise-free input; without it the truth is the exact minimum.
+    let cost = |t: f64| {
+        let c = t.cos();
+        let var = (sl * c).powi(2) + sigma_d * sigma_d;
+        let b = (t - tw) / WORLD_SLOPE_SIGMA_RAD;
+        (d - length * c).powi(2) / var + b * b
+    };
+    // Grid, then golden-section refinement around the best point: the cost can have two minima
+    // (one per evidence), each at least sigma_w (11 degrees) wide.
+    let max = std::f64::consts::FRAC_PI_2;
+    let steps = 30;
+    let (mut best, mut best_c) = (0.0, f64::INFINITY);
+    for k in 0..=steps {
+        let t = max * k as f64 / steps as f64;
+        let c = cost(t);
+        if c < best_c {
+            (best, best_c) = (t, c);
+        }
+    }
+    let h = max / steps as f64;
+    let (mut lo, mut hi) = ((best - h).max(0.0), (best + h).min(max));
+    let g = 0.5 * (5f64.sqrt() - 1.0);
+    for _ in 0..40 {
+        let (a, b) = (hi - g * (hi - lo), lo + g * (hi - lo));
+        if cost(a) < cost(b) {
+            hi = b;
+        } else {
+            lo = a;
+        }
+    }
+    let t = 0.5 * (lo + hi);
+    // The refinement never loses to the grid (an exact-length minimum at 90 degrees is narrower
+    // than any refinement step).
+    let t = if cost(t) <= best_c { t } else { best };
+    let (sin, cos) = t.sin_cos();
+    // Posterior mean of the length given d at this theta (prior N(L, sl^2), d = l cos + e).
+    let l_hat =
+        (length / (sl * sl) + d * cos / (sigma_d * sigma_d)) / (1.0 / (sl * sl) + cos * cos / (sigma_d * sigma_d));
+    let m = l_hat * sin;
+    if m.is_finite() {
+        m
+    } else {
+        fused_depth(length, d, world_elevation_rad)
+    }
 }
 
 /// Relative uncertainty of a limb length (adult proportions and MediaPipe's landmark placement).
@@ -289,6 +364,9 @@ pub fn lift_pose_with_sigma(pose: &PoseLandmarks, params: &LiftParams) -> Option
     let mut out = *pose;
     let mut z_px = [f64::NAN; 33];
     z_px[11] = 0.0;
+    // The image length's error: the difference of two landmarks' 2D errors.
+    let sigma_d_px =
+        if params.image_length_noise { std::f64::consts::SQRT_2 * super::landmark_sigma_2d_px(pose) } else { 0.0 };
     for (parent, child) in ARM_CHAIN {
         let (a, b) = (&lm[parent], &lm[child]);
         if !(finite(a) && finite(b) && finite(&wl[parent]) && finite(&wl[child]) && z_px[parent].is_finite()) {
@@ -312,12 +390,15 @@ pub fn lift_pose_with_sigma(pose: &PoseLandmarks, params: &LiftParams) -> Option
             // Capped at 10 x d for a limb pointing straight at the camera.
             DepthMagnitude::WorldSlope => d * elevation.tan().min(10.0),
             DepthMagnitude::Fused => fused_depth(length_px, d, elevation),
+            DepthMagnitude::FusedExact => fused_depth_exact(length_px, d, elevation, sigma_d_px),
         };
         let (s1, s2) = depth_sigmas(length_px, d, elevation);
         sigma_px[child] = match magnitude {
             DepthMagnitude::Lengths => s1,
             DepthMagnitude::WorldSlope => s2,
-            DepthMagnitude::Fused => 1.0 / (1.0 / (s1 * s1).max(1e-30) + 1.0 / (s2 * s2).max(1e-30)).sqrt(),
+            DepthMagnitude::Fused | DepthMagnitude::FusedExact => {
+                1.0 / (1.0 / (s1 * s1).max(1e-30) + 1.0 / (s2 * s2).max(1e-30)).sqrt()
+            }
         };
         // The same noise bias as the elbow's: a magnitude estimated from noisy evidence is biased
         // away from zero (a limb in the image plane always gets some depth).

@@ -5,9 +5,11 @@
 //! Ingredients (each can be switched off for the ablation, [`Ingredients`]):
 //! 1. **Lifted depth** ([`lift`]): MediaPipe's 2D landmarks are accurate, its depth is not.
 //!    A limb's depth difference comes from its length L and image length d (sqrt(L^2 - d^2)),
-//!    fused by inverse variance with d times the tangent of the world landmarks' angle out of
-//!    the image plane ([`lift::fused_depth`]: each estimate is trusted where it is well
-//!    conditioned). Lengths are the body's own proportions from MediaPipe's world landmarks,
+//!    fused with d times the tangent of the world landmarks' angle out of the image plane by
+//!    their uncertainties: the elevation of the largest joint likelihood of the image length and
+//!    the world angle ([`lift::fused_depth_exact`]; the first rounds' inverse-variance fusion of
+//!    the linearised estimates, [`lift::fused_depth`], all but ignored the length near the image
+//!    plane, where sqrt(L^2 - d^2) has an unbounded slope in L). Lengths are the body's own proportions from MediaPipe's world landmarks,
 //!    scaled to pixels by the torso, made symmetric and never shorter than their image
 //!    projection. MediaPipe's depth only gives the sign.
 //! 2. **Hand depth from the hand model's 3D**: the palm's knuckles get their depth from the hand
@@ -200,6 +202,9 @@ pub struct Ingredients {
     /// The lift's depth magnitudes corrected for their noise bias like the elbow
     /// ([`LiftParams::depth_noise_debias`]).
     pub depth_noise_debias: bool,
+    /// The exact depth fusion also weighs the image length's 2D error
+    /// ([`LiftParams::image_length_noise`]).
+    pub depth_image_length_noise: bool,
     /// Shoulder roll near 180 (the upper arm along the shoulder line's outward direction)
     /// corrected for the same noise bias as the elbow: its deviation from 180 is the angle of a
     /// noisy direction from a fixed one ([`debias_about`]), sigma the upper arm's direction
@@ -234,7 +239,7 @@ impl Default for Ingredients {
         Self {
             lift_depth: true,
             length_bound: true,
-            depth_magnitude: DepthMagnitude::Fused,
+            depth_magnitude: DepthMagnitude::FusedExact,
             depth_sign: DepthSign::World,
             hand_world_depth: true,
             hand_world_shape: false,
@@ -250,6 +255,7 @@ impl Default for Ingredients {
             hand_own_scale: false,
             hand_lift: false,
             depth_noise_debias: false,
+            depth_image_length_noise: false,
             roll_noise_debias: false,
             neutral_unobserved_wrist: true,
             neutral_unobserved_forearm: false,
@@ -283,6 +289,7 @@ impl Ingredients {
             hand_own_scale: false,
             hand_lift: false,
             depth_noise_debias: false,
+            depth_image_length_noise: false,
             roll_noise_debias: false,
             neutral_unobserved_wrist: false,
             neutral_unobserved_forearm: false,
@@ -487,6 +494,7 @@ pub fn refine_landmarks(
             magnitude: ing.depth_magnitude,
             calibration: ing.calibration,
             depth_noise_debias: ing.depth_noise_debias,
+            image_length_noise: ing.depth_image_length_noise,
         };
         let lifted = match ing.focal_px {
             Some(f) => {

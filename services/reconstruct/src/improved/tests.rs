@@ -293,6 +293,53 @@ fn fused_depth_trusts_each_source_where_it_is_well_conditioned() {
     assert!((f - 100.0).abs() < 1e-6, "{f}");
 }
 
+/// The exact fusion: agreeing noise-free evidence gives its depth; near the image plane the
+/// length's bound holds against a world angle that says the limb points out of it (where the
+/// linearised fusion follows the world), less so the noisier the image length; it is the minimum
+/// of its cost, found against a dense search; a limb pointing at the camera gets its length.
+#[test]
+fn exact_fusion_keeps_the_length_bound_near_the_image_plane() {
+    use lift::{fused_depth, fused_depth_exact, LENGTH_REL_SIGMA, WORLD_SLOPE_SIGMA_RAD};
+    let (l, t) = (100.0, 40f64.to_radians());
+    let d = l * t.cos();
+    assert!((fused_depth_exact(l, d, t, 0.0) - d * t.tan()).abs() < 1e-6);
+    assert!((fused_depth_exact(l, d, t, 5.0) - d * t.tan()).abs() < 1e-6);
+    // As long in the image as its length, the world says 30 degrees out of the plane.
+    let w = 30f64.to_radians();
+    let linear = fused_depth(l, l, w);
+    assert!(linear > 0.95 * l * w.tan(), "{linear}");
+    let (sharp, noisy) = (fused_depth_exact(l, l, w, 0.0), fused_depth_exact(l, l, w, 15.0));
+    assert!(sharp < 0.8 * l * w.tan() && sharp < noisy && noisy < linear, "{sharp} {noisy} {linear}");
+    for sigma_d in [0.0, 8.0] {
+        let cost = |t: f64, d: f64, w: f64| {
+            let var = (LENGTH_REL_SIGMA * l * t.cos()).powi(2) + f64::max(sigma_d, 1e-6 * l).powi(2);
+            (d - l * t.cos()).powi(2) / var + ((t - w) / WORLD_SLOPE_SIGMA_RAD).powi(2)
+        };
+        for (d, w_deg) in [(100.0, 30.0), (60.0, 0.0), (99.0, 60.0), (20.0, 85.0), (80.0, 10.0), (105.0, 20.0)] {
+            let w = f64::to_radians(w_deg);
+            let m = fused_depth_exact(l, d, w, sigma_d);
+            // The elevation it chose, from its depth and its length estimate's projection.
+            let best =
+                (0..=90_000).map(|k| (k as f64 * 1e-3).to_radians()).map(|t| cost(t, d, w)).fold(f64::MAX, f64::min);
+            let chosen = (0..=90_000)
+                .map(|k| (k as f64 * 1e-3).to_radians())
+                .filter(|t| {
+                    let (s, c) = t.sin_cos();
+                    let (sl, sd) = (LENGTH_REL_SIGMA * l, f64::max(sigma_d, 1e-6 * l));
+                    let lh = (l / (sl * sl) + d * c / (sd * sd)) / (1.0 / (sl * sl) + c * c / (sd * sd));
+                    (lh * s - m).abs() < 0.05
+                })
+                .map(|t| cost(t, d, w))
+                .fold(f64::MAX, f64::min);
+            assert!(chosen <= best + 1e-3, "sigma_d {sigma_d} d {d} w {w_deg}: {chosen} vs {best}");
+        }
+    }
+    assert!((fused_depth_exact(l, 0.0, 1.5, 0.0) - l).abs() < 1e-3);
+    assert!((fused_depth_exact(l, 0.0, 1.5, 5.0) - l).abs() < 0.005 * l);
+    // Degenerate input (no length) falls back to the linearised fusion.
+    assert_eq!(fused_depth_exact(0.0, 10.0, 0.3, 1.0).to_bits(), fused_depth(0.0, 10.0, 0.3).to_bits());
+}
+
 #[test]
 fn t_pose_calibration_measures_the_body_and_lifts_exactly() {
     use crate::forward::BodyModel;
@@ -689,6 +736,7 @@ fn depth_debias_keeps_in_plane_arms_and_shrinks_their_noise_depth() {
         magnitude: DepthMagnitude::Fused,
         calibration: None,
         depth_noise_debias,
+        image_length_noise: false,
     };
     let mut rng = Lcg(3);
     let (mut with, mut without) = (0.0, 0.0);
