@@ -25,6 +25,10 @@ pub struct Args {
     /// Do not substitute hand landmarks (pose only for every arm).
     #[arg(long)]
     pub no_hands: bool,
+    /// Our inference: no hands from the pose (MediaPipe Holistic's hand path for arms the palm
+    /// detector missed, `[from_pose]` of config/hands.toml, on by default): the palm path alone.
+    #[arg(long)]
+    pub no_hands_from_pose: bool,
     /// Output folder (results.json, report.md, PNG figures).
     #[arg(long)]
     pub out: PathBuf,
@@ -78,7 +82,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut inference = match &landmarks {
         Some(_) => None,
-        None => Some(Inference::new().context("starting our inference (or pass --landmarks)")?),
+        None => Some(Inference::new(!args.no_hands_from_pose).context("starting our inference (or pass --landmarks)")?),
     };
     let manifest = mimic_eval::read_manifest(&args.manifest)?;
     let observations = mimic_eval::observe_all(
@@ -158,9 +162,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let landmarks_label = match &args.landmarks {
         Some(p) => format!("`{}`", p.display()),
-        None => {
-            "our inference (mimic-pose + mimic-hands, static mode, config/pose.toml + config/hands.toml)".to_string()
-        }
+        None => format!(
+            "our inference (mimic-pose + mimic-hands, static mode, config/pose.toml + config/hands.toml{})",
+            if args.no_hands_from_pose { ", no hands from the pose" } else { "" }
+        ),
     };
     let job = EvalJob {
         manifest_path: args.manifest.clone(),
@@ -225,13 +230,15 @@ struct Inference {
 }
 
 impl Inference {
-    fn new() -> anyhow::Result<Self> {
+    /// `hands_from_pose` false turns `[from_pose]` of config/hands.toml off.
+    fn new(hands_from_pose: bool) -> anyhow::Result<Self> {
         let pose_cfg =
             mimic_pose::PoseConfig { mode: mimic_pose::RunMode::Static, ..mimic_pose::PoseConfig::load_default()? };
-        let hands_cfg = mimic_hands::HandsConfig {
+        let mut hands_cfg = mimic_hands::HandsConfig {
             mode: mimic_hands::RunMode::Static,
             ..mimic_hands::HandsConfig::load_default()?
         };
+        hands_cfg.from_pose.enabled &= hands_from_pose;
         Ok(Self {
             pose: mimic_pose::PoseEstimator::new(&pose_cfg)
                 .context("pose models (run the set-up: mimic models fetch)")?,
@@ -252,7 +259,8 @@ impl Inference {
             Ok(p) => p,
             Err(e) => return Observation::Miss { reason: format!("pose inference failed: {e}") },
         };
-        let hands = match self.hands.process(img.view(), self.timestamp_ns) {
+        // The palm path, then hands from the pose for arms it missed (when enabled).
+        let hands = match self.hands.process_with_pose(img.view(), &pose) {
             Ok(h) => h,
             Err(e) => return Observation::Miss { reason: format!("hand inference failed: {e}") },
         };
