@@ -232,13 +232,19 @@ pub fn fused_depth_exact(length: f64, d: f64, world_elevation_rad: f64, sigma_d:
     }
     let h = max / steps as f64;
     let (mut lo, mut hi) = ((best - h).max(0.0), (best + h).min(max));
+    // Golden section, one cost per step: 40 steps shrink the 6-degree bracket to 4e-10 rad.
     let g = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut a, mut b) = (hi - g * (hi - lo), lo + g * (hi - lo));
+    let (mut ca, mut cb) = (cost(a), cost(b));
     for _ in 0..40 {
-        let (a, b) = (hi - g * (hi - lo), lo + g * (hi - lo));
-        if cost(a) < cost(b) {
-            hi = b;
+        if ca < cb {
+            (hi, b, cb) = (b, a, ca);
+            a = hi - g * (hi - lo);
+            ca = cost(a);
         } else {
-            lo = a;
+            (lo, a, ca) = (a, b, cb);
+            b = lo + g * (hi - lo);
+            cb = cost(b);
         }
     }
     let t = 0.5 * (lo + hi);
