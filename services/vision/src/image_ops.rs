@@ -320,86 +320,155 @@ pub fn crop_to_tensor(
         });
     }
     let map = crop_mapping(image.width, image.height, roi, spec)?;
+    // Channel order as a constant: the inner loop then reads fixed byte offsets.
+    if image.bgr {
+        sample_tensor::<true>(image, &map, spec, out);
+    } else {
+        sample_tensor::<false>(image, &map, spec, out);
+    }
+    Ok(map.padding)
+}
+
+/// `saturate_cast<int>(p * 32)` (round half to even), then OpenCV stores the integer part as a
+/// short. Clamp first, then round with the 1.5 * 2^52 trick: exact for |v| < 2^51 and, unlike
+/// `round_ties_even` without SSE4.1, not a libm call per coordinate (and it vectorises).
+#[inline(always)]
+fn fixed_point(p: f64) -> i32 {
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    const LIMIT: [f64; 2] = [i16::MIN as f64 * INTER_TAB_SIZE as f64, i16::MAX as f64 * INTER_TAB_SIZE as f64];
+    let v = (p * INTER_TAB_SIZE as f64).clamp(LIMIT[0], LIMIT[1]);
+    ((v + ROUND) - ROUND) as i32
+}
+
+/// The sampling loop of [`crop_to_tensor`]. Per run of output pixels: first each pixel's
+/// fixed-point source position (its own f64 expression, no accumulated steps, in a loop the
+/// compiler vectorises), then the bilinear taps ([`sample_run`]).
+fn sample_tensor<const BGR: bool>(image: ImageView<'_>, map: &CropMapping, spec: &TensorSpec, out: &mut [f32]) {
     let table = spec.value_table();
-    let border_value = table[0];
-    let (w, h) = (image.width as i32, image.height as i32);
-    let stride = image.stride;
-    let data = image.data;
     let tw = spec.width as usize;
-    // Output channel c reads source channel chan[c].
-    let chan: [usize; 3] = if image.bgr { [2, 1, 0] } else { [0, 1, 2] };
-    let fixed = |p: f64| -> i32 {
-        // saturate_cast<int>(p * 32) (round half to even) then OpenCV stores the integer part as
-        // a short. Clamp first, then round with the 1.5 * 2^52 trick: exact for |v| < 2^51 and,
-        // unlike `round_ties_even` without SSE4.1, not a libm call per coordinate.
-        const ROUND: f64 = 6_755_399_441_055_744.0;
-        let v = (p * INTER_TAB_SIZE as f64)
-            .clamp(i16::MIN as f64 * INTER_TAB_SIZE as f64, i16::MAX as f64 * INTER_TAB_SIZE as f64);
-        ((v + ROUND) - ROUND) as i32
-    };
+    // Source positions of a run of output pixels, on the stack (the loop allocates nothing).
+    const RUN: usize = 64;
+    let (mut xs, mut ys) = ([0i32; RUN], [0i32; RUN]);
     for (v, out_row) in out.chunks_exact_mut(tw * 3).enumerate() {
         let vf = v as f64;
         let row_x = map.origin[0] + vf * map.dv[0];
         let row_y = map.origin[1] + vf * map.dv[1];
-        for (u, px) in out_row.chunks_exact_mut(3).enumerate() {
-            let uf = u as f64;
-            let xi = fixed(row_x + uf * map.du[0]);
-            let yi = fixed(row_y + uf * map.du[1]);
-            let (sx, sy) = (xi >> INTER_BITS, yi >> INTER_BITS);
-            let (fx, fy) = (xi & (INTER_TAB_SIZE - 1), yi & (INTER_TAB_SIZE - 1));
-            // Integer bilinear weights (sum 1024; OpenCV's are these times 32, same rounding).
-            let w00 = (INTER_TAB_SIZE - fx) * (INTER_TAB_SIZE - fy);
-            let w01 = fx * (INTER_TAB_SIZE - fy);
-            let w10 = (INTER_TAB_SIZE - fx) * fy;
-            let w11 = fx * fy;
-            if sx >= 0 && sy >= 0 && sx < w - 1 && sy < h - 1 {
-                let o0 = sy as usize * stride + sx as usize * 3;
-                let r0 = &data[o0..o0 + 6];
-                let r1 = &data[o0 + stride..o0 + stride + 6];
-                for (c, &k) in chan.iter().enumerate() {
+        for (run, out_run) in out_row.chunks_mut(RUN * 3).enumerate() {
+            let n = out_run.len() / 3;
+            for (i, (x, y)) in xs[..n].iter_mut().zip(ys[..n].iter_mut()).enumerate() {
+                let uf = (run * RUN + i) as f64;
+                *x = fixed_point(row_x + uf * map.du[0]);
+                *y = fixed_point(row_y + uf * map.du[1]);
+            }
+            sample_run::<BGR>(image, spec.border, &table, &xs[..n], &ys[..n], out_run);
+        }
+    }
+}
+
+/// The bilinear taps of one run of output pixels (`xs`, `ys`: their fixed-point source
+/// positions). Interior pixels (all four taps inside the image: nearly all of them) take a
+/// branch-light path with one bounds check per source row; the rest go to [`border_pixel`].
+#[inline(always)]
+fn sample_run<const BGR: bool>(
+    image: ImageView<'_>,
+    border: BorderMode,
+    table: &[f32; 256],
+    xs: &[i32],
+    ys: &[i32],
+    out_run: &mut [f32],
+) {
+    let (stride, data) = (image.stride, image.data);
+    // Output channel c reads source channel chan[c].
+    let chan: [usize; 3] = if BGR { [2, 1, 0] } else { [0, 1, 2] };
+    // Interior: 0 <= sx < w - 1 and 0 <= sy < h - 1, as one unsigned compare each.
+    let x_limit = (image.width as i32 - 1).max(0) as u32;
+    let y_limit = (image.height as i32 - 1).max(0) as u32;
+    for ((px, &xi), &yi) in out_run.chunks_exact_mut(3).zip(xs).zip(ys) {
+        let (sx, sy) = (xi >> INTER_BITS, yi >> INTER_BITS);
+        let (fx, fy) = (xi & (INTER_TAB_SIZE - 1), yi & (INTER_TAB_SIZE - 1));
+        // Integer bilinear weights (sum 1024; OpenCV's are these times 32, same rounding).
+        let w00 = (INTER_TAB_SIZE - fx) * (INTER_TAB_SIZE - fy);
+        let w01 = fx * (INTER_TAB_SIZE - fy);
+        let w10 = (INTER_TAB_SIZE - fx) * fy;
+        let w11 = fx * fy;
+        if (sx as u32) < x_limit && (sy as u32) < y_limit {
+            let o0 = sy as usize * stride + sx as usize * 3;
+            let o1 = o0 + stride;
+            if let (Some(r0), Some(r1)) = (data.get(o0..o0 + 6), data.get(o1..o1 + 6)) {
+                // The weights sum to 1024, so the rounded level is at most 255: the mask only
+                // lets the compiler drop the table's bounds check.
+                let mix = |k: usize| -> usize {
                     let s = r0[k] as i32 * w00 + r0[k + 3] as i32 * w01 + r1[k] as i32 * w10 + r1[k + 3] as i32 * w11;
-                    px[c] = table[((s + 512) >> 10) as usize];
-                }
+                    ((s + 512) >> 10) as usize & 0xFF
+                };
+                px[0] = table[mix(chan[0])];
+                px[1] = table[mix(chan[1])];
+                px[2] = table[mix(chan[2])];
                 continue;
             }
-            match spec.border {
-                BorderMode::Zero => {
-                    if sx >= w || sx + 1 < 0 || sy >= h || sy + 1 < 0 {
-                        px.fill(border_value);
-                        continue;
-                    }
-                    let fetch = |x: i32, y: i32, c: usize| -> i32 {
-                        if x >= 0 && y >= 0 && x < w && y < h {
-                            data[y as usize * stride + x as usize * 3 + c] as i32
-                        } else {
-                            0
-                        }
-                    };
-                    for (c, &k) in chan.iter().enumerate() {
-                        let s = fetch(sx, sy, k) * w00
-                            + fetch(sx + 1, sy, k) * w01
-                            + fetch(sx, sy + 1, k) * w10
-                            + fetch(sx + 1, sy + 1, k) * w11;
-                        px[c] = table[((s + 512) >> 10) as usize];
-                    }
+        }
+        border_pixel(image, border, table, chan, BorderTaps { sx, sy, weights: [w00, w01, w10, w11] }, px);
+    }
+}
+
+/// A pixel whose bilinear taps are not all inside the image.
+#[derive(Clone, Copy)]
+struct BorderTaps {
+    sx: i32,
+    sy: i32,
+    /// w00, w01, w10, w11.
+    weights: [i32; 4],
+}
+
+#[cold]
+#[inline(never)]
+fn border_pixel(
+    image: ImageView<'_>,
+    border: BorderMode,
+    table: &[f32; 256],
+    chan: [usize; 3],
+    t: BorderTaps,
+    px: &mut [f32],
+) {
+    let (w, h) = (image.width as i32, image.height as i32);
+    let (stride, data) = (image.stride, image.data);
+    let (sx, sy) = (t.sx, t.sy);
+    let [w00, w01, w10, w11] = t.weights;
+    match border {
+        BorderMode::Zero => {
+            if sx >= w || sx + 1 < 0 || sy >= h || sy + 1 < 0 {
+                px.fill(table[0]);
+                return;
+            }
+            let fetch = |x: i32, y: i32, c: usize| -> i32 {
+                if x >= 0 && y >= 0 && x < w && y < h {
+                    data[y as usize * stride + x as usize * 3 + c] as i32
+                } else {
+                    0
                 }
-                BorderMode::Replicate => {
-                    let x0 = sx.clamp(0, w - 1) as usize * 3;
-                    let x1 = (sx + 1).clamp(0, w - 1) as usize * 3;
-                    let y0 = sy.clamp(0, h - 1) as usize * stride;
-                    let y1 = (sy + 1).clamp(0, h - 1) as usize * stride;
-                    for (c, &k) in chan.iter().enumerate() {
-                        let s = data[y0 + x0 + k] as i32 * w00
-                            + data[y0 + x1 + k] as i32 * w01
-                            + data[y1 + x0 + k] as i32 * w10
-                            + data[y1 + x1 + k] as i32 * w11;
-                        px[c] = table[((s + 512) >> 10) as usize];
-                    }
-                }
+            };
+            for (c, &k) in chan.iter().enumerate() {
+                let s = fetch(sx, sy, k) * w00
+                    + fetch(sx + 1, sy, k) * w01
+                    + fetch(sx, sy + 1, k) * w10
+                    + fetch(sx + 1, sy + 1, k) * w11;
+                px[c] = table[((s + 512) >> 10) as usize];
+            }
+        }
+        BorderMode::Replicate => {
+            let x0 = sx.clamp(0, w - 1) as usize * 3;
+            let x1 = (sx + 1).clamp(0, w - 1) as usize * 3;
+            let y0 = sy.clamp(0, h - 1) as usize * stride;
+            let y1 = (sy + 1).clamp(0, h - 1) as usize * stride;
+            for (c, &k) in chan.iter().enumerate() {
+                let s = data[y0 + x0 + k] as i32 * w00
+                    + data[y0 + x1 + k] as i32 * w01
+                    + data[y1 + x0 + k] as i32 * w10
+                    + data[y1 + x1 + k] as i32 * w11;
+                px[c] = table[((s + 512) >> 10) as usize];
             }
         }
     }
-    Ok(map.padding)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -673,6 +742,42 @@ mod tests {
                 let worst = out.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
                 assert!(worst < 1e-6, "{border:?} {roi:?}: max diff {worst}");
             }
+        }
+    }
+
+    #[test]
+    fn crop_equals_reference_bit_for_bit_over_random_rois_sizes_and_layouts() {
+        let mut s = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for case in 0..60 {
+            let (w, h) = (8 + (next() * 150.0) as u32, 8 + (next() * 110.0) as u32);
+            let stride = w as usize * 3 + (next() * 7.0) as usize;
+            let data = test_image(h, stride, case + 1);
+            let img = ImageView::new(&data, w, h, stride).unwrap();
+            let img = if case % 3 == 0 { img.bgr() } else { img };
+            // ROIs inside, across the border and outside; any rotation; tensors of odd sizes
+            // and longer than one sampling run.
+            let roi = NormRect {
+                x_center: next() as f32 * 1.4 - 0.2,
+                y_center: next() as f32 * 1.4 - 0.2,
+                width: 0.02 + next() as f32 * 1.5,
+                height: 0.02 + next() as f32 * 1.5,
+                rotation: (next() as f32 - 0.5) * 7.0,
+            };
+            let size = 1 + (next() * 150.0) as u32;
+            let border = if case % 2 == 0 { BorderMode::Zero } else { BorderMode::Replicate };
+            let s = TensorSpec { width: size, height: size + case as u32 % 5, value_min: -1.0, value_max: 1.0, border };
+            let mut out = vec![0.0; s.len()];
+            let roi = (case % 7 != 0).then_some(roi);
+            crop_to_tensor(img, roi.as_ref(), &s, &mut out).unwrap();
+            let reference = reference_crop(img, roi.as_ref(), &s);
+            let same = out.iter().zip(&reference).all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same, "case {case}: {w}x{h} stride {stride} {roi:?} {s:?}");
         }
     }
 
