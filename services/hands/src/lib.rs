@@ -38,6 +38,7 @@ pub mod estimator;
 pub mod from_pose;
 pub mod models;
 pub mod pipeline;
+pub mod pose_feed;
 
 pub use config::{FromPoseConfig, HandModelChoice, HandsConfig, RunMode};
 pub use estimator::{HandEstimator, HandFromPose, HandResult, HandsError, HandsTiming, ModelRunner};

@@ -1,13 +1,22 @@
 //! `mimic-hands`: MediaPipe Hands on every frame of the pipeline (the newest when busy), publishing
 //! HandLandmarks. Runs beside `mimic-pose` on the same frames.
+//!
+//! With `[from_pose]` enabled it also follows the pose topic: when fewer than `max_num_hands`
+//! hands are tracked after a frame, the frame's pose (waited for at most `max_pose_wait_ms`)
+//! seeds the missing hands' ROIs for the next frame, as MediaPipe Holistic finds hands (video
+//! mode); in static mode the hands from the pose are added to the frame's own output.
 
 use std::path::PathBuf;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
 use mimic_common::config::PipelineConfig;
+use mimic_common::samples::PoseLandmarks;
+use mimic_common::transport::SampleSubscriber;
 use mimic_common::transport::{serve_frames, Stage, Transport};
-use mimic_hands::{HandEstimator, HandsConfig, ImageView};
+use mimic_hands::pose_feed::PoseFeed;
+use mimic_hands::{HandEstimator, HandsConfig, ImageView, RunMode};
 
 #[derive(Parser)]
 #[command(name = "mimic-hands", version, about = "Hands stage: frames -> MediaPipe Hands landmarks")]
@@ -34,17 +43,71 @@ fn run(args: Args) -> Result<()> {
     let mut estimator =
         HandEstimator::new(&hands_cfg).context("loading the hand models (run the set-up: scripts/fetch-models.sh)")?;
     let transport = Transport::open(&cfg, "hands").context("joining the pipeline")?;
-    tracing::info!(domain = %cfg.ipc.domain, "hands ready");
+    let from_pose = hands_cfg.from_pose.enabled;
+    let pose_sub = if from_pose {
+        Some(transport.sample_subscriber::<PoseLandmarks>(&cfg.topics.pose, cfg.ipc.sample_queue)?)
+    } else {
+        None
+    };
+    let max_wait = Duration::from_millis(hands_cfg.from_pose.max_pose_wait_ms);
+    let mut feed = PoseFeed::new();
+    tracing::info!(domain = %cfg.ipc.domain, from_pose, "hands ready");
     let stats = serve_frames(
         &transport,
         Stage::Hands,
         &cfg.topics.hands,
-        |header, pixels| {
+        |header, pixels| -> Result<_> {
             let view = ImageView::new(pixels, header.width, header.height, header.stride as usize)?;
-            estimator.process(view, header.capture_ns)
+            let Some(sub) = &pose_sub else { return Ok(estimator.process(view, header.capture_ns)?) };
+            if hands_cfg.mode == RunMode::Static {
+                let pose = pose_for(sub, &mut feed, header.frame_id, header.capture_ns, max_wait)?;
+                return Ok(match pose {
+                    Some(p) => estimator.process_with_pose(view, &p)?,
+                    None => estimator.process(view, header.capture_ns)?,
+                });
+            }
+            let hands = estimator.process(view, header.capture_ns)?;
+            if estimator.tracked_rois().len() < hands_cfg.max_num_hands {
+                if let Some(p) = pose_for(sub, &mut feed, header.frame_id, header.capture_ns, max_wait)? {
+                    let seeded = estimator.seed_from_pose(view, &p)?;
+                    if seeded > 0 {
+                        tracing::debug!(
+                            frame = header.frame_id,
+                            pose_frame = p.meta.frame_id,
+                            seeded,
+                            "hand ROIs from the pose"
+                        );
+                    }
+                }
+            }
+            Ok(hands)
         },
         |header, e| tracing::warn!(frame = header.frame_id, "hands failed: {e}"),
     )?;
     tracing::info!(processed = stats.processed, skipped = stats.skipped, failed = stats.failed, "hands stopped");
     Ok(())
+}
+
+/// The pose to take hands from for the frame `frame_id` captured at `capture_ns`: everything
+/// queued is taken, then the same frame's pose is waited for at most `max_wait`; the newest
+/// pose is used if recent enough (`PoseFeed::for_frame`).
+fn pose_for(
+    sub: &SampleSubscriber<PoseLandmarks>,
+    feed: &mut PoseFeed,
+    frame_id: u64,
+    capture_ns: u64,
+    max_wait: Duration,
+) -> Result<Option<PoseLandmarks>> {
+    while let Some(p) = sub.receive()? {
+        feed.offer(p);
+    }
+    let deadline = Instant::now() + max_wait;
+    while !feed.covers(frame_id) {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match (left.is_zero(), sub.receive_timeout(left)?) {
+            (false, Some(p)) => feed.offer(p),
+            _ => break,
+        }
+    }
+    Ok(feed.for_frame(capture_ns).copied())
 }

@@ -125,3 +125,42 @@ fn hands_from_pose_match_holistic_on_dev_images() {
     assert!(hands >= 100, "only {hands} hands compared");
     assert!(failures.is_empty(), "{} differences from Holistic:\n{}", failures.len(), failures.join("\n"));
 }
+
+/// Video mode: on a T-pose seen frontally (palms down, edge-on: the palm detector finds no hand)
+/// the pose seeds both hands' ROIs, and the next frame tracks both hands there.
+#[test]
+fn video_mode_seeds_missing_hands_from_the_pose() {
+    let dir = mimic_common::config::shared_dir().join("data/dev");
+    let source = "images/f168_p01_v00.jpg";
+    let rec = read_records(&dir.join("mediapipe_reference.jsonl")).unwrap().into_iter().find(|r| r.source == source);
+    let rec = rec.expect("the dev set's frontal T-pose");
+    let pose = rec.pose_landmarks().unwrap();
+    let (px, w, h) = support::load_rgb(&dir.join(source));
+    let view = ImageView::packed(&px, w, h).unwrap();
+    let mut est = HandEstimator::new(&HandsConfig { mode: RunMode::Video, ..HandsConfig::default() })
+        .unwrap_or_else(|e| panic!("cannot load the hand models ({e}): run scripts/fetch-models.sh first"));
+    // The palm path alone, twice: no hand, nothing tracked.
+    assert_eq!(est.process_all(view).unwrap().len(), 0);
+    assert!(est.tracked_rois().is_empty());
+    assert_eq!(est.process_all(view).unwrap().len(), 0);
+    assert_eq!(est.seed_from_pose(view, &pose).unwrap(), 2);
+    // Seeding again adds nothing: both sides are covered by the seeded ROIs.
+    assert_eq!(est.seed_from_pose(view, &pose).unwrap(), 0);
+    let hands = est.process_all(view).unwrap();
+    assert!(!est.last_timing().palm_detector_ran, "two tracked ROIs: no palm detection");
+    assert_eq!(hands.len(), 2, "both seeded hands tracked");
+    for arm in Arm::BOTH {
+        let wrist = pose.landmarks[mimic_hands::from_pose::pose_palm_indices(arm)[0]];
+        let nearest = hands
+            .iter()
+            .map(|hd| {
+                let l = hd.decoded.landmarks[0];
+                ((l[0] - wrist.x) * w as f32).hypot((l[1] - wrist.y) * h as f32)
+            })
+            .fold(f32::INFINITY, f32::min);
+        // Within a hand's length (about 10 % of the image width here) of the pose wrist.
+        assert!(nearest < 0.05 * w as f32, "{arm:?}: nearest hand wrist {nearest:.1} px from the pose wrist");
+    }
+    // They keep being tracked from their own landmarks.
+    assert_eq!(est.process_all(view).unwrap().len(), 2);
+}
