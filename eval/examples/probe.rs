@@ -4,7 +4,9 @@
 //! joints' (the evidence behind eval/RESULTS.md's "What limits it"); `--palm` compares every
 //! hand-substituted arm's palm frame and forearm with the true joints' (where the wrist and
 //! forearm-rotation errors come from; `--own-scale` / `--fingers-thumb` change the hand
-//! ingredients it runs with); `--geometry` runs the hand-geometry variants instead of the ablation's.
+//! ingredients it runs with); `--geometry` runs the hand-geometry variants instead of the ablation's;
+//! `--compare` lists the dev arms whose errors differ between the default and the variant named by
+//! the COMPARE environment variable (default: the second `--geometry` variant).
 //! `cargo run -p mimic-eval --release --example probe [-- --per-pose | --depth | --palm | --geometry]`.
 use mimic_eval::{ablation, read_manifest, LandmarkFile};
 use mimic_reconstruct::ReconstructOptions;
@@ -22,12 +24,17 @@ fn main() {
                 calibration: None,
                 depth_noise_debias: false,
                 image_length_noise: false,
+                partner_image_bound: mimic_reconstruct::improved::PartnerBound::Always,
             });
         }
         return;
     }
     if std::env::args().any(|a| a == "--hands") {
         hand_report();
+        return;
+    }
+    if std::env::args().any(|a| a == "--compare") {
+        compare_report();
         return;
     }
     if std::env::args().any(|a| a == "--palm") {
@@ -463,8 +470,45 @@ fn geometry_variants() -> Vec<(String, mimic_reconstruct::improved::Ingredients)
         ("own scale - chirality".into(), Ingredients { hand_own_scale: true, hand_chirality: None, ..all }),
         ("exact fusion + image length noise".into(), Ingredients { depth_image_length_noise: true, ..all }),
         (
+            "no partner image bound".into(),
+            Ingredients { partner_image_bound: mimic_reconstruct::improved::PartnerBound::Never, ..all },
+        ),
+        (
+            "partner image bound from the farther side only".into(),
+            Ingredients { partner_image_bound: mimic_reconstruct::improved::PartnerBound::FartherOnly, ..all },
+        ),
+        (
             "linearised fusion (previous)".into(),
             Ingredients { depth_magnitude: mimic_reconstruct::improved::DepthMagnitude::Fused, ..all },
         ),
     ]
+}
+
+/// The dev set's arms whose error on some joint differs by more than 3 degrees between the first
+/// two `--geometry` variants after the default (`--compare`): image, arm, errors of both.
+fn compare_report() {
+    use mimic_eval::evaluate::{evaluate, Reference, Run};
+    let shared = mimic_common::config::shared_dir();
+    let manifest = read_manifest(&shared.join("data/dev/manifest.jsonl")).expect("manifest");
+    let lm = LandmarkFile::read(&shared.join("data/dev/mediapipe_reference.jsonl")).expect("landmarks");
+    let v = geometry_variants();
+    let name = std::env::var("COMPARE").unwrap_or_default();
+    let b = v.iter().find(|(n, _)| *n == name).unwrap_or(&v[1]);
+    let run = |ing| {
+        let m = ablation::ImprovedVariant {
+            opts: ReconstructOptions::default(),
+            ingredients: ing,
+            calibration_by_body: Default::default(),
+        };
+        evaluate(&manifest, |r| lm.observe(r), &m, &indicatif::ProgressBar::hidden())
+    };
+    let (oa, ob) = (run(v[0].1), run(b.1));
+    println!("== {} vs {}", v[0].0, b.0);
+    for (x, y) in oa.iter().zip(ob.iter()) {
+        let (ex, ey) = (x.errors_deg(Reference::Truth, Run::WithHands), y.errors_deg(Reference::Truth, Run::WithHands));
+        let f = |e: &[Option<f64>; 5]| e.map(|v| format!("{:5.1}", v.unwrap_or(f64::NAN))).join(" ");
+        if (0..5).any(|k| (ex[k].unwrap_or(0.0) - ey[k].unwrap_or(0.0)).abs() > 3.0) {
+            println!("{:26} {:?} | {} | {}", x.image, x.arm, f(&ex), f(&ey));
+        }
+    }
 }

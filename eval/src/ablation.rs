@@ -1,7 +1,9 @@
 //! Ablation of the improved method's ingredients: the same dataset under each variant, one
 //! table row per variant (overall MAE vs truth).
 
-use mimic_reconstruct::improved::{self, BodyCalibration, DepthMagnitude, DepthSign, Ingredients, PalmarCue};
+use mimic_reconstruct::improved::{
+    self, BodyCalibration, DepthMagnitude, DepthSign, Ingredients, PalmarCue, PartnerBound,
+};
 use mimic_reconstruct::ReconstructOptions;
 use std::collections::HashMap;
 use std::fmt::Write;
@@ -118,6 +120,14 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
         (
             "improved + image length noise in the depth fusion".into(),
             Ingredients { depth_image_length_noise: true, ..all },
+        ),
+        (
+            "improved, length bound without the partner's image".into(),
+            Ingredients { partner_image_bound: PartnerBound::Never, ..all },
+        ),
+        (
+            "improved, length bound with the farther partner's image only".into(),
+            Ingredients { partner_image_bound: PartnerBound::FartherOnly, ..all },
         ),
         ("improved, depth from lengths only".into(), Ingredients { depth_magnitude: DepthMagnitude::Lengths, ..all }),
         (

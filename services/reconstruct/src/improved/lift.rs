@@ -98,6 +98,23 @@ pub struct LiftParams {
     /// [`DepthMagnitude::FusedExact`] also weighs the image length's own 2D error (two landmarks'
     /// [`super::landmark_sigma_2d_px`]); off: the image length is exact.
     pub image_length_noise: bool,
+    /// With `length_bound`: when the partner limb's image length bounds the length too
+    /// (bilateral symmetry).
+    pub partner_image_bound: PartnerBound,
+}
+
+/// When the partner limb's image length bounds a limb's length ([`LiftParams::partner_image_bound`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PartnerBound {
+    /// Always (the first rounds').
+    Always,
+    /// Only where the partner's shoulder is not nearer the camera than the limb's own (world
+    /// landmarks' depth): under perspective the nearer side of a turned body appears larger, so
+    /// its projection can exceed the farther side's length, while the farther side's projection
+    /// is still a lower bound for the nearer side.
+    FartherOnly,
+    /// Never: the limb's own projection only.
+    Never,
 }
 
 /// The same limb on the other side of the body (bilateral symmetry), for the length bound.
@@ -124,6 +141,7 @@ fn limb_length_m(
     child: usize,
     px_per_m: f64,
     bound: bool,
+    partner_image: PartnerBound,
     calibration: Option<&BodyCalibration>,
 ) -> Option<f64> {
     let (w, h) = (pose.image_width as f64, pose.image_height as f64);
@@ -158,7 +176,17 @@ fn limb_length_m(
         return None;
     }
     let mean = sides.iter().sum::<f64>() / sides.len() as f64;
-    Some([image(parent, child), image(pa, pc)].into_iter().flatten().fold(mean, f64::max))
+    let shoulder = |i: usize| if i % 2 == 1 { 11 } else { 12 };
+    let partner_farther = || {
+        let (own, other) = (&wl[shoulder(parent)], &wl[shoulder(pa)]);
+        finite(own) && finite(other) && other.z >= own.z
+    };
+    let partner = match partner_image {
+        PartnerBound::Always => image(pa, pc),
+        PartnerBound::FartherOnly if partner_farther() => image(pa, pc),
+        _ => None,
+    };
+    Some([image(parent, child), partner].into_iter().flatten().fold(mean, f64::max))
 }
 
 /// Torso landmarks used to fit the pixels-per-metre scale: shoulders and hips.
@@ -379,7 +407,15 @@ pub fn lift_pose_with_sigma(pose: &PoseLandmarks, params: &LiftParams) -> Option
             continue;
         }
         let (qa, qb) = (wv(&wl[parent]), wv(&wl[child]));
-        let Some(length_m) = limb_length_m(pose, parent, child, s, length_bound, params.calibration.as_ref()) else {
+        let Some(length_m) = limb_length_m(
+            pose,
+            parent,
+            child,
+            s,
+            length_bound,
+            params.partner_image_bound,
+            params.calibration.as_ref(),
+        ) else {
             continue;
         };
         let length_px = s * length_m;

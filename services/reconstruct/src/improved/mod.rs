@@ -92,7 +92,7 @@ use crate::paper::{self, PaperArmAngles};
 use crate::prepare::{self, ArmPoints};
 use crate::{LandmarkSource, ReconstructOptions};
 
-pub use lift::{BodyCalibration, DepthMagnitude, DepthSign, LiftParams, PalmarCue};
+pub use lift::{BodyCalibration, DepthMagnitude, DepthSign, LiftParams, PalmarCue, PartnerBound};
 
 /// Sine of the band behind the frontal plane within which an arm still counts as in front:
 /// the spurious relative depth sqrt(2 * 0.05) that a 5% limb-length error gives (see the module
@@ -205,6 +205,8 @@ pub struct Ingredients {
     /// The exact depth fusion also weighs the image length's 2D error
     /// ([`LiftParams::image_length_noise`]).
     pub depth_image_length_noise: bool,
+    /// When the length bound includes the partner limb's image length ([`LiftParams::partner_image_bound`]).
+    pub partner_image_bound: PartnerBound,
     /// Shoulder roll near 180 (the upper arm along the shoulder line's outward direction)
     /// corrected for the same noise bias as the elbow: its deviation from 180 is the angle of a
     /// noisy direction from a fixed one ([`debias_about`]), sigma the upper arm's direction
@@ -256,6 +258,7 @@ impl Default for Ingredients {
             hand_lift: false,
             depth_noise_debias: false,
             depth_image_length_noise: false,
+            partner_image_bound: PartnerBound::Always,
             roll_noise_debias: false,
             neutral_unobserved_wrist: true,
             neutral_unobserved_forearm: false,
@@ -290,6 +293,7 @@ impl Ingredients {
             hand_lift: false,
             depth_noise_debias: false,
             depth_image_length_noise: false,
+            partner_image_bound: PartnerBound::Always,
             roll_noise_debias: false,
             neutral_unobserved_wrist: false,
             neutral_unobserved_forearm: false,
@@ -495,6 +499,7 @@ pub fn refine_landmarks(
             calibration: ing.calibration,
             depth_noise_debias: ing.depth_noise_debias,
             image_length_noise: ing.depth_image_length_noise,
+            partner_image_bound: ing.partner_image_bound,
         };
         let lifted = match ing.focal_px {
             Some(f) => {

@@ -698,11 +698,18 @@ fn mirroring_the_pose_knuckles_twice_is_the_identity_and_keeps_the_2d() {
 }
 
 /// The options measured and left off keep the exact round trip where the input determines the
-/// answer: hand depth in the hand's own scale and lifted from its lengths on every target; the
+/// answer: hand depth in the hand's own scale and lifted from its lengths, the partner's image
+/// bound restricted or off, the image length's noise in the depth fusion, on every target; the
 /// pose palm's mirror average on a palm facing the camera (both solutions agree there).
 #[test]
 fn optional_hand_ingredients_keep_the_exact_round_trip() {
-    for ing in [Ingredients { hand_own_scale: true, ..exact() }, Ingredients { hand_lift: true, ..exact() }] {
+    for ing in [
+        Ingredients { hand_own_scale: true, ..exact() },
+        Ingredients { hand_lift: true, ..exact() },
+        Ingredients { partner_image_bound: lift::PartnerBound::FartherOnly, ..exact() },
+        Ingredients { partner_image_bound: lift::PartnerBound::Never, ..exact() },
+        Ingredients { depth_image_length_noise: true, ..exact() },
+    ] {
         for t in targets() {
             for yaw in [0.0, 30.0, 45.0] {
                 let (pose, hands) = frame(&t, yaw, false);
@@ -737,6 +744,7 @@ fn depth_debias_keeps_in_plane_arms_and_shrinks_their_noise_depth() {
         calibration: None,
         depth_noise_debias,
         image_length_noise: false,
+        partner_image_bound: lift::PartnerBound::Always,
     };
     let mut rng = Lcg(3);
     let (mut with, mut without) = (0.0, 0.0);
