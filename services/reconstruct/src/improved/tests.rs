@@ -84,6 +84,38 @@ fn exact_round_trip_on_noise_free_landmarks() {
     }
 }
 
+/// The wrist formula's reference and sign on the dev set's two non-neutral wrists (rows 9 and 10:
+/// 60 degrees of extension = 240, 80 of flexion = 100, forearm rotation 0) at their reachable
+/// roll: the forward model's palm (normal along +f for extension: the back of the hand toward the
+/// forearm; along -f for flexion) comes back exactly through the paper's formulas and the
+/// improved method, at every view; and the two bends are told apart (mirroring the hand's depth,
+/// the monocular ambiguity, changes the reading).
+#[test]
+fn wrist_extension_and_flexion_round_trip_with_forearm_zero() {
+    for wrist in [240.0, 100.0] {
+        let t = ArmTarget::new(45.0, 135.0, 180.0, 0.0, wrist);
+        for (yaw, mirrored) in [(0.0, false), (30.0, false), (45.0, false), (30.0, true)] {
+            let (pose, hands) = frame(&t, yaw, mirrored);
+            let opts = ReconstructOptions { image_mirrored: mirrored, ..ReconstructOptions::default() };
+            for ing in [exact(), Ingredients::none()] {
+                let a = reconstruct_with(&pose, Some(&hands), &opts, &ing);
+                let e = errors(&a, &t);
+                assert!(e.iter().all(|x| *x < 0.1), "wrist {wrist} yaw {yaw} mirrored {mirrored}: {e:?}");
+            }
+            let mut flipped = hands;
+            for h in flipped.hands.iter_mut() {
+                *h = lift::mirror_hand_depth(h);
+            }
+            // The forward model's hands are flat: the chirality check abstains, the mirror stays.
+            let a = reconstruct_with(&pose, Some(&flipped), &opts, &exact());
+            for arm in Arm::BOTH {
+                let w = a.arm(arm).get_deg(ArmJoint::WristBend).unwrap();
+                assert!((w - wrist).abs() > 10.0, "wrist {wrist} yaw {yaw}: mirrored hand reads {w}");
+            }
+        }
+    }
+}
+
 #[test]
 fn pose_only_round_trip_uses_the_pose_knuckles() {
     let t = ArmTarget::table_row(3).unwrap();
