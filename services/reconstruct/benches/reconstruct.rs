@@ -40,6 +40,23 @@ fn frame_bench<M: Measurement + 'static>(c: &mut Criterion<M>, clock: &str) {
             })
         });
     }
+    // The exact depth fusion's cost against the linearised one it replaced.
+    let linearised = mimic_reconstruct::improved::Ingredients {
+        depth_magnitude: mimic_reconstruct::improved::DepthMagnitude::Fused,
+        ..Default::default()
+    };
+    let opts = ReconstructOptions::default();
+    c.bench_function(&format!("{clock}: improved, linearised depth fusion, reconstruct + map, image landmarks"), |b| {
+        b.iter(|| {
+            let angles = mimic_reconstruct::improved::reconstruct_with(
+                black_box(&frame.pose),
+                Some(black_box(&frame.hands)),
+                &opts,
+                &linearised,
+            );
+            black_box(mapper.map(&angles))
+        })
+    });
     let opts = ReconstructOptions::paper();
     c.bench_function(&format!("{clock}: paper reconstruct only, both arms, hands, image landmarks"), |b| {
         b.iter(|| reconstruct(black_box(&frame.pose), Some(black_box(&frame.hands)), &opts))
