@@ -4,9 +4,13 @@
 //!
 //! Latency is from the publisher's `published_ns` stamp (taken after the frame is filled, right
 //! before `send`) to the moment the subscriber process holds the sample. Also printed: the
-//! publisher's own cost of send + notify, and the same wake-up through a bare Unix datagram
-//! socket between two processes (iceoryx2's event mechanism without iceoryx2: the machine's
-//! floor for this kind of wake-up). Prints p50/p95/p99/max; asserts nothing.
+//! publisher's own cost of send + notify, and two floors without iceoryx2: the same wake-up
+//! through a bare Unix datagram socket between two processes (iceoryx2's event mechanism), and
+//! through a futex on a counter in shared memory (FUTEX_WAIT / FUTEX_WAKE, the cheapest
+//! blocking wake-up Linux has). Both floors show what any blocking design can reach on this
+//! machine at the given rate: the gap between samples decides how deeply the idle core sleeps.
+//! Prints p50/p95/p99/max; asserts nothing.
+//!   target/release/mimic-ipc-bench --rate-hz 200 ; target/release/mimic-ipc-bench --rate-hz 2000
 
 use std::os::unix::net::UnixDatagram;
 use std::time::Duration;
@@ -31,8 +35,9 @@ struct Args {
     /// listener's own timed wait, one input only).
     #[arg(long, default_value = "waitset")]
     wait: String,
-    /// Kinds to measure, comma separated: pose, frame, socket (the bare-socket floor).
-    #[arg(long, default_value = "pose,frame,socket")]
+    /// Kinds to measure, comma separated: pose, frame, socket (the bare-socket floor), futex
+    /// (the shared-memory futex floor).
+    #[arg(long, default_value = "pose,frame,socket,futex")]
     kinds: String,
     /// The samples are taken in this many rounds that cycle through the kinds, so that every
     /// kind sees the same machine load (on a shared machine the load changes within seconds).
@@ -79,6 +84,94 @@ fn summary(what: &str, mut ns: Vec<u64>) -> String {
 
 fn socket_path(domain: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("{domain}-floor.sock"))
+}
+
+fn futex_path(domain: &str) -> std::path::PathBuf {
+    std::path::Path::new("/dev/shm").join(format!("{domain}-floor.futex"))
+}
+
+/// The futex floor's shared page: a sequence counter the subscriber sleeps on and the
+/// publisher's stamp of the latest sample. Both processes map the same file (MAP_SHARED), so
+/// the futex is a shared (not FUTEX_PRIVATE) one, keyed by the page.
+struct FutexPage {
+    ptr: *mut libc::c_void,
+}
+
+#[repr(C)]
+struct FutexLayout {
+    seq: std::sync::atomic::AtomicU32,
+    _pad: u32,
+    stamp_ns: std::sync::atomic::AtomicU64,
+}
+
+const FUTEX_PAGE_BYTES: usize = 4096;
+
+impl FutexPage {
+    /// Maps `path`, creating it (zeroed, one page) when `create`.
+    fn map(path: &std::path::Path, create: bool) -> Result<Self> {
+        use std::os::fd::AsRawFd;
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(create)
+            .truncate(create)
+            .open(path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        if create {
+            file.set_len(FUTEX_PAGE_BYTES as u64)?;
+        }
+        // SAFETY: maps one page of a file we hold open; the mapping outlives the fd (allowed)
+        // and is unmapped in Drop; nothing else aliases it in this process.
+        let ptr = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                FUTEX_PAGE_BYTES,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                file.as_raw_fd(),
+                0,
+            )
+        };
+        if ptr == libc::MAP_FAILED {
+            bail!("mmap of {}: {}", path.display(), std::io::Error::last_os_error());
+        }
+        Ok(Self { ptr })
+    }
+
+    fn layout(&self) -> &FutexLayout {
+        // SAFETY: the page is at least size_of::<FutexLayout>() bytes, page aligned, zero
+        // initialised (a valid FutexLayout), and only accessed through atomics.
+        unsafe { &*(self.ptr as *const FutexLayout) }
+    }
+
+    /// FUTEX_WAIT while the counter still reads `seen`, at most `timeout`.
+    fn wait(&self, seen: u32, timeout: Duration) {
+        let ts = libc::timespec { tv_sec: timeout.as_secs() as libc::time_t, tv_nsec: timeout.subsec_nanos() as _ };
+        // SAFETY: the futex word is a live u32 in our mapping; the timespec outlives the call.
+        // EAGAIN (the value moved on), EINTR and ETIMEDOUT all mean "look again".
+        unsafe {
+            libc::syscall(libc::SYS_futex, &self.layout().seq as *const _ as *const u32, libc::FUTEX_WAIT, seen, &ts);
+        }
+    }
+
+    /// Stamps, bumps the counter and wakes one waiter.
+    fn post(&self, stamp_ns: u64) {
+        use std::sync::atomic::Ordering;
+        let l = self.layout();
+        l.stamp_ns.store(stamp_ns, Ordering::Relaxed);
+        l.seq.fetch_add(1, Ordering::Release);
+        // SAFETY: as in `wait`; FUTEX_WAKE reads no memory besides the futex word's key.
+        unsafe {
+            libc::syscall(libc::SYS_futex, &l.seq as *const _ as *const u32, libc::FUTEX_WAKE, 1);
+        }
+    }
+}
+
+impl Drop for FutexPage {
+    fn drop(&mut self) {
+        // SAFETY: unmaps the page mapped in `map`, which no reference outlives.
+        unsafe { libc::munmap(self.ptr, FUTEX_PAGE_BYTES) };
+    }
 }
 
 fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool) -> Result<()> {
@@ -158,6 +251,30 @@ fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool) -> R
             let _ = std::fs::remove_file(&path);
             "floor: bare unix datagram wake-up, no iceoryx2"
         }
+        "futex" => {
+            use std::sync::atomic::Ordering;
+            let page = FutexPage::map(&futex_path(domain), false)?;
+            let mut seen = page.layout().seq.load(Ordering::Acquire);
+            println!("ready");
+            while lat.len() < samples {
+                let now_seq = page.layout().seq.load(Ordering::Acquire);
+                if now_seq == seen {
+                    page.wait(seen, Duration::from_millis(200));
+                    if !lat.is_empty() && last_sample.elapsed() > SILENCE {
+                        break; // the rest were lost (two posts between two looks): reported
+                    }
+                    if last_sample.elapsed() > Duration::from_secs(10) {
+                        bail!("no futex wake-up for 10 s");
+                    }
+                    continue;
+                }
+                let now = monotonic_ns();
+                lat.push(now.saturating_sub(page.layout().stamp_ns.load(Ordering::Relaxed)));
+                last_sample = std::time::Instant::now();
+                seen = now_seq;
+            }
+            "floor: futex wake-up on a shared-memory counter, no iceoryx2"
+        }
         other => bail!("unknown kind {other}"),
     };
     // Raw values for the parent, which pools the rounds; the first samples of a fresh process
@@ -192,6 +309,7 @@ fn main() -> Result<()> {
     let pose_pub =
         kinds.contains(&"pose").then(|| t.sample_publisher::<PoseLandmarks>(&cfg.topics.pose)).transpose()?;
     let frame_pub = kinds.contains(&"frame").then(|| t.frame_publisher(1280 * 720 * 3)).transpose()?;
+    let futex_page = kinds.contains(&"futex").then(|| FutexPage::map(&futex_path(&domain), true)).transpose()?;
     for round in 0..rounds * kinds.len() {
         let (slot, kind) = (round % kinds.len(), kinds[round % kinds.len()]);
         let samples = per_round + WARMUP_SAMPLES;
@@ -260,6 +378,15 @@ fn main() -> Result<()> {
                     std::thread::sleep(period);
                 }
             }
+            "futex" => {
+                let page = futex_page.as_ref().context("futex page")?;
+                for _ in 0..samples {
+                    let stamp = monotonic_ns();
+                    page.post(stamp);
+                    publish_cost.push(monotonic_ns().saturating_sub(stamp));
+                    std::thread::sleep(period);
+                }
+            }
             other => bail!("unknown kind {other}"),
         }
         let mut rest = String::new();
@@ -272,6 +399,9 @@ fn main() -> Result<()> {
         entry.0 = label.to_string();
         entry.1.extend(values.split_whitespace().filter_map(|v| v.parse::<u64>().ok()));
         entry.2.extend(publish_cost.into_iter().skip(WARMUP_SAMPLES));
+    }
+    if futex_page.is_some() {
+        let _ = std::fs::remove_file(futex_path(&domain));
     }
     for (label, latencies, publish_cost) in pooled {
         let lost = publish_cost.len().saturating_sub(latencies.len());
