@@ -73,6 +73,20 @@ pub struct HandFromPose {
     pub hand: HandResult,
 }
 
+/// Whether one of `hands` is the hand `candidate` found: the ROIs from their landmarks (what
+/// each would track next) overlap by IoU > 0.5, MediaPipe's association threshold.
+fn same_hand_found<'a>(
+    hands: impl IntoIterator<Item = &'a HandResult>,
+    candidate: &HandLandmarkResult,
+    image: ImageView<'_>,
+) -> bool {
+    let (w, h) = (image.width(), image.height());
+    let roi = pipeline::roi_from_landmarks(&candidate.landmarks, w, h);
+    hands.into_iter().any(|x| {
+        rect_iou(&pipeline::roi_from_landmarks(&x.decoded.landmarks, w, h), &roi) > pipeline::ASSOCIATION_IOU_THRESHOLD
+    })
+}
+
 /// Wall-clock time of the last `process` call's stages, in milliseconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct HandsTiming {
@@ -97,6 +111,9 @@ pub struct HandEstimator {
     landmark_buf: Vec<f32>,
     /// Video mode: next-frame ROIs from this frame's landmarks.
     tracked: Vec<NormRect>,
+    /// Video mode: ROIs from the pose for the next frame ([`Self::seed_from_pose`]); unconfirmed,
+    /// so they do not stop palm detection and yield to an overlapping palm or tracked ROI.
+    seeded: Vec<NormRect>,
     /// Every ROI of the last frame with its presence flag, rejected ones included.
     roi_flags: Vec<(NormRect, f32)>,
     timing: HandsTiming,
@@ -139,6 +156,7 @@ impl HandEstimator {
             palm_buf: vec![0.0; pipeline::PALM_INPUT.len()],
             landmark_buf: vec![0.0; landmark_input.len()],
             tracked: Vec::new(),
+            seeded: Vec::new(),
             roi_flags: Vec::new(),
             timing: HandsTiming::default(),
         }
@@ -152,6 +170,7 @@ impl HandEstimator {
     }
     pub fn reset(&mut self) {
         self.tracked.clear();
+        self.seeded.clear();
     }
     /// Video mode: the ROIs the next frame will track (from this frame's landmarks).
     pub fn tracked_rois(&self) -> &[NormRect] {
@@ -206,6 +225,7 @@ impl HandEstimator {
         self.timing = HandsTiming::default();
         let video = self.cfg.mode == RunMode::Video;
         let previous = if video { std::mem::take(&mut self.tracked) } else { Vec::new() };
+        let seeded = if video { std::mem::take(&mut self.seeded) } else { Vec::new() };
         let t0 = Instant::now();
         let palms = if previous.len() < self.cfg.max_num_hands {
             self.timing.palm_detector_ran = true;
@@ -220,13 +240,28 @@ impl HandEstimator {
         self.timing.rois = rois.len();
         self.roi_flags.clear();
         let mut hands = Vec::with_capacity(rois.len());
-        for roi in rois {
-            let decoded = self.landmarks_in_roi(image, &roi)?;
-            self.roi_flags.push((roi, decoded.flag));
+        for roi in &rois {
+            let decoded = self.landmarks_in_roi(image, roi)?;
+            self.roi_flags.push((*roi, decoded.flag));
             if decoded.flag > self.cfg.min_tracking_confidence {
                 if video {
                     self.tracked.push(pipeline::roi_from_landmarks(&decoded.landmarks, image.width(), image.height()));
                 }
+                hands.push(HandResult { decoded, roi: *roi });
+            }
+        }
+        // ROIs seeded from the pose (none without hands from the pose: then this is MediaPipe's
+        // legacy graph exactly) come after, only where no palm or tracked ROI overlaps them and
+        // only for a hand not found already, so they never displace a legacy hand.
+        for roi in seeded {
+            if rois.iter().any(|r| rect_iou(r, &roi) > pipeline::ASSOCIATION_IOU_THRESHOLD) {
+                continue;
+            }
+            self.timing.rois += 1;
+            let decoded = self.landmarks_in_roi(image, &roi)?;
+            self.roi_flags.push((roi, decoded.flag));
+            if decoded.flag > self.cfg.min_tracking_confidence && !same_hand_found(&hands, &decoded, image) {
+                self.tracked.push(pipeline::roi_from_landmarks(&decoded.landmarks, image.width(), image.height()));
                 hands.push(HandResult { decoded, roi });
             }
         }
@@ -249,53 +284,88 @@ impl HandEstimator {
     /// Hands from the pose, as MediaPipe Holistic finds them: for each side whose pose wrist is
     /// visible, the ROI from the pose's wrist, pinky and index, refined by `hand_recrop`, then
     /// the landmark model there, kept when its presence flag passes `min_tracking_confidence`
-    /// (Holistic's `HandLandmarkCpu` threshold, 0.5 as legacy Hands'). A side is skipped when
-    /// one of `covered` (the palm path's ROIs of this frame's hands) overlaps its re-crop ROI by
-    /// IoU > 0.5 (`AssociationNormRectCalculator`'s threshold: the same hand).
+    /// (Holistic's `HandLandmarkCpu` threshold, 0.5 as legacy Hands'). A side is skipped where
+    /// one of `existing` (this frame's palm-path hands) is the same hand: its ROI overlaps the
+    /// re-crop ROI, or the ROIs from the two hands' landmarks overlap, by IoU > 0.5
+    /// (`AssociationNormRectCalculator`'s threshold).
     pub fn hands_from_pose(
         &mut self,
         image: ImageView<'_>,
         pose: &PoseLandmarks,
-        covered: &[NormRect],
+        existing: &[HandResult],
     ) -> Result<Vec<HandFromPose>, HandsError> {
-        let mut out = Vec::new();
+        let mut out: Vec<HandFromPose> = Vec::new();
         for arm in Arm::BOTH {
             let Some(palm) = from_pose::pose_palm(pose, arm) else { continue };
             let roi_from_pose = from_pose::roi_from_pose(&palm, image.width(), image.height());
             let roi = self.recrop_roi(image, &roi_from_pose)?;
-            if covered.iter().any(|c| rect_iou(c, &roi) > pipeline::ASSOCIATION_IOU_THRESHOLD) {
+            if existing.iter().any(|h| rect_iou(&h.roi, &roi) > pipeline::ASSOCIATION_IOU_THRESHOLD) {
                 continue;
             }
             let decoded = self.landmarks_in_roi(image, &roi)?;
-            if decoded.flag > self.cfg.min_tracking_confidence {
+            let found = existing.iter().chain(out.iter().map(|h| &h.hand));
+            if decoded.flag > self.cfg.min_tracking_confidence && !same_hand_found(found, &decoded, image) {
                 out.push(HandFromPose { arm, roi_from_pose, hand: HandResult { decoded, roi } });
             }
         }
         Ok(out)
     }
 
-    /// Video mode: the ROI the next frame tracks for each pose side no tracked hand covers
-    /// (Holistic's re-crop ROI from this frame's pose), appended to the tracked ROIs so the
-    /// next frame's landmark model runs there (and keeps tracking it if the hand is present).
-    /// Returns how many ROIs were added; none when `max_num_hands` hands are tracked already.
+    /// Video mode: for each pose side that no tracked hand covers (IoU > 0.5), Holistic's
+    /// re-crop ROI from this frame's pose is tried on the next frame: the landmark model runs
+    /// there and, if the hand is present, it is tracked from then on. Seeded ROIs are not
+    /// tracked hands: palm detection still runs while fewer than `max_num_hands` hands are
+    /// tracked, and a palm or tracked ROI overlapping a seeded one replaces it. Returns how many
+    /// ROIs were seeded; none when `max_num_hands` hands are tracked already.
     pub fn seed_from_pose(&mut self, image: ImageView<'_>, pose: &PoseLandmarks) -> Result<usize, HandsError> {
         let mut added = 0;
         for arm in Arm::BOTH {
-            if self.tracked.len() >= self.cfg.max_num_hands {
+            if self.tracked.len() + self.seeded.len() >= self.cfg.max_num_hands {
                 break;
             }
             let Some(palm) = from_pose::pose_palm(pose, arm) else { continue };
             let roi = self.recrop_roi(image, &from_pose::roi_from_pose(&palm, image.width(), image.height()))?;
-            if !self.tracked.iter().any(|t| rect_iou(t, &roi) > pipeline::ASSOCIATION_IOU_THRESHOLD) {
-                self.tracked.push(roi);
+            let covered = |rs: &[NormRect]| rs.iter().any(|t| rect_iou(t, &roi) > pipeline::ASSOCIATION_IOU_THRESHOLD);
+            if !covered(&self.tracked) && !covered(&self.seeded) {
+                self.seeded.push(roi);
                 added += 1;
             }
         }
         Ok(added)
     }
 
-    /// One image in static mode with hands from the pose: the palm path's hands, then those
-    /// [`Self::hands_from_pose`] finds for sides they do not cover (when `from_pose.enabled`
+    /// Video mode: the ROIs [`Self::seed_from_pose`] seeded for the next frame.
+    pub fn seeded_rois(&self) -> &[NormRect] {
+        &self.seeded
+    }
+
+    /// Adds to `hands` (this frame's palm-path hands) the [`Self::hands_from_pose`] of `pose`,
+    /// the same frame's pose; in video mode they are tracked from the next frame on, like
+    /// Holistic, which takes a hand's ROI from the pose whenever tracking has none. Needs the
+    /// re-crop model (`from_pose.enabled` at construction). Returns how many were added.
+    pub fn add_hands_from_pose(
+        &mut self,
+        image: ImageView<'_>,
+        pose: &PoseLandmarks,
+        hands: &mut Vec<HandResult>,
+    ) -> Result<usize, HandsError> {
+        let found = self.hands_from_pose(image, pose, hands)?;
+        let n = found.len();
+        for h in found {
+            if self.cfg.mode == RunMode::Video {
+                self.tracked.push(pipeline::roi_from_landmarks(
+                    &h.hand.decoded.landmarks,
+                    image.width(),
+                    image.height(),
+                ));
+            }
+            hands.push(h.hand);
+        }
+        Ok(n)
+    }
+
+    /// One frame with hands from the pose: the palm path's hands, then those
+    /// [`Self::add_hands_from_pose`] finds for sides they do not cover (when `from_pose.enabled`
     /// and the re-crop model is loaded), as the fixed-layout sample (first [`MAX_HANDS`]).
     pub fn process_with_pose(
         &mut self,
@@ -304,15 +374,14 @@ impl HandEstimator {
     ) -> Result<HandLandmarks, HandsError> {
         let mut hands = self.process_all(image)?;
         if self.cfg.from_pose.enabled && self.recrop_model.is_some() {
-            let covered: Vec<NormRect> = hands.iter().map(|h| h.roi).collect();
-            hands.extend(self.hands_from_pose(image, pose, &covered)?.into_iter().map(|h| h.hand));
+            self.add_hands_from_pose(image, pose, &mut hands)?;
         }
-        Ok(Self::sample(&hands, image))
+        Ok(Self::sample(&hands, image.width(), image.height()))
     }
 
-    fn sample(hands: &[HandResult], image: ImageView<'_>) -> HandLandmarks {
-        let mut out =
-            HandLandmarks { image_width: image.width(), image_height: image.height(), ..HandLandmarks::default() };
+    /// The fixed-layout sample of a frame's hands (the first [`MAX_HANDS`], in order).
+    pub fn sample(hands: &[HandResult], image_width: u32, image_height: u32) -> HandLandmarks {
+        let mut out = HandLandmarks { image_width, image_height, ..HandLandmarks::default() };
         for (slot, h) in out.hands.iter_mut().zip(hands.iter().take(MAX_HANDS)) {
             *slot = h.to_sample();
         }
@@ -324,6 +393,6 @@ impl HandEstimator {
     /// accepted for symmetry with pose: legacy Hands has no time-dependent filter.
     pub fn process(&mut self, image: ImageView<'_>, _timestamp_ns: u64) -> Result<HandLandmarks, HandsError> {
         let hands = self.process_all(image)?;
-        Ok(Self::sample(&hands, image))
+        Ok(Self::sample(&hands, image.width(), image.height()))
     }
 }

@@ -1,10 +1,11 @@
 //! `mimic-hands`: MediaPipe Hands on every frame of the pipeline (the newest when busy), publishing
 //! HandLandmarks. Runs beside `mimic-pose` on the same frames.
 //!
-//! With `[from_pose]` enabled it also follows the pose topic: when fewer than `max_num_hands`
-//! hands are tracked after a frame, the frame's pose (waited for at most `max_pose_wait_ms`)
-//! seeds the missing hands' ROIs for the next frame, as MediaPipe Holistic finds hands (video
-//! mode); in static mode the hands from the pose are added to the frame's own output.
+//! With `[from_pose]` enabled it also follows the pose topic: when a frame has fewer than
+//! `max_num_hands` hands, the frame's pose (waited for at most `max_pose_wait_ms`) gives the
+//! missing hands as MediaPipe Holistic finds them, added to the frame and tracked from then on
+//! (video mode); when only an earlier pose (within two frame periods) came in time, its hand ROIs
+//! are seeded for the next frame instead.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -59,28 +60,27 @@ fn run(args: Args) -> Result<()> {
         |header, pixels| -> Result<_> {
             let view = ImageView::new(pixels, header.width, header.height, header.stride as usize)?;
             let Some(sub) = &pose_sub else { return Ok(estimator.process(view, header.capture_ns)?) };
-            if hands_cfg.mode == RunMode::Static {
-                let pose = pose_for(sub, &mut feed, header.frame_id, header.capture_ns, max_wait)?;
-                return Ok(match pose {
-                    Some(p) => estimator.process_with_pose(view, &p)?,
-                    None => estimator.process(view, header.capture_ns)?,
-                });
-            }
-            let hands = estimator.process(view, header.capture_ns)?;
-            if estimator.tracked_rois().len() < hands_cfg.max_num_hands {
-                if let Some(p) = pose_for(sub, &mut feed, header.frame_id, header.capture_ns, max_wait)? {
-                    let seeded = estimator.seed_from_pose(view, &p)?;
-                    if seeded > 0 {
+            let mut hands = estimator.process_all(view)?;
+            if hands.len() < hands_cfg.max_num_hands {
+                match pose_for(sub, &mut feed, header.frame_id, header.capture_ns, max_wait)? {
+                    // This frame's pose: its hands join this frame (and are tracked in video mode).
+                    Some(p) if p.meta.frame_id == header.frame_id => {
+                        estimator.add_hands_from_pose(view, &p, &mut hands)?;
+                    }
+                    // A recent earlier pose: its ROIs are tried on the next frame (video mode).
+                    Some(p) if hands_cfg.mode == RunMode::Video => {
+                        let seeded = estimator.seed_from_pose(view, &p)?;
                         tracing::debug!(
                             frame = header.frame_id,
                             pose_frame = p.meta.frame_id,
                             seeded,
-                            "hand ROIs from the pose"
+                            "hand ROIs seeded"
                         );
                     }
+                    _ => {}
                 }
             }
-            Ok(hands)
+            Ok(HandEstimator::sample(&hands, header.width, header.height))
         },
         |header, e| tracing::warn!(frame = header.frame_id, "hands failed: {e}"),
     )?;

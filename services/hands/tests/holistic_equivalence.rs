@@ -146,9 +146,12 @@ fn video_mode_seeds_missing_hands_from_the_pose() {
     assert_eq!(est.seed_from_pose(view, &pose).unwrap(), 2);
     // Seeding again adds nothing: both sides are covered by the seeded ROIs.
     assert_eq!(est.seed_from_pose(view, &pose).unwrap(), 0);
+    assert!(est.tracked_rois().is_empty() && est.seeded_rois().len() == 2);
     let hands = est.process_all(view).unwrap();
-    assert!(!est.last_timing().palm_detector_ran, "two tracked ROIs: no palm detection");
-    assert_eq!(hands.len(), 2, "both seeded hands tracked");
+    // Seeded ROIs are not tracked hands: palm detection still ran (and found nothing).
+    assert!(est.last_timing().palm_detector_ran);
+    assert_eq!(hands.len(), 2, "both seeded hands found");
+    assert!(est.seeded_rois().is_empty() && est.tracked_rois().len() == 2, "and tracked from then on");
     for arm in Arm::BOTH {
         let wrist = pose.landmarks[mimic_hands::from_pose::pose_palm_indices(arm)[0]];
         let nearest = hands
@@ -161,6 +164,32 @@ fn video_mode_seeds_missing_hands_from_the_pose() {
         // Within a hand's length (about 10 % of the image width here) of the pose wrist.
         assert!(nearest < 0.05 * w as f32, "{arm:?}: nearest hand wrist {nearest:.1} px from the pose wrist");
     }
-    // They keep being tracked from their own landmarks.
+    // They keep being tracked from their own landmarks, without palm detection.
     assert_eq!(est.process_all(view).unwrap().len(), 2);
+    assert!(!est.last_timing().palm_detector_ran);
+}
+
+/// Video mode, the frame's own pose in time: the hands from the pose join the frame and are
+/// tracked from the next frame on; a hand already found is not added twice.
+#[test]
+fn video_mode_adds_and_tracks_hands_from_the_frames_pose() {
+    let dir = mimic_common::config::shared_dir().join("data/dev");
+    let source = "images/f168_p01_v00.jpg";
+    let rec = read_records(&dir.join("mediapipe_reference.jsonl")).unwrap().into_iter().find(|r| r.source == source);
+    let pose = rec.expect("the dev set's frontal T-pose").pose_landmarks().unwrap();
+    let (px, w, h) = support::load_rgb(&dir.join(source));
+    let view = ImageView::packed(&px, w, h).unwrap();
+    let mut est = HandEstimator::new(&HandsConfig { mode: RunMode::Video, ..HandsConfig::default() })
+        .unwrap_or_else(|e| panic!("cannot load the hand models ({e}): run scripts/fetch-models.sh first"));
+    let mut hands = est.process_all(view).unwrap();
+    assert!(hands.is_empty(), "the palm detector finds no hand on this image");
+    assert_eq!(est.add_hands_from_pose(view, &pose, &mut hands).unwrap(), 2);
+    assert_eq!((hands.len(), est.tracked_rois().len()), (2, 2));
+    // The same hands again: each side is covered by the hand already found.
+    assert_eq!(est.hands_from_pose(view, &pose, &hands).unwrap().len(), 0);
+    let next = est.process_all(view).unwrap();
+    assert!(!est.last_timing().palm_detector_ran, "two tracked hands: no palm detection");
+    assert_eq!(next.len(), 2);
+    let sample = HandEstimator::sample(&next, w, h);
+    assert_eq!(sample.hand_count, 2);
 }
