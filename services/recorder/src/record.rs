@@ -145,6 +145,10 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
 
     let session = SessionWriter::create(path, writer_options(&cfg), metadata)?;
     let (tx, rx) = mpsc::channel::<Item>();
+    // Frame buffers go back to the loop once written: a reused buffer costs a copy, a fresh one
+    // also ~700 page faults (the kernel zeroing 2.7 MB) per 1280x720 frame, on the loop that
+    // takes samples out of shared memory.
+    let (pool_tx, pool_rx) = mpsc::channel::<Vec<u8>>();
     let frames_in_flight = Arc::new(AtomicUsize::new(0));
     let in_flight_writer = frames_in_flight.clone();
     let writer_thread = std::thread::Builder::new()
@@ -158,6 +162,7 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
                     Item::Frame(h, px) => {
                         let r = session.write_frame(&h, &px);
                         in_flight_writer.fetch_sub(1, Ordering::SeqCst);
+                        let _ = pool_tx.send(px); // the loop may be gone at the end: fine
                         r?
                     }
                 }
@@ -204,7 +209,10 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
                 continue;
             }
             let len = header.payload_len().min(frame.payload().len());
-            let pixels = frame.payload()[..len].to_vec();
+            // At most frame_backlog buffers exist: one is taken here per frame in flight.
+            let mut pixels = pool_rx.try_recv().unwrap_or_default();
+            pixels.clear();
+            pixels.extend_from_slice(&frame.payload()[..len]);
             drop(frame); // return the slot before the next receive
             frames_in_flight.fetch_add(1, Ordering::SeqCst);
             send(Item::Frame(header, pixels));
