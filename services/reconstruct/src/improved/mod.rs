@@ -6,12 +6,13 @@
 //! 1. **Lifted depth** ([`lift`]): MediaPipe's 2D landmarks are accurate, its depth is not.
 //!    A limb's depth difference comes from its length L and image length d (sqrt(L^2 - d^2)),
 //!    fused with d times the tangent of the world landmarks' angle out of the image plane by
-//!    their uncertainties: the elevation of the largest joint likelihood of the image length and
+//!    their uncertainties: the elevation of the largest joint likelihood of the limb's length and
 //!    the world angle ([`lift::fused_depth_exact`]; the first rounds' inverse-variance fusion of
 //!    the linearised estimates, [`lift::fused_depth`], all but ignored the length near the image
-//!    plane, where sqrt(L^2 - d^2) has an unbounded slope in L). Lengths are the body's own proportions from MediaPipe's world landmarks,
-//!    scaled to pixels by the torso, made symmetric and never shorter than their image
-//!    projection. MediaPipe's depth only gives the sign.
+//!    plane, where sqrt(L^2 - d^2) has an unbounded slope in L). Lengths are the body's own
+//!    proportions from MediaPipe's world landmarks, scaled to pixels by the torso, made symmetric
+//!    and never shorter than their image projection (or their partner's, [`PartnerBound`]).
+//!    MediaPipe's depth only gives the sign.
 //! 2. **Hand depth from the hand model's 3D**: the palm's knuckles get their depth from the hand
 //!    landmark model's world landmarks (metric 3D of the hand) instead of its image z.
 //! 3. **Frontal band**: the paper switches shoulder roll to 360 - roll, and flips the
@@ -74,7 +75,10 @@
 //! depth solutions for arms without a hand ([`combine_mirror_solutions`]), the hand model's
 //! depth in the hand's own scale ([`lift::hand_scale`]) or lifted from its lengths
 //! ([`lift::hand_depth_lifted`]), the noise-bias correction on shoulder roll near 180
-//! ([`debias_about`]).
+//! ([`debias_about`]); the image length's own 2D error in the exact depth fusion
+//! ([`LiftParams::image_length_noise`]) and the length bound without the partner's image or with
+//! the farther partner's only ([`PartnerBound`]): each lowers roll and the mean on both sets but
+//! raises shoulder pitch above the paper's.
 
 pub mod anatomy;
 pub mod lift;
