@@ -364,16 +364,17 @@ impl HandEstimator {
         Ok(n)
     }
 
-    /// One frame with hands from the pose: the palm path's hands, then those
-    /// [`Self::add_hands_from_pose`] finds for sides they do not cover (when `from_pose.enabled`
-    /// and the re-crop model is loaded), as the fixed-layout sample (first [`MAX_HANDS`]).
+    /// One frame with hands from the pose: the palm path's hands, then, when they are fewer than
+    /// `max_num_hands` (as the service does), those [`Self::add_hands_from_pose`] finds for sides
+    /// they do not cover (when `from_pose.enabled` and the re-crop model is loaded), as the
+    /// fixed-layout sample (first [`MAX_HANDS`]).
     pub fn process_with_pose(
         &mut self,
         image: ImageView<'_>,
         pose: &PoseLandmarks,
     ) -> Result<HandLandmarks, HandsError> {
         let mut hands = self.process_all(image)?;
-        if self.cfg.from_pose.enabled && self.recrop_model.is_some() {
+        if self.cfg.from_pose.enabled && self.recrop_model.is_some() && hands.len() < self.cfg.max_num_hands {
             self.add_hands_from_pose(image, pose, &mut hands)?;
         }
         Ok(Self::sample(&hands, image.width(), image.height()))
