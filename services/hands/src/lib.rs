@@ -14,7 +14,12 @@
 //!
 //! Hands from the pose ([`from_pose`], [`HandEstimator::hands_from_pose`]): MediaPipe Holistic's
 //! hand path (pose wrist/pinky/index -> ROI -> `hand_recrop` -> landmark model) for sides no
-//! palm-path hand covers; `process` and `process_all` stay the legacy Hands graph exactly.
+//! palm-path hand covers: [`HandEstimator::process_with_pose`] (static),
+//! [`HandEstimator::add_hands_from_pose`] (the frame's own pose; tracked on in video mode),
+//! [`HandEstimator::seed_from_pose`] (an earlier pose: ROIs tried on the next frame, never
+//! counted as tracked). Matches Holistic on the dev images (tests/holistic_equivalence.rs: same
+//! sides and labels, ROIs within 0.06 px, landmarks within 0.05 % of the diagonal). With no pose
+//! given, `process` and `process_all` are the legacy Hands graph exactly.
 //!
 //! Models run through `mimic_vision`'s runtime ([`HandEstimator::new`]);
 //! [`HandEstimator::with_models`] takes any model runners (tests replay recorded tensors).
