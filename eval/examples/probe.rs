@@ -6,7 +6,8 @@
 //! forearm-rotation errors come from; `--own-scale` / `--fingers-thumb` change the hand
 //! ingredients it runs with); `--geometry` runs the hand-geometry variants instead of the ablation's;
 //! `--compare` lists the dev arms whose errors differ between the default and the variant named by
-//! the COMPARE environment variable (default: the second `--geometry` variant).
+//! the COMPARE environment variable (default: the second `--geometry` variant), against BASE
+//! (default: the default method); ALL set lists every arm.
 //! `cargo run -p mimic-eval --release --example probe [-- --per-pose | --depth | --palm | --geometry]`.
 use mimic_eval::{ablation, read_manifest, LandmarkFile};
 use mimic_reconstruct::ReconstructOptions;
@@ -14,9 +15,15 @@ use mimic_reconstruct::ReconstructOptions;
 fn main() {
     let shared = mimic_common::config::shared_dir();
     if std::env::args().any(|a| a == "--depth") {
-        use mimic_reconstruct::improved::{DepthMagnitude, DepthSign, LiftParams};
-        for magnitude in [DepthMagnitude::Fused, DepthMagnitude::Lengths, DepthMagnitude::WorldSlope] {
-            println!("== {magnitude:?}");
+        use mimic_reconstruct::improved::{DepthMagnitude, DepthSign, LiftParams, PartnerBound};
+        for (magnitude, partner_image_bound, anthropometric_length) in [
+            (DepthMagnitude::FusedExact, PartnerBound::Always, false),
+            (DepthMagnitude::FusedExact, PartnerBound::Never, false),
+            (DepthMagnitude::FusedExact, PartnerBound::Never, true),
+            (DepthMagnitude::Lengths, PartnerBound::Always, false),
+            (DepthMagnitude::WorldSlope, PartnerBound::Always, false),
+        ] {
+            println!("== {magnitude:?} partner {partner_image_bound:?} anthropometric {anthropometric_length}");
             depth_report(&LiftParams {
                 sign: DepthSign::World,
                 length_bound: true,
@@ -24,7 +31,8 @@ fn main() {
                 calibration: None,
                 depth_noise_debias: false,
                 image_length_noise: false,
-                partner_image_bound: mimic_reconstruct::improved::PartnerBound::Always,
+                partner_image_bound,
+                anthropometric_length,
             });
         }
         return;
@@ -478,6 +486,14 @@ fn geometry_variants() -> Vec<(String, mimic_reconstruct::improved::Ingredients)
             Ingredients { partner_image_bound: mimic_reconstruct::improved::PartnerBound::FartherOnly, ..all },
         ),
         (
+            "anthropometric lengths, no partner image bound".into(),
+            Ingredients {
+                anthropometric_length: true,
+                partner_image_bound: mimic_reconstruct::improved::PartnerBound::Never,
+                ..all
+            },
+        ),
+        (
             "linearised fusion (previous)".into(),
             Ingredients { depth_magnitude: mimic_reconstruct::improved::DepthMagnitude::Fused, ..all },
         ),
@@ -502,12 +518,16 @@ fn compare_report() {
         };
         evaluate(&manifest, |r| lm.observe(r), &m, &indicatif::ProgressBar::hidden())
     };
-    let (oa, ob) = (run(v[0].1), run(b.1));
-    println!("== {} vs {}", v[0].0, b.0);
+    // BASE names the variant to compare against (default: the first, the default method).
+    let base = std::env::var("BASE").unwrap_or_default();
+    let a = v.iter().find(|(n, _)| *n == base).unwrap_or(&v[0]);
+    let (oa, ob) = (run(a.1), run(b.1));
+    println!("== {} vs {}", a.0, b.0);
     for (x, y) in oa.iter().zip(ob.iter()) {
         let (ex, ey) = (x.errors_deg(Reference::Truth, Run::WithHands), y.errors_deg(Reference::Truth, Run::WithHands));
         let f = |e: &[Option<f64>; 5]| e.map(|v| format!("{:5.1}", v.unwrap_or(f64::NAN))).join(" ");
-        if (0..5).any(|k| (ex[k].unwrap_or(0.0) - ey[k].unwrap_or(0.0)).abs() > 3.0) {
+        let all = std::env::var("ALL").is_ok();
+        if all || (0..5).any(|k| (ex[k].unwrap_or(0.0) - ey[k].unwrap_or(0.0)).abs() > 3.0) {
             println!("{:26} {:?} | {} | {}", x.image, x.arm, f(&ex), f(&ey));
         }
     }

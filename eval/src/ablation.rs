@@ -129,6 +129,15 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
             "improved, length bound with the farther partner's image only".into(),
             Ingredients { partner_image_bound: PartnerBound::FartherOnly, ..all },
         ),
+        ("improved + anthropometric arm lengths".into(), Ingredients { anthropometric_length: true, ..all }),
+        (
+            "improved + anthropometric arm lengths, without the partner's image".into(),
+            Ingredients { anthropometric_length: true, partner_image_bound: PartnerBound::Never, ..all },
+        ),
+        (
+            "improved + anthropometric arm lengths, farther partner's image only".into(),
+            Ingredients { anthropometric_length: true, partner_image_bound: PartnerBound::FartherOnly, ..all },
+        ),
         ("improved, depth from lengths only".into(), Ingredients { depth_magnitude: DepthMagnitude::Lengths, ..all }),
         (
             "improved, depth from lengths only, own world lengths".into(),

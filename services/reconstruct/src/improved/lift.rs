@@ -101,6 +101,47 @@ pub struct LiftParams {
     /// With `length_bound`: when the partner limb's image length bounds the length too
     /// (bilateral symmetry).
     pub partner_image_bound: PartnerBound,
+    /// With `length_bound`: the upper arm's and forearm's world length fused by their
+    /// uncertainties with the anthropometric length for the torso's image height
+    /// ([`anthropometric_length_px`]) before the image bounds apply.
+    pub anthropometric_length: bool,
+}
+
+/// Segment lengths as fractions of body height H, Winter (2009), *Biomechanics and Motor Control
+/// of Human Movement*, 4th ed., Fig. 4.1 (after Drillis & Contini 1966): upper arm 0.186 H,
+/// forearm 0.146 H; the torso from shoulder height 0.818 H to hip (greater trochanter) height
+/// 0.530 H, 0.288 H, which the torso's image height (shoulder midpoint to hip midpoint, [`torso_px`])
+/// measures nearly independently of the body's yaw.
+pub const UPPER_ARM_PER_TORSO: f64 = 0.186 / 0.288;
+/// See [`UPPER_ARM_PER_TORSO`].
+pub const FOREARM_PER_TORSO: f64 = 0.146 / 0.288;
+/// Relative uncertainty of the anthropometric length: the spread of adult segment proportions
+/// (coefficients of variation about 5%) and MediaPipe's placement of the shoulder and hip
+/// landmarks against the anatomical points (a few percent of the torso each), together 10%, the
+/// same as the world length's [`LENGTH_REL_SIGMA`], so the two are weighted equally.
+pub const ANTHROPOMETRIC_REL_SIGMA: f64 = 0.1;
+
+/// The anthropometric image length (pixels) of an upper arm (11-13, 12-14) or forearm (13-15,
+/// 14-16) from the torso's image height; `None` for other limbs or without the torso.
+pub fn anthropometric_length_px(pose: &PoseLandmarks, parent: usize, child: usize) -> Option<f64> {
+    let r = match (parent, child) {
+        (11, 13) | (12, 14) => UPPER_ARM_PER_TORSO,
+        (13, 15) | (14, 16) => FOREARM_PER_TORSO,
+        _ => return None,
+    };
+    torso_px(pose).map(|t| r * t)
+}
+
+/// Inverse-variance fusion of two length estimates with relative uncertainties `rel_a`, `rel_b`
+/// (each estimate's standard deviation is its relative uncertainty times itself).
+pub fn fuse_lengths(a: f64, rel_a: f64, b: f64, rel_b: f64) -> f64 {
+    let (wa, wb) = (1.0 / (rel_a * a).powi(2), 1.0 / (rel_b * b).powi(2));
+    let l = (wa * a + wb * b) / (wa + wb);
+    if l.is_finite() {
+        l
+    } else {
+        a
+    }
 }
 
 /// When the partner limb's image length bounds a limb's length ([`LiftParams::partner_image_bound`]).
@@ -135,15 +176,9 @@ fn partner(i: usize) -> usize {
 /// least the longer of the two sides' image lengths (`px_per_m` converts): a limb is never
 /// shorter than its own projection. MediaPipe's world arms are short relative to its image
 /// arms, so the bound is what usually decides for limbs near the image plane.
-fn limb_length_m(
-    pose: &PoseLandmarks,
-    parent: usize,
-    child: usize,
-    px_per_m: f64,
-    bound: bool,
-    partner_image: PartnerBound,
-    calibration: Option<&BodyCalibration>,
-) -> Option<f64> {
+fn limb_length_m(pose: &PoseLandmarks, parent: usize, child: usize, px_per_m: f64, params: &LiftParams) -> Option<f64> {
+    let (bound, partner_image, anthropometric, calibration) =
+        (params.length_bound, params.partner_image_bound, params.anthropometric_length, params.calibration.as_ref());
     let (w, h) = (pose.image_width as f64, pose.image_height as f64);
     let wl = &pose.world_landmarks_m;
     let lm = &pose.landmarks;
@@ -176,6 +211,10 @@ fn limb_length_m(
         return None;
     }
     let mean = sides.iter().sum::<f64>() / sides.len() as f64;
+    let mean = match anthropometric.then(|| anthropometric_length_px(pose, parent, child)).flatten() {
+        Some(a) => fuse_lengths(mean, LENGTH_REL_SIGMA, a / px_per_m, ANTHROPOMETRIC_REL_SIGMA),
+        None => mean,
+    };
     let shoulder = |i: usize| if i % 2 == 1 { 11 } else { 12 };
     let partner_farther = || {
         let (own, other) = (&wl[shoulder(parent)], &wl[shoulder(pa)]);
@@ -378,7 +417,7 @@ pub fn lift_pose(pose: &PoseLandmarks, params: &LiftParams) -> Option<PoseLandma
 /// depth difference to its parent, from the uncertainty model of [`fused_depth`] (NaN where not
 /// lifted).
 pub fn lift_pose_with_sigma(pose: &PoseLandmarks, params: &LiftParams) -> Option<(PoseLandmarks, [f64; 33])> {
-    let (sign_source, length_bound, magnitude) = (params.sign, params.length_bound, params.magnitude);
+    let (sign_source, magnitude) = (params.sign, params.magnitude);
     let mut sigma_px = [f64::NAN; 33];
     let (w, h) = (pose.image_width as f64, pose.image_height as f64);
     if !(w > 0.0 && h > 0.0) {
@@ -407,15 +446,7 @@ pub fn lift_pose_with_sigma(pose: &PoseLandmarks, params: &LiftParams) -> Option
             continue;
         }
         let (qa, qb) = (wv(&wl[parent]), wv(&wl[child]));
-        let Some(length_m) = limb_length_m(
-            pose,
-            parent,
-            child,
-            s,
-            length_bound,
-            params.partner_image_bound,
-            params.calibration.as_ref(),
-        ) else {
+        let Some(length_m) = limb_length_m(pose, parent, child, s, params) else {
             continue;
         };
         let length_px = s * length_m;

@@ -78,7 +78,16 @@
 //! ([`debias_about`]); the image length's own 2D error in the exact depth fusion
 //! ([`LiftParams::image_length_noise`]) and the length bound without the partner's image or with
 //! the farther partner's only ([`PartnerBound`]): each lowers roll and the mean on both sets but
-//! raises shoulder pitch above the paper's.
+//! raises shoulder pitch above the paper's. Likewise the arm's world lengths fused with Winter's
+//! anthropometric lengths for the torso's image height ([`Ingredients::anthropometric_length`],
+//! [`lift::anthropometric_length_px`]; MediaPipe's world upper arm is ~0.83 of the true length
+//! relative to its torso, the anthropometric one ~1.25 on the dev bodies, the fusion ~1.04):
+//! without the partner bound it lowers the mean on the dev set and the dev sequence, but pitch
+//! stays above the paper's (dev 6.68); with it, pitch falls (6.34) and roll rises. Across these
+//! length and uncertainty choices pitch and roll trade against each other: deeper upper arms
+//! dilute MediaPipe's 2D shoulder offset (its shoulder landmark sits ~5% of the torso height above
+//! the joint centre), which helps pitch, but amplify its confident depth-sign errors, which hurts
+//! roll.
 
 pub mod anatomy;
 pub mod lift;
@@ -211,6 +220,9 @@ pub struct Ingredients {
     pub depth_image_length_noise: bool,
     /// When the length bound includes the partner limb's image length ([`LiftParams::partner_image_bound`]).
     pub partner_image_bound: PartnerBound,
+    /// The arm's world lengths fused with the anthropometric lengths for the torso's image height
+    /// ([`LiftParams::anthropometric_length`]).
+    pub anthropometric_length: bool,
     /// Shoulder roll near 180 (the upper arm along the shoulder line's outward direction)
     /// corrected for the same noise bias as the elbow: its deviation from 180 is the angle of a
     /// noisy direction from a fixed one ([`debias_about`]), sigma the upper arm's direction
@@ -263,6 +275,7 @@ impl Default for Ingredients {
             depth_noise_debias: false,
             depth_image_length_noise: false,
             partner_image_bound: PartnerBound::Always,
+            anthropometric_length: false,
             roll_noise_debias: false,
             neutral_unobserved_wrist: true,
             neutral_unobserved_forearm: false,
@@ -298,6 +311,7 @@ impl Ingredients {
             depth_noise_debias: false,
             depth_image_length_noise: false,
             partner_image_bound: PartnerBound::Always,
+            anthropometric_length: false,
             roll_noise_debias: false,
             neutral_unobserved_wrist: false,
             neutral_unobserved_forearm: false,
@@ -504,6 +518,7 @@ pub fn refine_landmarks(
             depth_noise_debias: ing.depth_noise_debias,
             image_length_noise: ing.depth_image_length_noise,
             partner_image_bound: ing.partner_image_bound,
+            anthropometric_length: ing.anthropometric_length,
         };
         let lifted = match ing.focal_px {
             Some(f) => {

@@ -777,6 +777,7 @@ fn depth_debias_keeps_in_plane_arms_and_shrinks_their_noise_depth() {
         depth_noise_debias,
         image_length_noise: false,
         partner_image_bound: lift::PartnerBound::Always,
+        anthropometric_length: false,
     };
     let mut rng = Lcg(3);
     let (mut with, mut without) = (0.0, 0.0);
@@ -1013,5 +1014,100 @@ fn sign_tracker_holds_a_lost_hands_palm_and_fades_it() {
         let fr = lost.arm(Arm::Left).get_deg(ArmJoint::ForearmRotation).unwrap();
         assert!(circ(ArmJoint::ForearmRotation, fr, 90.0) < 0.1, "{fr}");
         assert_eq!(lost.arm(Arm::Left).source(), mimic_common::AngleSource::PoseOnly);
+    }
+}
+
+/// A body with Winter's (2009) segment proportions ([`lift::UPPER_ARM_PER_TORSO`],
+/// [`lift::FOREARM_PER_TORSO`]): the anthropometric length is then the true one.
+fn winter_body() -> BodyModel {
+    let b = BodyModel::default();
+    BodyModel {
+        upper_arm_m: lift::UPPER_ARM_PER_TORSO * b.torso_m,
+        forearm_m: lift::FOREARM_PER_TORSO * b.torso_m,
+        ..b
+    }
+}
+
+/// The world landmarks' arms shortened by `k` about their shoulders (MediaPipe's world upper arm
+/// is about 0.8 of the true length relative to its torso), image landmarks unchanged.
+fn shorten_world_arms(pose: &mut PoseLandmarks, k: f32) {
+    for (s, chain) in [(11usize, [13usize, 15, 17, 19, 21]), (12, [14, 16, 18, 20, 22])] {
+        let o = pose.world_landmarks_m[s];
+        for i in chain {
+            let l = &mut pose.world_landmarks_m[i];
+            (l.x, l.y, l.z) = (o.x + k * (l.x - o.x), o.y + k * (l.y - o.y), o.z + k * (l.z - o.z));
+        }
+    }
+}
+
+#[test]
+fn anthropometric_lengths_by_hand() {
+    // Equal relative uncertainties: nearly the mean, pulled toward the shorter (tighter) one.
+    let l = lift::fuse_lengths(0.8, 0.1, 1.0, 0.1);
+    let (wa, wb) = (1.0 / 0.08f64.powi(2), 1.0 / 0.1f64.powi(2));
+    assert!((l - (wa * 0.8 + wb) / (wa + wb)).abs() < 1e-12 && l > 0.8 && l < 0.9, "{l}");
+    // Agreeing estimates are kept exactly.
+    assert!((lift::fuse_lengths(0.3, 0.1, 0.3, 0.2) - 0.3).abs() < 1e-15);
+    // Winter's proportions of a 0.5 m torso; nothing for the shoulder line or the hands.
+    let t = ArmTarget::table_row(1).unwrap();
+    let f = synthesize(&t, &t, &winter_body(), &Placement::default()).unwrap();
+    let torso = lift::torso_px(&f.pose).unwrap();
+    let ua = lift::anthropometric_length_px(&f.pose, 11, 13).unwrap();
+    assert!((ua / torso - 0.186 / 0.288).abs() < 1e-12);
+    assert!((lift::anthropometric_length_px(&f.pose, 14, 16).unwrap() / torso - 0.146 / 0.288).abs() < 1e-12);
+    assert!(lift::anthropometric_length_px(&f.pose, 11, 12).is_none());
+    assert!(lift::anthropometric_length_px(&f.pose, 15, 17).is_none());
+}
+
+/// Noise-free round trip on a body of Winter's proportions, at every view and partner bound;
+/// with the world arms 20% short (MediaPipe's), the anthropometric fusion lifts the out-of-plane
+/// upper arms closer to their true depth than the world lengths alone; graceful under 2D noise.
+#[test]
+fn anthropometric_lengths_round_trip_and_repair_short_world_arms() {
+    let body = winter_body();
+    let frame_of = |t: &ArmTarget, yaw: f64| {
+        let f = synthesize(t, t, &body, &Placement { yaw_deg: yaw, ..Placement::default() }).unwrap();
+        (f.pose, f.hands)
+    };
+    for bound in [lift::PartnerBound::Always, lift::PartnerBound::Never] {
+        let ing = Ingredients { anthropometric_length: true, partner_image_bound: bound, ..exact() };
+        for t in targets() {
+            for yaw in [0.0, 30.0, 45.0] {
+                let (pose, hands) = frame_of(&t, yaw);
+                let e = errors(&reconstruct_with(&pose, Some(&hands), &ReconstructOptions::default(), &ing), &t);
+                assert!(e.iter().all(|x| *x < 0.1), "{bound:?} {t:?} yaw {yaw}: {e:?}");
+            }
+        }
+    }
+    let params = |anthropometric_length| LiftParams {
+        sign: DepthSign::World,
+        length_bound: true,
+        magnitude: DepthMagnitude::FusedExact,
+        calibration: None,
+        depth_noise_debias: false,
+        image_length_noise: false,
+        partner_image_bound: lift::PartnerBound::Never,
+        anthropometric_length,
+    };
+    // Straight arms horizontal and 45 degrees forward (row 7: both limbs out of the image plane),
+    // 2D noise 0 and 4 px.
+    let t = ArmTarget::table_row(7).unwrap();
+    let (clean, _) = frame_of(&t, 0.0);
+    let true_dz = |p: &PoseLandmarks| (p.landmarks[13].z - p.landmarks[11].z).abs() as f64;
+    let want = true_dz(&lift::lift_pose(&clean, &params(false)).unwrap());
+    let mut rng = Lcg(11);
+    for noise_px in [0.0, 4.0] {
+        let (mut with, mut without) = (0.0, 0.0);
+        for _ in 0..20 {
+            let (mut pose, _) = frame_of(&t, 0.0);
+            shorten_world_arms(&mut pose, 0.8);
+            for l in pose.landmarks.iter_mut() {
+                l.x += (noise_px * rng.next() / pose.image_width as f64) as f32;
+                l.y += (noise_px * rng.next() / pose.image_height as f64) as f32;
+            }
+            with += (true_dz(&lift::lift_pose(&pose, &params(true)).unwrap()) - want).abs();
+            without += (true_dz(&lift::lift_pose(&pose, &params(false)).unwrap()) - want).abs();
+        }
+        assert!(with < 0.7 * without, "noise {noise_px}: {with} vs {without}");
     }
 }
