@@ -49,6 +49,11 @@ pub struct HandsConfig {
 pub struct FromPoseConfig {
     /// Off: the palm path alone (MediaPipe's legacy Hands exactly).
     pub enabled: bool,
+    /// Also in the hands service's video mode. Off by default: on the dev sequence it gave no
+    /// accuracy (video mean 15.98 -> 16.01, 16.30 with sign tracking) while costing the stage
+    /// about 5 ms CPU per frame and up to `max_pose_wait_ms` of waiting for the pose, which the
+    /// 60 fps pipeline cannot afford. Static mode (images, `mimic eval`) uses `enabled` alone.
+    pub in_video: bool,
     /// Hands service, video mode: how long a hands frame waits for the same frame's pose before
     /// it is published without hands from the pose (the pose runs in parallel on the same frames).
     pub max_pose_wait_ms: u64,
@@ -56,7 +61,7 @@ pub struct FromPoseConfig {
 
 impl Default for FromPoseConfig {
     fn default() -> Self {
-        Self { enabled: true, max_pose_wait_ms: 20 }
+        Self { enabled: true, in_video: false, max_pose_wait_ms: 20 }
     }
 }
 
@@ -112,6 +117,10 @@ impl HandsConfig {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         load_toml(path)
     }
+    /// Whether the hands service follows the pose for hands from the pose in its `mode`.
+    pub fn hands_from_pose_in_service(&self) -> bool {
+        self.from_pose.enabled && (self.mode == RunMode::Static || self.from_pose.in_video)
+    }
     /// `config/hands.toml` of this checkout.
     pub fn load_default() -> Result<Self, ConfigError> {
         Self::load(&mimic_common::config::config_dir().join("hands.toml"))
@@ -145,5 +154,20 @@ mod tests {
         let e =
             parse_toml::<HandsConfig>("[from_pose]\nenable = true", Path::new("hands.toml")).unwrap_err().to_string();
         assert!(e.contains("enable"), "{e}");
+    }
+
+    #[test]
+    fn service_follows_the_pose_in_static_mode_and_in_video_only_when_asked() {
+        let video = parse_toml::<HandsConfig>("mode = \"video\"", Path::new("hands.toml")).unwrap();
+        assert!(video.from_pose.enabled && !video.hands_from_pose_in_service());
+        let video_on =
+            parse_toml::<HandsConfig>("mode = \"video\"\n[from_pose]\nin_video = true", Path::new("hands.toml"))
+                .unwrap();
+        assert!(video_on.hands_from_pose_in_service());
+        let still = parse_toml::<HandsConfig>("mode = \"static\"", Path::new("hands.toml")).unwrap();
+        assert!(still.hands_from_pose_in_service());
+        let off = parse_toml::<HandsConfig>("mode = \"static\"\n[from_pose]\nenabled = false", Path::new("hands.toml"))
+            .unwrap();
+        assert!(!off.hands_from_pose_in_service());
     }
 }

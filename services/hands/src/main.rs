@@ -1,7 +1,7 @@
 //! `mimic-hands`: MediaPipe Hands on every frame of the pipeline (the newest when busy), publishing
 //! HandLandmarks. Runs beside `mimic-pose` on the same frames.
 //!
-//! With `[from_pose]` enabled it also follows the pose topic: when a frame has fewer than
+//! With `[from_pose]` enabled (in video mode only with `in_video`) it also follows the pose topic: when a frame has fewer than
 //! `max_num_hands` hands, the frame's pose (waited for at most `max_pose_wait_ms`) gives the
 //! missing hands as MediaPipe Holistic finds them, added to the frame and tracked from then on
 //! (video mode); when only an earlier pose (within two frame periods) came in time, its hand ROIs
@@ -44,7 +44,7 @@ fn run(args: Args) -> Result<()> {
     let mut estimator =
         HandEstimator::new(&hands_cfg).context("loading the hand models (run the set-up: scripts/fetch-models.sh)")?;
     let transport = Transport::open(&cfg, "hands").context("joining the pipeline")?;
-    let from_pose = hands_cfg.from_pose.enabled;
+    let from_pose = hands_cfg.hands_from_pose_in_service();
     let pose_sub = if from_pose {
         Some(transport.sample_subscriber::<PoseLandmarks>(&cfg.topics.pose, cfg.ipc.sample_queue)?)
     } else {
