@@ -478,21 +478,19 @@ fn geometry_variants() -> Vec<(String, mimic_reconstruct::improved::Ingredients)
         ("own scale - chirality".into(), Ingredients { hand_own_scale: true, hand_chirality: None, ..all }),
         ("exact fusion + image length noise".into(), Ingredients { depth_image_length_noise: true, ..all }),
         (
-            "no partner image bound".into(),
-            Ingredients { partner_image_bound: mimic_reconstruct::improved::PartnerBound::Never, ..all },
+            "partner image bound for every angle (previous default)".into(),
+            Ingredients {
+                partner_image_bound: mimic_reconstruct::improved::PartnerBound::Always,
+                pitch_partner_bound: None,
+                ..all
+            },
         ),
+        ("no partner image bound, pitch too".into(), Ingredients { pitch_partner_bound: None, ..all }),
         (
             "partner image bound from the farther side only".into(),
             Ingredients { partner_image_bound: mimic_reconstruct::improved::PartnerBound::FartherOnly, ..all },
         ),
-        (
-            "anthropometric lengths, no partner image bound".into(),
-            Ingredients {
-                anthropometric_length: true,
-                partner_image_bound: mimic_reconstruct::improved::PartnerBound::Never,
-                ..all
-            },
-        ),
+        ("anthropometric lengths".into(), Ingredients { anthropometric_length: true, ..all }),
         (
             "linearised fusion (previous)".into(),
             Ingredients { depth_magnitude: mimic_reconstruct::improved::DepthMagnitude::Fused, ..all },

@@ -122,21 +122,34 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
             Ingredients { depth_image_length_noise: true, ..all },
         ),
         (
-            "improved, length bound without the partner's image".into(),
-            Ingredients { partner_image_bound: PartnerBound::Never, ..all },
+            "improved - pitch from the partner-bound lift (partner's image for no angle)".into(),
+            Ingredients { pitch_partner_bound: None, ..all },
         ),
         (
-            "improved, length bound with the farther partner's image only".into(),
+            "improved, partner's image bound for every angle (previous default)".into(),
+            Ingredients { partner_image_bound: PartnerBound::Always, pitch_partner_bound: None, ..all },
+        ),
+        (
+            "improved, farther partner's image only for all but pitch".into(),
             Ingredients { partner_image_bound: PartnerBound::FartherOnly, ..all },
+        ),
+        (
+            "improved, farther partner's image only for every angle".into(),
+            Ingredients { partner_image_bound: PartnerBound::FartherOnly, pitch_partner_bound: None, ..all },
         ),
         ("improved + anthropometric arm lengths".into(), Ingredients { anthropometric_length: true, ..all }),
         (
-            "improved + anthropometric arm lengths, without the partner's image".into(),
-            Ingredients { anthropometric_length: true, partner_image_bound: PartnerBound::Never, ..all },
+            "improved + anthropometric arm lengths, partner's image for no angle".into(),
+            Ingredients { anthropometric_length: true, pitch_partner_bound: None, ..all },
         ),
         (
-            "improved + anthropometric arm lengths, farther partner's image only".into(),
-            Ingredients { anthropometric_length: true, partner_image_bound: PartnerBound::FartherOnly, ..all },
+            "improved + anthropometric arm lengths, partner's image for every angle".into(),
+            Ingredients {
+                anthropometric_length: true,
+                partner_image_bound: PartnerBound::Always,
+                pitch_partner_bound: None,
+                ..all
+            },
         ),
         ("improved, depth from lengths only".into(), Ingredients { depth_magnitude: DepthMagnitude::Lengths, ..all }),
         (

@@ -11,8 +11,17 @@
 //!    the linearised estimates, [`lift::fused_depth`], all but ignored the length near the image
 //!    plane, where sqrt(L^2 - d^2) has an unbounded slope in L). Lengths are the body's own
 //!    proportions from MediaPipe's world landmarks, scaled to pixels by the torso, made symmetric
-//!    and never shorter than their image projection (or their partner's, [`PartnerBound`]).
-//!    MediaPipe's depth only gives the sign.
+//!    and never shorter than their image projection. MediaPipe's depth only gives the sign.
+//!    **Shoulder pitch from the partner-bound lift** ([`Ingredients::pitch_partner_bound`]): the
+//!    partner limb's image length bounds a length only for shoulder pitch. Pitch depends on the
+//!    upper arm's depth magnitude alone (neither its sign nor the torso's yaw enter it), and the
+//!    partner's projection bounds the length from below (bilateral symmetry). The other angles are
+//!    measured against the torso frame of the shoulder line, which has no partner, and a far arm of
+//!    a turned body lifted by the nearer arm's perspective-enlarged image (or by a partner whose
+//!    own depth sign is wrong) misplaces them: with the bound for every angle, perfect landmarks
+//!    give 2.85 / 5.66 / 2.86 / 14.20 / 3.44 (eval/tests/true_joints.rs), with it for pitch only
+//!    2.85 / 5.41 / 1.96 / 12.55 / 2.66; on MediaPipe's dev-set landmarks roll 21.87 -> 19.59,
+//!    elbow 12.28 -> 10.16, pitch 6.46 either way (without the bound for pitch too: 7.32).
 //! 2. **Hand depth from the hand model's 3D**: the palm's knuckles get their depth from the hand
 //!    landmark model's world landmarks (metric 3D of the hand) instead of its image z.
 //! 3. **Frontal band**: the paper switches shoulder roll to 360 - roll, and flips the
@@ -76,18 +85,16 @@
 //! depth in the hand's own scale ([`lift::hand_scale`]) or lifted from its lengths
 //! ([`lift::hand_depth_lifted`]), the noise-bias correction on shoulder roll near 180
 //! ([`debias_about`]); the image length's own 2D error in the exact depth fusion
-//! ([`LiftParams::image_length_noise`]) and the length bound without the partner's image or with
-//! the farther partner's only ([`PartnerBound`]): each lowers roll and the mean on both sets but
-//! raises shoulder pitch above the paper's. Likewise the arm's world lengths fused with Winter's
-//! anthropometric lengths for the torso's image height ([`Ingredients::anthropometric_length`],
-//! [`lift::anthropometric_length_px`]; MediaPipe's world upper arm is ~0.83 of the true length
-//! relative to its torso, the anthropometric one ~1.25 on the dev bodies, the fusion ~1.04):
-//! without the partner bound it lowers the mean on the dev set and the dev sequence, but pitch
-//! stays above the paper's (dev 6.68); with it, pitch falls (6.34) and roll rises. Across these
-//! length and uncertainty choices pitch and roll trade against each other: deeper upper arms
-//! dilute MediaPipe's 2D shoulder offset (its shoulder landmark sits ~5% of the torso height above
-//! the joint centre), which helps pitch, but amplify its confident depth-sign errors, which hurts
-//! roll.
+//! ([`LiftParams::image_length_noise`]) (lowers roll, raises pitch above the paper's), the
+//! partner bound from the farther side only ([`PartnerBound::FartherOnly`]; no consistent change).
+//! Likewise the arm's world lengths fused with Winter's anthropometric lengths for the torso's
+//! image height ([`Ingredients::anthropometric_length`], [`lift::anthropometric_length_px`];
+//! MediaPipe's world upper arm is ~0.83 of the true length relative to its torso, the
+//! anthropometric one ~1.25 on the dev bodies, the fusion ~1.04): pitch 6.46 -> 6.34 but roll
+//! 19.59 -> 20.56 and forearm, wrist and the dev sequence worse. Across the length choices pitch
+//! and the other angles trade against each other: deeper upper arms dilute MediaPipe's 2D
+//! shoulder offset (its shoulder landmark sits ~5% of the torso height above the joint centre),
+//! which helps pitch, but amplify its confident depth-sign errors, which hurts roll.
 
 pub mod anatomy;
 pub mod lift;
@@ -95,7 +102,7 @@ pub mod lift;
 mod tests;
 
 use mimic_common::samples::{ArmAngles, HandLandmarks, PoseLandmarks, SampleMeta};
-use mimic_common::Arm;
+use mimic_common::{Arm, ArmJoint};
 use std::f64::consts::PI;
 
 #[allow(unused_imports)]
@@ -220,6 +227,9 @@ pub struct Ingredients {
     pub depth_image_length_noise: bool,
     /// When the length bound includes the partner limb's image length ([`LiftParams::partner_image_bound`]).
     pub partner_image_bound: PartnerBound,
+    /// Shoulder pitch from the lift with this partner bound instead ([`reconstruct_detailed`]);
+    /// `None`: from the same lift as the other angles.
+    pub pitch_partner_bound: Option<PartnerBound>,
     /// The arm's world lengths fused with the anthropometric lengths for the torso's image height
     /// ([`LiftParams::anthropometric_length`]).
     pub anthropometric_length: bool,
@@ -274,8 +284,9 @@ impl Default for Ingredients {
             hand_lift: false,
             depth_noise_debias: false,
             depth_image_length_noise: false,
-            partner_image_bound: PartnerBound::Always,
+            partner_image_bound: PartnerBound::Never,
             anthropometric_length: false,
+            pitch_partner_bound: Some(PartnerBound::Always),
             roll_noise_debias: false,
             neutral_unobserved_wrist: true,
             neutral_unobserved_forearm: false,
@@ -312,6 +323,7 @@ impl Ingredients {
             depth_image_length_noise: false,
             partner_image_bound: PartnerBound::Always,
             anthropometric_length: false,
+            pitch_partner_bound: None,
             roll_noise_debias: false,
             neutral_unobserved_wrist: false,
             neutral_unobserved_forearm: false,
@@ -645,7 +657,19 @@ pub fn reconstruct_detailed(
     ing: &Ingredients,
     prior: Option<&anatomy::TemporalPrior>,
 ) -> Detailed {
-    let (angles, directions, points, yaw, bands) = reconstruct_inner(pose, hands, opts, ing, prior);
+    let (mut angles, directions, points, yaw, bands) = reconstruct_inner(pose, hands, opts, ing, prior);
+    if let Some(bound) = ing.pitch_partner_bound.filter(|b| *b != ing.partner_image_bound && ing.lift_depth) {
+        // Shoulder pitch depends only on the upper arm's depth magnitude, not its sign nor the
+        // torso's yaw: it takes the lift with the partner's image bound.
+        let pitch_ing = Ingredients { partner_image_bound: bound, pitch_partner_bound: None, ..*ing };
+        let (with_bound, ..) = reconstruct_inner(pose, hands, opts, &pitch_ing, prior);
+        for arm in Arm::BOTH {
+            let p = with_bound.arm(arm).get_rad(ArmJoint::ShoulderPitch).map(f64::from);
+            if angles.arm(arm).get_rad(ArmJoint::ShoulderPitch).is_some() {
+                angles.arm_mut(arm).set_rad(ArmJoint::ShoulderPitch, p);
+            }
+        }
+    }
     Detailed { angles, directions, points, yaw_compensation_rad: yaw, elbow_band_deg: bands }
 }
 

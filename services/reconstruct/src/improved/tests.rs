@@ -1111,3 +1111,48 @@ fn anthropometric_lengths_round_trip_and_repair_short_world_arms() {
         assert!(with < 0.7 * without, "noise {noise_px}: {with} vs {without}");
     }
 }
+
+/// Shoulder pitch from the partner-bound lift, every other angle from the lift without it
+/// (the default): on noisy landmarks of a turned body with short world arms (MediaPipe's) and the
+/// right arm in the image plane (its image length bounds the left's), each angle is the one of its
+/// own lift, and without the option (or with the same bound for both) the result is that lift's
+/// alone.
+#[test]
+fn pitch_takes_the_partner_bound_lift_and_the_other_angles_the_own_one() {
+    let split = Ingredients::default();
+    assert_eq!(
+        (split.partner_image_bound, split.pitch_partner_bound),
+        (lift::PartnerBound::Never, Some(lift::PartnerBound::Always))
+    );
+    let never = Ingredients { pitch_partner_bound: None, ..split };
+    let always = Ingredients { partner_image_bound: lift::PartnerBound::Always, pitch_partner_bound: None, ..split };
+    let same = Ingredients { pitch_partner_bound: Some(lift::PartnerBound::Never), ..split };
+    let opts = ReconstructOptions::default();
+    let mut rng = Lcg(5);
+    let mut pitch_differs = false;
+    for t in targets() {
+        for yaw in [0.0, 30.0, 45.0] {
+            let placement = Placement { yaw_deg: yaw, ..Placement::default() };
+            let f = synthesize(&t, &ArmTarget::table_row(1).unwrap(), &BodyModel::default(), &placement).unwrap();
+            let (mut pose, hands) = (f.pose, f.hands);
+            shorten_world_arms(&mut pose, 0.8);
+            for l in pose.landmarks.iter_mut() {
+                l.x += (4.0 * rng.next() / pose.image_width as f64) as f32;
+                l.y += (4.0 * rng.next() / pose.image_height as f64) as f32;
+            }
+            let run = |ing: &Ingredients| reconstruct_with(&pose, Some(&hands), &opts, ing);
+            let (s, n, a) = (run(&split), run(&never), run(&always));
+            assert_eq!(run(&same), n);
+            for arm in Arm::BOTH {
+                for j in JOINTS {
+                    let want = if j == ArmJoint::ShoulderPitch { a.arm(arm).get_rad(j) } else { n.arm(arm).get_rad(j) };
+                    assert_eq!(s.arm(arm).get_rad(j), want, "{t:?} yaw {yaw} {arm} {j}");
+                }
+                pitch_differs |=
+                    a.arm(arm).get_rad(ArmJoint::ShoulderPitch) != n.arm(arm).get_rad(ArmJoint::ShoulderPitch);
+            }
+        }
+    }
+    // The two lifts do differ somewhere (the test can fail).
+    assert!(pitch_differs);
+}
