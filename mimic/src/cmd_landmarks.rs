@@ -44,6 +44,10 @@ pub struct Args {
     /// Add "label_unmirrored" (Left <-> Right) to each hand.
     #[arg(long)]
     flip_for_handedness: bool,
+    /// Also hands from the frame's pose (MediaPipe Holistic's hand path) for sides the palm
+    /// detector missed, as `mimic eval` does; without it the output is MediaPipe's legacy Hands.
+    #[arg(long, conflicts_with_all = ["no_pose", "no_hands"])]
+    hands_from_pose: bool,
     /// Print per-frame latency figures (median, p95) of each stage at the end.
     #[arg(long)]
     bench: bool,
@@ -76,6 +80,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         pose: (!args.no_pose).then_some(pose),
         hands: (!args.no_hands).then_some(hands),
         flip_for_handedness: args.flip_for_handedness,
+        hands_from_pose: args.hands_from_pose,
     };
     let summary = match &args.out {
         Some(path) => {

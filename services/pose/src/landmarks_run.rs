@@ -31,6 +31,8 @@ pub enum RunError {
     Video { path: String, message: String },
     #[error("writing the output: {0}")]
     Output(#[from] std::io::Error),
+    #[error("options: {0}")]
+    Options(String),
 }
 
 #[derive(Debug, Clone)]
@@ -43,6 +45,10 @@ pub struct RunOptions {
     pub hands: Option<HandsConfig>,
     /// Add `label_unmirrored` (Left <-> Right) to each hand.
     pub flip_for_handedness: bool,
+    /// Also hands from the frame's pose (MediaPipe Holistic's hand path) for sides the palm path
+    /// missed, as `mimic eval` does; off by default, so the output stays MediaPipe's legacy
+    /// Hands. Needs `hands.from_pose.enabled` (the re-crop model) and a pose.
+    pub hands_from_pose: bool,
 }
 
 /// Per-frame stage times (ms) of a run, for latency figures.
@@ -56,6 +62,8 @@ pub struct RunSummary {
     /// Frames where the person / palm detector ran.
     pub pose_detector_runs: usize,
     pub palm_detector_runs: usize,
+    /// Hands found from the pose (`RunOptions::hands_from_pose`).
+    pub hands_from_pose: usize,
 }
 
 /// (median, p95) of a list of times.
@@ -153,9 +161,13 @@ pub fn run<W: Write>(opts: &RunOptions, out: &mut W) -> Result<RunSummary, RunEr
         Some(c) => Some(HandEstimator::new(&HandsConfig { mode: hands_mode, ..c.clone() })?),
         None => None,
     };
+    if opts.hands_from_pose && !opts.hands.as_ref().is_some_and(|c| c.from_pose.enabled) {
+        return Err(RunError::Options("hands from the pose need hands with [from_pose] enabled = true".into()));
+    }
     let mut runner = FrameRunner {
         mode: opts.mode,
         flip: opts.flip_for_handedness,
+        hands_from_pose: opts.hands_from_pose,
         pose: pose.as_mut(),
         hands: hands.as_mut(),
         summary: RunSummary::default(),
@@ -185,6 +197,7 @@ pub fn run<W: Write>(opts: &RunOptions, out: &mut W) -> Result<RunSummary, RunEr
 struct FrameRunner<'a> {
     mode: RunMode,
     flip: bool,
+    hands_from_pose: bool,
     pose: Option<&'a mut PoseEstimator>,
     hands: Option<&'a mut HandEstimator>,
     summary: RunSummary,
@@ -236,6 +249,7 @@ impl FrameRunner<'_> {
         rec.image_size = [img.width, img.height];
         rec.timestamp_us = Some(timestamp_us);
         let t_pose = Instant::now();
+        let mut frame_pose = None;
         if let Some(p) = self.pose.as_deref_mut() {
             let lms = p.process(view, timestamp_us * 1000)?;
             if p.last_timing().detector_ran {
@@ -248,14 +262,20 @@ impl FrameRunner<'_> {
                     landmarks: lms.landmarks.iter().map(lm5).collect(),
                     world_landmarks: lms.world_landmarks_m.iter().map(lm5).collect(),
                 });
+                frame_pose = Some(lms);
             }
         }
         let pose_ms = t_pose.elapsed().as_secs_f64() * 1e3;
         let t_hands = Instant::now();
         if let Some(h) = self.hands.as_deref_mut() {
-            let found = h.process_all(view)?;
+            let mut found = h.process_all(view)?;
             if h.last_timing().palm_detector_ran {
                 self.summary.palm_detector_runs += 1;
+            }
+            if let (true, Some(p)) = (self.hands_from_pose, &frame_pose) {
+                if found.len() < h.config().max_num_hands {
+                    self.summary.hands_from_pose += h.add_hands_from_pose(view, p, &mut found)?;
+                }
             }
             let lm3 = |l: &[f32; 3]| vec![r7(l[0]), r7(l[1]), r7(l[2])];
             rec.hands = found

@@ -16,7 +16,41 @@ fn options(inputs: Vec<PathBuf>, mode: RunMode) -> RunOptions {
         pose: Some(PoseConfig::default()),
         hands: Some(HandsConfig::default()),
         flip_for_handedness: true,
+        hands_from_pose: false,
     }
+}
+
+#[test]
+fn hands_from_the_pose_add_the_hands_the_palm_detector_misses() {
+    // Pose 10 (wrists flexed 80 degrees), front view: MediaPipe's palm detector finds no hand
+    // here; Holistic's hand path finds them from the pose (services/hands/tests/holistic_equivalence.rs).
+    let dev = mimic_common::config::shared_dir().join("data/dev");
+    let inputs = vec![dev.join("images/f168_p10_v00.jpg"), dev.join("images/m183_p01_v00.jpg")];
+    let mut legacy = Vec::new();
+    let plain = run(&options(inputs.clone(), RunMode::Static), &mut legacy)
+        .unwrap_or_else(|e| panic!("{e} (these tests need models/: run scripts/fetch-models.sh)"));
+    let mut out = Vec::new();
+    let with = run(&RunOptions { hands_from_pose: true, ..options(inputs, RunMode::Static) }, &mut out).unwrap();
+    assert_eq!(plain.hands_from_pose, 0);
+    assert!(with.hands_from_pose >= 1, "{with:?}");
+    let dir = tempfile_dir("from-pose");
+    let (a, b) = (dir.join("legacy.jsonl"), dir.join("with.jsonl"));
+    std::fs::write(&a, &legacy).unwrap();
+    std::fs::write(&b, &out).unwrap();
+    let (legacy, with_pose) = (read_records(&a).unwrap(), read_records(&b).unwrap());
+    let count = |rs: &[mimic_common::landmarks_jsonl::LandmarkRecord]| rs.iter().map(|r| r.hands.len()).sum::<usize>();
+    assert_eq!(count(&with_pose), count(&legacy) + with.hands_from_pose);
+    for (l, w) in legacy.iter().zip(&with_pose) {
+        // The palm path's hands come first, unchanged; the pose's are added after them.
+        assert!(w.hands.len() <= 2 && w.hands.len() >= l.hands.len());
+        for (hl, hw) in l.hands.iter().zip(&w.hands) {
+            assert_eq!(hl.landmarks, hw.landmarks);
+        }
+        assert_eq!(l.pose.as_ref().unwrap().landmarks, w.pose.as_ref().unwrap().landmarks);
+    }
+    let no_hands = RunOptions { hands: None, hands_from_pose: true, ..options(vec![], RunMode::Static) };
+    assert!(run(&no_hands, &mut Vec::new()).unwrap_err().to_string().contains("from_pose"));
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
