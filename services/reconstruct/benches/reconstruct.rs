@@ -57,6 +57,22 @@ fn frame_bench<M: Measurement + 'static>(c: &mut Criterion<M>, clock: &str) {
             black_box(mapper.map(&angles))
         })
     });
+    // The second lift of the default (shoulder pitch from the partner-bound lift) against one lift.
+    let single = mimic_reconstruct::improved::Ingredients { pitch_partner_bound: None, ..Default::default() };
+    c.bench_function(
+        &format!("{clock}: improved, pitch from the same lift, reconstruct + map, image landmarks"),
+        |b| {
+            b.iter(|| {
+                let angles = mimic_reconstruct::improved::reconstruct_with(
+                    black_box(&frame.pose),
+                    Some(black_box(&frame.hands)),
+                    &opts,
+                    &single,
+                );
+                black_box(mapper.map(&angles))
+            })
+        },
+    );
     let opts = ReconstructOptions::paper();
     c.bench_function(&format!("{clock}: paper reconstruct only, both arms, hands, image landmarks"), |b| {
         b.iter(|| reconstruct(black_box(&frame.pose), Some(black_box(&frame.hands)), &opts))

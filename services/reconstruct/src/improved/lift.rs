@@ -417,6 +417,21 @@ pub fn lift_pose(pose: &PoseLandmarks, params: &LiftParams) -> Option<PoseLandma
 /// depth difference to its parent, from the uncertainty model of [`fused_depth`] (NaN where not
 /// lifted).
 pub fn lift_pose_with_sigma(pose: &PoseLandmarks, params: &LiftParams) -> Option<(PoseLandmarks, [f64; 33])> {
+    lift_chain(pose, params, &ARM_CHAIN)
+}
+
+/// The shoulder line and the two upper arms of [`lift_pose`] only (the same depths; the other
+/// landmarks keep their z): all that shoulder pitch needs, at a quarter of the cost.
+pub fn lift_upper_arms(pose: &PoseLandmarks, params: &LiftParams) -> Option<PoseLandmarks> {
+    lift_chain(pose, params, &[ARM_CHAIN[0], ARM_CHAIN[1], ARM_CHAIN[6]]).map(|(p, _)| p)
+}
+
+/// [`lift_pose_with_sigma`] over the limbs `chain` (parents before children).
+fn lift_chain(
+    pose: &PoseLandmarks,
+    params: &LiftParams,
+    chain: &[(usize, usize)],
+) -> Option<(PoseLandmarks, [f64; 33])> {
     let (sign_source, magnitude) = (params.sign, params.magnitude);
     let mut sigma_px = [f64::NAN; 33];
     let (w, h) = (pose.image_width as f64, pose.image_height as f64);
@@ -440,7 +455,7 @@ pub fn lift_pose_with_sigma(pose: &PoseLandmarks, params: &LiftParams) -> Option
     // The image length's error: the difference of two landmarks' 2D errors.
     let sigma_d_px =
         if params.image_length_noise { std::f64::consts::SQRT_2 * super::landmark_sigma_2d_px(pose) } else { 0.0 };
-    for (parent, child) in ARM_CHAIN {
+    for &(parent, child) in chain {
         let (a, b) = (&lm[parent], &lm[child]);
         if !(finite(a) && finite(b) && finite(&wl[parent]) && finite(&wl[child]) && z_px[parent].is_finite()) {
             continue;

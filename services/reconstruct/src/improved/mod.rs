@@ -522,16 +522,7 @@ pub fn refine_landmarks(
     let mut pose_out = *pose;
     let mut perspective = None;
     if ing.lift_depth {
-        let params = LiftParams {
-            sign: ing.depth_sign,
-            length_bound: ing.length_bound,
-            magnitude: ing.depth_magnitude,
-            calibration: ing.calibration,
-            depth_noise_debias: ing.depth_noise_debias,
-            image_length_noise: ing.depth_image_length_noise,
-            partner_image_bound: ing.partner_image_bound,
-            anthropometric_length: ing.anthropometric_length,
-        };
+        let params = lift_params(ing);
         let lifted = match ing.focal_px {
             Some(f) => {
                 // Depth uncertainty as for the scaled-orthographic lift (the same limbs and evidence).
@@ -659,18 +650,61 @@ pub fn reconstruct_detailed(
 ) -> Detailed {
     let (mut angles, directions, points, yaw, bands) = reconstruct_inner(pose, hands, opts, ing, prior);
     if let Some(bound) = ing.pitch_partner_bound.filter(|b| *b != ing.partner_image_bound && ing.lift_depth) {
-        // Shoulder pitch depends only on the upper arm's depth magnitude, not its sign nor the
-        // torso's yaw: it takes the lift with the partner's image bound.
-        let pitch_ing = Ingredients { partner_image_bound: bound, pitch_partner_bound: None, ..*ing };
-        let (with_bound, ..) = reconstruct_inner(pose, hands, opts, &pitch_ing, prior);
+        let pitch = pitch_with_partner_bound(pose, hands, opts, ing, bound, prior);
         for arm in Arm::BOTH {
-            let p = with_bound.arm(arm).get_rad(ArmJoint::ShoulderPitch).map(f64::from);
-            if angles.arm(arm).get_rad(ArmJoint::ShoulderPitch).is_some() {
-                angles.arm_mut(arm).set_rad(ArmJoint::ShoulderPitch, p);
+            if let (Some(p), Some(_)) = (pitch[arm.index()], angles.arm(arm).get_rad(ArmJoint::ShoulderPitch)) {
+                angles.arm_mut(arm).set_rad(ArmJoint::ShoulderPitch, Some(p));
             }
         }
     }
     Detailed { angles, directions, points, yaw_compensation_rad: yaw, elbow_band_deg: bands }
+}
+
+/// Each arm's shoulder pitch (radians) from the lift with the partner bound `bound`
+/// ([`Ingredients::pitch_partner_bound`]); `None` where that lift gives none (the caller keeps its
+/// own). Pitch depends only on the upper arm's depth magnitude: not its sign, nor the torso's yaw
+/// (a rotation about the vertical), nor the mirroring of the right arm, so under scaled
+/// orthography it comes straight from the lifted shoulder and elbow (the paper's formula in the
+/// image frame, y down); with a focal length the whole method runs again.
+fn pitch_with_partner_bound(
+    pose: &PoseLandmarks,
+    hands: Option<&HandLandmarks>,
+    opts: &ReconstructOptions,
+    ing: &Ingredients,
+    bound: PartnerBound,
+    prior: Option<&anatomy::TemporalPrior>,
+) -> [Option<f64>; 2] {
+    let pitch_ing = Ingredients { partner_image_bound: bound, pitch_partner_bound: None, ..*ing };
+    if ing.focal_px.is_some() {
+        let (with_bound, ..) = reconstruct_inner(pose, hands, opts, &pitch_ing, prior);
+        return Arm::BOTH.map(|arm| with_bound.arm(arm).get_rad(ArmJoint::ShoulderPitch).map(f64::from));
+    }
+    let Some(lifted) = lift::lift_upper_arms(pose, &lift_params(&pitch_ing)) else { return [None, None] };
+    let (w, h) = (pose.image_width as f64, pose.image_height as f64);
+    let px = |i: usize| {
+        let l = &lifted.landmarks[i];
+        Vec3::new(l.x as f64 * w, l.y as f64 * h, l.z as f64 * w)
+    };
+    Arm::BOTH.map(|arm| {
+        let raw_arm = if opts.image_mirrored { other_arm(arm) } else { arm };
+        let idx = prepare::ArmIndices::of(raw_arm);
+        let v = px(idx.elbow) - px(idx.shoulder);
+        is_finite(&v).then(|| paper::shoulder_pitch(&v)).flatten()
+    })
+}
+
+/// The lift's parameters under `ing`.
+fn lift_params(ing: &Ingredients) -> LiftParams {
+    LiftParams {
+        sign: ing.depth_sign,
+        length_bound: ing.length_bound,
+        magnitude: ing.depth_magnitude,
+        calibration: ing.calibration,
+        depth_noise_debias: ing.depth_noise_debias,
+        image_length_noise: ing.depth_image_length_noise,
+        partner_image_bound: ing.partner_image_bound,
+        anthropometric_length: ing.anthropometric_length,
+    }
 }
 
 type Inner = (ArmAngles, [anatomy::ArmDirections; 2], [Option<ArmPoints>; 2], f64, [Option<(f64, f64)>; 2]);

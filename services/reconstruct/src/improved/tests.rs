@@ -1127,29 +1127,36 @@ fn pitch_takes_the_partner_bound_lift_and_the_other_angles_the_own_one() {
     let never = Ingredients { pitch_partner_bound: None, ..split };
     let always = Ingredients { partner_image_bound: lift::PartnerBound::Always, pitch_partner_bound: None, ..split };
     let same = Ingredients { pitch_partner_bound: Some(lift::PartnerBound::Never), ..split };
-    let opts = ReconstructOptions::default();
     let mut rng = Lcg(5);
     let mut pitch_differs = false;
-    for t in targets() {
-        for yaw in [0.0, 30.0, 45.0] {
-            let placement = Placement { yaw_deg: yaw, ..Placement::default() };
-            let f = synthesize(&t, &ArmTarget::table_row(1).unwrap(), &BodyModel::default(), &placement).unwrap();
-            let (mut pose, hands) = (f.pose, f.hands);
-            shorten_world_arms(&mut pose, 0.8);
-            for l in pose.landmarks.iter_mut() {
-                l.x += (4.0 * rng.next() / pose.image_width as f64) as f32;
-                l.y += (4.0 * rng.next() / pose.image_height as f64) as f32;
-            }
-            let run = |ing: &Ingredients| reconstruct_with(&pose, Some(&hands), &opts, ing);
-            let (s, n, a) = (run(&split), run(&never), run(&always));
-            assert_eq!(run(&same), n);
-            for arm in Arm::BOTH {
-                for j in JOINTS {
-                    let want = if j == ArmJoint::ShoulderPitch { a.arm(arm).get_rad(j) } else { n.arm(arm).get_rad(j) };
-                    assert_eq!(s.arm(arm).get_rad(j), want, "{t:?} yaw {yaw} {arm} {j}");
+    for mirrored in [false, true] {
+        let opts = ReconstructOptions { image_mirrored: mirrored, ..ReconstructOptions::default() };
+        for t in targets() {
+            for yaw in [0.0, 30.0, 45.0] {
+                let placement = Placement { yaw_deg: yaw, mirrored, ..Placement::default() };
+                let f = synthesize(&t, &ArmTarget::table_row(1).unwrap(), &BodyModel::default(), &placement).unwrap();
+                let (mut pose, hands) = (f.pose, f.hands);
+                shorten_world_arms(&mut pose, 0.8);
+                for l in pose.landmarks.iter_mut() {
+                    l.x += (4.0 * rng.next() / pose.image_width as f64) as f32;
+                    l.y += (4.0 * rng.next() / pose.image_height as f64) as f32;
                 }
-                pitch_differs |=
-                    a.arm(arm).get_rad(ArmJoint::ShoulderPitch) != n.arm(arm).get_rad(ArmJoint::ShoulderPitch);
+                let run = |ing: &Ingredients| reconstruct_with(&pose, Some(&hands), &opts, ing);
+                let (s, n, a) = (run(&split), run(&never), run(&always));
+                assert_eq!(run(&same), n);
+                for arm in Arm::BOTH {
+                    for j in JOINTS {
+                        let (got, want) = (s.arm(arm).get_rad(j), n.arm(arm).get_rad(j));
+                        if j != ArmJoint::ShoulderPitch {
+                            assert_eq!(got, want, "{t:?} yaw {yaw} {arm} {j}");
+                            continue;
+                        }
+                        // Pitch from the lifted points directly: the full method's up to f32 rounding.
+                        let want = a.arm(arm).get_rad(j).unwrap();
+                        assert!((got.unwrap() - want).abs() < 1e-5, "{t:?} yaw {yaw} {arm}: {got:?} vs {want}");
+                        pitch_differs |= (want - n.arm(arm).get_rad(j).unwrap()).abs() > 1e-3;
+                    }
+                }
             }
         }
     }
