@@ -1,6 +1,28 @@
 //! Process entry points: one logging set-up and one error report shared by every binary.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
+
+use crate::config::{ConfigError, PipelineConfig};
+
+/// The options every pipeline process takes (`#[command(flatten)]`): which pipeline config and
+/// which iceoryx2 domain, so that two pipelines on one machine never see each other.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PipelineArgs {
+    /// Pipeline config (topics, domain, queues).
+    #[arg(long, default_value_os_t = PipelineConfig::default_path())]
+    pub config: PathBuf,
+    /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
+    #[arg(long)]
+    pub domain: Option<String>,
+}
+
+impl PipelineArgs {
+    /// The pipeline config, validated, with the domain override applied.
+    pub fn load(&self) -> Result<PipelineConfig, ConfigError> {
+        PipelineConfig::load_with_overrides(Some(&self.config), self.domain.as_deref())
+    }
+}
 
 /// Logs to stderr through `tracing`, filtered by `RUST_LOG` (default `info`).
 pub fn init_logging() {
@@ -62,5 +84,22 @@ mod tests {
     fn report_keeps_every_cause_once() {
         let e = Context { inner: Outer { source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file") } };
         assert_eq!(error_report(&e), "loading the pipeline: cannot read config file x.toml: no such file");
+    }
+
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        pipeline: PipelineArgs,
+    }
+
+    #[test]
+    fn the_domain_option_overrides_the_config_and_a_missing_config_is_named() {
+        let cli = Cli::try_parse_from(["svc", "--domain", "args-test"]).unwrap();
+        assert_eq!(cli.pipeline.load().unwrap().ipc.domain, "args-test");
+        let cli = Cli::try_parse_from(["svc", "--config", "/nonexistent/pipeline.toml"]).unwrap();
+        let e = cli.pipeline.load().unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/pipeline.toml"), "{e}");
     }
 }

@@ -9,6 +9,7 @@ use clap::Parser;
 use mimic_capture::{open_source, parse_source, CameraSettings, RatePacer, Source, SourceSpec};
 use mimic_common::clock::monotonic_ns;
 use mimic_common::config::PipelineConfig;
+use mimic_common::service::PipelineArgs;
 use mimic_common::transport::{self, FramePublisher, SamplePublisher, Stage, StageEventKind, Transport};
 use mimic_common::{FrameHeader, HandLandmarks, PixelFormat, PoseLandmarks, SampleMeta};
 
@@ -19,12 +20,8 @@ use mimic_common::{FrameHeader, HandLandmarks, PixelFormat, PoseLandmarks, Sampl
     about = "Capture stage: publishes frames (and recorded landmarks) onto the pipeline"
 )]
 struct Args {
-    /// Pipeline config (topics, domain, capture settings).
-    #[arg(long, default_value_os_t = PipelineConfig::default_path())]
-    config: PathBuf,
-    /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
-    #[arg(long)]
-    domain: Option<String>,
+    #[command(flatten)]
+    pipeline: PipelineArgs,
     /// `camera:N`, a video file, an image folder, a glob (`dir/*.jpg`) or a landmark .jsonl
     /// (overrides capture.source).
     #[arg(long)]
@@ -54,7 +51,7 @@ struct Outputs {
 }
 
 fn run(args: Args) -> Result<()> {
-    let cfg = PipelineConfig::load_with_overrides(Some(&args.config), args.domain.as_deref())?;
+    let cfg = args.pipeline.load()?;
     let source_name = args.source.clone().unwrap_or_else(|| cfg.capture.source.clone());
     let resolved = if source_name.starts_with("camera") {
         source_name.clone()

@@ -12,8 +12,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use mimic_common::config::PipelineConfig;
 use mimic_common::samples::PoseLandmarks;
+use mimic_common::service::PipelineArgs;
 use mimic_common::transport::SampleSubscriber;
 use mimic_common::transport::{serve_frames, Stage, Transport};
 use mimic_hands::pose_feed::PoseFeed;
@@ -22,12 +22,8 @@ use mimic_hands::{HandEstimator, HandsConfig, ImageView, RunMode};
 #[derive(Parser)]
 #[command(name = "mimic-hands", version, about = "Hands stage: frames -> MediaPipe Hands landmarks")]
 struct Args {
-    /// Pipeline config (topics, domain, queues).
-    #[arg(long, default_value_os_t = PipelineConfig::default_path())]
-    config: PathBuf,
-    /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
-    #[arg(long)]
-    domain: Option<String>,
+    #[command(flatten)]
+    pipeline: PipelineArgs,
     /// Hands model settings.
     #[arg(long, default_value_os_t = mimic_common::config::config_dir().join("hands.toml"))]
     hands_config: PathBuf,
@@ -39,7 +35,7 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: Args) -> Result<()> {
-    let cfg = PipelineConfig::load_with_overrides(Some(&args.config), args.domain.as_deref())?;
+    let cfg = args.pipeline.load()?;
     let hands_cfg = HandsConfig::load(&args.hands_config)?;
     let mut estimator =
         HandEstimator::new(&hands_cfg).context("loading the hand models (run the set-up: scripts/fetch-models.sh)")?;

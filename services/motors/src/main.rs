@@ -7,7 +7,8 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Parser;
 use mimic_common::clock::monotonic_ns;
-use mimic_common::config::{NicoConfig, PipelineConfig};
+use mimic_common::config::NicoConfig;
+use mimic_common::service::PipelineArgs;
 use mimic_common::transport::{self, EndOfStreamWatch, Stage, Transport, Waiter, Wake};
 use mimic_common::{MotorGoals, RobotState, SampleMeta};
 use mimic_motors::{MotorController, MotorsConfig};
@@ -19,12 +20,8 @@ use mimic_motors::{MotorController, MotorsConfig};
     about = "Motors stage: motor goals -> NICO's servos (simulated by default) -> robot state"
 )]
 struct Args {
-    /// Pipeline config (topics, domain).
-    #[arg(long, default_value_os_t = PipelineConfig::default_path())]
-    config: PathBuf,
-    /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
-    #[arg(long)]
-    domain: Option<String>,
+    #[command(flatten)]
+    pipeline: PipelineArgs,
     /// Motor driver settings (simulate, cycle rate, watchdog, exit behaviour).
     #[arg(long, default_value_os_t = mimic_common::config::config_dir().join("motors.toml"))]
     motors_config: PathBuf,
@@ -39,7 +36,7 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: Args) -> Result<()> {
-    let cfg = PipelineConfig::load_with_overrides(Some(&args.config), args.domain.as_deref())?;
+    let cfg = args.pipeline.load()?;
     let nico = NicoConfig::load(&args.nico_config)?;
     let motors_cfg = MotorsConfig::load(&args.motors_config)?;
     let mut motors = MotorController::open(&nico, &motors_cfg).context("opening the servo bus")?;

@@ -5,19 +5,15 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use mimic_common::config::PipelineConfig;
+use mimic_common::service::PipelineArgs;
 use mimic_common::transport::{serve_frames, Stage, Transport};
 use mimic_pose::{ImageView, PoseConfig, PoseEstimator};
 
 #[derive(Parser)]
 #[command(name = "mimic-pose", version, about = "Pose stage: frames -> MediaPipe Pose landmarks")]
 struct Args {
-    /// Pipeline config (topics, domain, queues).
-    #[arg(long, default_value_os_t = PipelineConfig::default_path())]
-    config: PathBuf,
-    /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
-    #[arg(long)]
-    domain: Option<String>,
+    #[command(flatten)]
+    pipeline: PipelineArgs,
     /// Pose model settings.
     #[arg(long, default_value_os_t = mimic_common::config::config_dir().join("pose.toml"))]
     pose_config: PathBuf,
@@ -29,7 +25,7 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: Args) -> Result<()> {
-    let cfg = PipelineConfig::load_with_overrides(Some(&args.config), args.domain.as_deref())?;
+    let cfg = args.pipeline.load()?;
     let pose_cfg = PoseConfig::load(&args.pose_config)?;
     let mut estimator =
         PoseEstimator::new(&pose_cfg).context("loading the pose models (run the set-up: scripts/fetch-models.sh)")?;

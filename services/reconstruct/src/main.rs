@@ -8,7 +8,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use clap::Parser;
 use mimic_common::clock::monotonic_ns;
-use mimic_common::config::{NicoConfig, PipelineConfig};
+use mimic_common::config::NicoConfig;
+use mimic_common::service::PipelineArgs;
 use mimic_common::transport::{EndOfStreamWatch, Stage, Transport, Waiter, Wake};
 use mimic_common::{ArmAngles, HandLandmarks, MotorGoals, PoseLandmarks};
 use mimic_reconstruct::{GoalMapper, ReconstructConfig};
@@ -20,12 +21,8 @@ use mimic_reconstruct::{GoalMapper, ReconstructConfig};
     about = "Reconstruct stage: pose + hands -> arm angles and NICO motor goals"
 )]
 struct Args {
-    /// Pipeline config (topics, domain, hand wait).
-    #[arg(long, default_value_os_t = PipelineConfig::default_path())]
-    config: PathBuf,
-    /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
-    #[arg(long)]
-    domain: Option<String>,
+    #[command(flatten)]
+    pipeline: PipelineArgs,
     /// Reconstruction settings (method, landmarks, hands).
     #[arg(long, default_value_os_t = mimic_common::config::config_dir().join("reconstruct.toml"))]
     reconstruct_config: PathBuf,
@@ -144,7 +141,7 @@ impl Joiner {
 }
 
 fn run(args: Args) -> Result<()> {
-    let cfg = PipelineConfig::load_with_overrides(Some(&args.config), args.domain.as_deref())?;
+    let cfg = args.pipeline.load()?;
     let reconstruct_cfg = ReconstructConfig::load(&args.reconstruct_config)?;
     let options = reconstruct_cfg.options();
     // Temporal smoothing for video ([filter] in reconstruct.toml; off by default, a pass-through then).

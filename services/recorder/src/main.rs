@@ -5,17 +5,13 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Parser;
-use mimic_common::config::PipelineConfig;
+use mimic_common::service::PipelineArgs;
 
 #[derive(Parser)]
 #[command(name = "mimic-recorder", version, about = "Recorder stage: every topic -> one MCAP file per session")]
 struct Args {
-    /// Pipeline config (topics, domain, recorder settings).
-    #[arg(long, default_value_os_t = PipelineConfig::default_path())]
-    config: PathBuf,
-    /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
-    #[arg(long)]
-    domain: Option<String>,
+    #[command(flatten)]
+    pipeline: PipelineArgs,
     /// Session file (default: <recorder.output_dir>/session-<unix time>.mcap).
     #[arg(long, short)]
     output: Option<PathBuf>,
@@ -30,11 +26,11 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: Args) -> Result<()> {
-    let mut cfg = PipelineConfig::load_with_overrides(Some(&args.config), args.domain.as_deref())?;
+    let mut cfg = args.pipeline.load()?;
     if args.raw_images {
         cfg.recorder.image_encoding = mimic_common::config::ImageEncoding::Raw;
     }
-    let summary = mimic_recorder::record::run(&cfg, &args.config, args.output)?;
+    let summary = mimic_recorder::record::run(&cfg, &args.pipeline.config, args.output)?;
     println!("{}", summary.path.display());
     Ok(())
 }
