@@ -38,6 +38,10 @@ pub struct HandsConfig {
     /// Hand presence threshold (`min_tracking_confidence`), in both modes.
     pub min_tracking_confidence: f32,
     pub intra_threads: usize,
+    /// Threads running the landmark model over a frame's hand ROIs: 1 one after the other on
+    /// the stage's thread; 2 a persistent worker thread with its own session of the model takes
+    /// every second ROI (same hands, bit for bit; lower latency, not less CPU).
+    pub landmark_workers: usize,
     /// Hands from the pose (MediaPipe Holistic's hand path) for arms the palm path missed.
     pub from_pose: FromPoseConfig,
 }
@@ -75,6 +79,7 @@ impl Default for HandsConfig {
             min_detection_confidence: 0.5,
             min_tracking_confidence: 0.5,
             intra_threads: 1,
+            landmark_workers: 2,
             from_pose: FromPoseConfig::default(),
         }
     }
@@ -100,6 +105,14 @@ impl Validate for HandsConfig {
         }
         if self.intra_threads == 0 {
             return Err(FieldError::new("intra_threads", "must be at least 1"));
+        }
+        // A frame has at most max_num_hands (2) palm/tracked ROIs plus rare extras, on a machine
+        // of two cores: more threads than 2 would only wait.
+        if !(1..=2).contains(&self.landmark_workers) {
+            return Err(FieldError::new(
+                "landmark_workers",
+                format!("must be 1 (sequential) or 2 (second ROI on a worker thread), got {}", self.landmark_workers),
+            ));
         }
         // A pose frame comes at most one frame period (33 ms at 30 fps) plus the pose stage's
         // latency after the hands frame; waiting longer than a second only stalls the stream.
@@ -143,6 +156,12 @@ mod tests {
     fn errors_name_the_field() {
         let e = parse_toml::<HandsConfig>("max_num_hands = 0", Path::new("hands.toml")).unwrap_err().to_string();
         assert!(e.contains("max_num_hands"), "{e}");
+        for bad in ["landmark_workers = 0", "landmark_workers = 3"] {
+            let e = parse_toml::<HandsConfig>(bad, Path::new("hands.toml")).unwrap_err().to_string();
+            assert!(e.contains("landmark_workers"), "{e}");
+        }
+        let one = parse_toml::<HandsConfig>("landmark_workers = 1", Path::new("hands.toml")).unwrap();
+        assert_eq!(one.landmark_workers, 1);
         let e = parse_toml::<HandsConfig>("min_detection_confidence = -1.0", Path::new("hands.toml"))
             .unwrap_err()
             .to_string();

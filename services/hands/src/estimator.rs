@@ -9,6 +9,7 @@ use mimic_vision::ssd::{generate_anchors, Anchor, AnchorOptions};
 
 use crate::config::{HandsConfig, RunMode};
 use crate::from_pose;
+use crate::landmark_worker::LandmarkWorker;
 use crate::pipeline::{self, DecodeError, HandLandmarkResult};
 
 /// Runs one model: float32 NHWC inputs, outputs in MediaPipe's (interpreter) order.
@@ -24,6 +25,9 @@ pub enum HandsError {
     Decode(#[from] DecodeError),
     #[error(transparent)]
     Image(#[from] ImageError),
+    /// The landmark worker thread (`landmark_workers = 2`) could not start or has stopped.
+    #[error("hand landmark worker: {message}")]
+    Worker { message: String },
 }
 
 /// One hand of a frame, in MediaPipe's output order.
@@ -109,6 +113,10 @@ pub struct HandEstimator {
     recrop_buf: Vec<f32>,
     palm_buf: Vec<f32>,
     landmark_buf: Vec<f32>,
+    /// `landmark_workers = 2`: the thread running a frame's second ROI (its own session of the
+    /// landmark model); `None`: every ROI on the caller's thread. Dropped (the estimator goes on
+    /// sequentially) after it died.
+    worker: Option<LandmarkWorker>,
     /// Video mode: next-frame ROIs from this frame's landmarks.
     tracked: Vec<NormRect>,
     /// Video mode: ROIs from the pose for the next frame ([`Self::seed_from_pose`]); unconfirmed,
@@ -121,10 +129,27 @@ pub struct HandEstimator {
 
 impl HandEstimator {
     /// Loads the configured models (and `hand_recrop` when `from_pose.enabled`).
+    /// With `landmark_workers = 2`, a second session of the landmark model on a worker thread.
     pub fn new(cfg: &HandsConfig) -> Result<Self, HandsError> {
         let (palm, landmarks, side) = crate::models::load(cfg)?;
-        let est = Self::with_models(cfg, palm, landmarks, side);
+        let mut est = Self::with_models(cfg, palm, landmarks, side);
+        if cfg.landmark_workers >= 2 {
+            est = est.with_landmark_worker(crate::models::load_landmark(cfg)?)?;
+        }
         Ok(if cfg.from_pose.enabled { est.with_recrop_model(crate::models::load_recrop(cfg)?) } else { est })
+    }
+
+    /// Runs every second ROI of a frame on a worker thread owning `landmark_model`, a second
+    /// runner of the same landmark model (it must give the same outputs as the estimator's own:
+    /// results are used in ROI order as if computed on one thread).
+    pub fn with_landmark_worker(mut self, landmark_model: ModelRunner) -> Result<Self, HandsError> {
+        self.worker = Some(LandmarkWorker::spawn(landmark_model, self.landmark_input.len())?);
+        Ok(self)
+    }
+
+    /// Threads running the landmark model for a frame: 2 with a live worker, else 1.
+    pub fn landmark_threads(&self) -> usize {
+        1 + self.worker.is_some() as usize
     }
 
     /// Adds the `hand_recrop` model runner (1x256x256x3 in, 4 floats out) for
@@ -155,6 +180,7 @@ impl HandEstimator {
             recrop_buf: Vec::new(),
             palm_buf: vec![0.0; pipeline::PALM_INPUT.len()],
             landmark_buf: vec![0.0; landmark_input.len()],
+            worker: None,
             tracked: Vec::new(),
             seeded: Vec::new(),
             roi_flags: Vec::new(),
@@ -218,6 +244,65 @@ impl HandEstimator {
         Ok(pipeline::decode_hand_landmarks(&out, self.landmark_input.width, roi, &pad)?)
     }
 
+    /// [`Self::landmarks_in_roi`] on each of `rois`, results in their order. With a worker the
+    /// ROIs go in pairs: the worker runs the second's model while this thread runs the first.
+    /// The first error in ROI order is returned, as one thread would have.
+    pub fn landmarks_in_rois(
+        &mut self,
+        image: ImageView<'_>,
+        rois: &[NormRect],
+    ) -> Result<Vec<HandLandmarkResult>, HandsError> {
+        let mut out = Vec::with_capacity(rois.len());
+        let mut rest = rois;
+        while !rest.is_empty() {
+            match (rest, self.worker.take()) {
+                ([a, b, ..], Some(mut worker)) => {
+                    let (ra, rb) = self.landmarks_pair(image, a, b, &mut worker);
+                    // A worker that stopped is reported once; later frames run on this thread.
+                    if !matches!(rb, Err(HandsError::Worker { .. })) {
+                        self.worker = Some(worker);
+                    }
+                    out.push(ra?);
+                    out.push(rb?);
+                    rest = &rest[2..];
+                }
+                (_, worker) => {
+                    self.worker = worker;
+                    out.push(self.landmarks_in_roi(image, &rest[0])?);
+                    rest = &rest[1..];
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// `a` on this thread, `b` on `worker` at the same time. Always waits for a submitted job,
+    /// so the worker's next answer belongs to the next job.
+    fn landmarks_pair(
+        &mut self,
+        image: ImageView<'_>,
+        a: &NormRect,
+        b: &NormRect,
+        worker: &mut LandmarkWorker,
+    ) -> (Result<HandLandmarkResult, HandsError>, Result<HandLandmarkResult, HandsError>) {
+        let Some(buf) = worker.input_buffer() else {
+            let e = HandsError::Worker { message: "no input buffer (a job still in flight)".into() };
+            return (self.landmarks_in_roi(image, a), Err(e));
+        };
+        let pad_b = match crop_to_tensor(image, Some(b), &self.landmark_input, buf) {
+            Ok(pad) => pad,
+            Err(e) => return (self.landmarks_in_roi(image, a), Err(e.into())),
+        };
+        if let Err(e) = worker.submit() {
+            return (self.landmarks_in_roi(image, a), Err(e));
+        }
+        let ra = self.landmarks_in_roi(image, a);
+        let rb = worker
+            .collect()
+            .and_then(|out| Ok(pipeline::decode_hand_landmarks(&out, self.landmark_input.width, b, &pad_b)?));
+        (ra, rb)
+    }
+
     /// One frame: every hand that passed the presence flag, in MediaPipe's order (palm-derived
     /// ROIs first, then tracked ones). Like MediaPipe's legacy graph this can hold more than
     /// `max_num_hands` hands in video mode (a new palm next to a tracked hand).
@@ -239,9 +324,18 @@ impl HandEstimator {
         let rois = pipeline::associate(&[&palms, &previous], pipeline::ASSOCIATION_IOU_THRESHOLD);
         self.timing.rois = rois.len();
         self.roi_flags.clear();
+        // ROIs seeded from the pose (none without hands from the pose: then this is MediaPipe's
+        // legacy graph exactly) come after, only where no palm or tracked ROI overlaps them; the
+        // landmark model runs on all of them at once (in parallel with a worker), the decisions
+        // below take the results in order as one thread would have.
+        let seeded: Vec<NormRect> = seeded
+            .into_iter()
+            .filter(|s| !rois.iter().any(|r| rect_iou(r, s) > pipeline::ASSOCIATION_IOU_THRESHOLD))
+            .collect();
+        let all: Vec<NormRect> = rois.iter().chain(&seeded).copied().collect();
+        let mut decoded_all = self.landmarks_in_rois(image, &all)?.into_iter();
         let mut hands = Vec::with_capacity(rois.len());
-        for roi in &rois {
-            let decoded = self.landmarks_in_roi(image, roi)?;
+        for (roi, decoded) in rois.iter().zip(decoded_all.by_ref()) {
             self.roi_flags.push((*roi, decoded.flag));
             if decoded.flag > self.cfg.min_tracking_confidence {
                 if video {
@@ -250,15 +344,9 @@ impl HandEstimator {
                 hands.push(HandResult { decoded, roi: *roi });
             }
         }
-        // ROIs seeded from the pose (none without hands from the pose: then this is MediaPipe's
-        // legacy graph exactly) come after, only where no palm or tracked ROI overlaps them and
-        // only for a hand not found already, so they never displace a legacy hand.
-        for roi in seeded {
-            if rois.iter().any(|r| rect_iou(r, &roi) > pipeline::ASSOCIATION_IOU_THRESHOLD) {
-                continue;
-            }
+        // A seeded ROI's hand is kept only if not found already: it never displaces a legacy hand.
+        for (roi, decoded) in seeded.into_iter().zip(decoded_all) {
             self.timing.rois += 1;
-            let decoded = self.landmarks_in_roi(image, &roi)?;
             self.roi_flags.push((roi, decoded.flag));
             if decoded.flag > self.cfg.min_tracking_confidence && !same_hand_found(&hands, &decoded, image) {
                 self.tracked.push(pipeline::roi_from_landmarks(&decoded.landmarks, image.width(), image.height()));
@@ -294,7 +382,9 @@ impl HandEstimator {
         pose: &PoseLandmarks,
         existing: &[HandResult],
     ) -> Result<Vec<HandFromPose>, HandsError> {
-        let mut out: Vec<HandFromPose> = Vec::new();
+        // The re-crop ROIs of both sides first, then the landmark model on them at once (in
+        // parallel with a worker); the decisions take the results in side order.
+        let mut sides: Vec<(Arm, NormRect, NormRect)> = Vec::with_capacity(2);
         for arm in Arm::BOTH {
             let Some(palm) = from_pose::pose_palm(pose, arm) else { continue };
             let roi_from_pose = from_pose::roi_from_pose(&palm, image.width(), image.height());
@@ -302,7 +392,12 @@ impl HandEstimator {
             if existing.iter().any(|h| rect_iou(&h.roi, &roi) > pipeline::ASSOCIATION_IOU_THRESHOLD) {
                 continue;
             }
-            let decoded = self.landmarks_in_roi(image, &roi)?;
+            sides.push((arm, roi_from_pose, roi));
+        }
+        let rois: Vec<NormRect> = sides.iter().map(|s| s.2).collect();
+        let decoded_all = self.landmarks_in_rois(image, &rois)?;
+        let mut out: Vec<HandFromPose> = Vec::new();
+        for ((arm, roi_from_pose, roi), decoded) in sides.into_iter().zip(decoded_all) {
             let found = existing.iter().chain(out.iter().map(|h| &h.hand));
             if decoded.flag > self.cfg.min_tracking_confidence && !same_hand_found(found, &decoded, image) {
                 out.push(HandFromPose { arm, roi_from_pose, hand: HandResult { decoded, roi } });

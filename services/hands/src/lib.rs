@@ -21,6 +21,10 @@
 //! sides and labels, ROIs within 0.06 px, landmarks within 0.05 % of the diagonal). With no pose
 //! given, `process` and `process_all` are the legacy Hands graph exactly.
 //!
+//! A frame's hand ROIs can run the landmark model two at a time (`landmark_workers = 2`): a
+//! persistent worker thread owns a second session of the same model and takes every second ROI;
+//! results are used in ROI order, so the hands are bit-identical to one thread's.
+//!
 //! Models run through `mimic_vision`'s runtime ([`HandEstimator::new`]);
 //! [`HandEstimator::with_models`] takes any model runners (tests replay recorded tensors).
 //!
@@ -41,6 +45,7 @@
 pub mod config;
 pub mod estimator;
 pub mod from_pose;
+mod landmark_worker;
 pub mod models;
 pub mod pipeline;
 pub mod pose_feed;

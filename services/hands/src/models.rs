@@ -74,6 +74,30 @@ pub(crate) fn load(cfg: &HandsConfig) -> Result<(ModelRunner, ModelRunner, u32),
     Ok((runner(palm), runner(landmarks), side))
 }
 
+/// A second session of the configured landmark model (same file, same options) for the
+/// landmark worker thread.
+pub(crate) fn load_landmark(cfg: &HandsConfig) -> Result<ModelRunner, HandsError> {
+    let opts = RuntimeOptions { intra_threads: cfg.intra_threads, ..RuntimeOptions::default() };
+    let err = |path: &dyn std::fmt::Display, e: &dyn std::fmt::Display| HandsError::ModelLoad {
+        what: "hand landmark",
+        path: path.to_string(),
+        message: e.to_string(),
+    };
+    let model = match (cfg.model, &cfg.task_file) {
+        (HandModelChoice::Task, Some(task)) => {
+            let task = resolve(task);
+            Model::load_from_task(&task, TASK_LANDMARKS, &opts).map_err(|e| err(&task.display(), &e))?
+        }
+        (choice, _) => {
+            let catalog = ModelCatalog::load_default().map_err(|e| err(&"config/models.toml", &e))?;
+            let name = if choice == HandModelChoice::Lite { "hand_landmark_lite" } else { "hand_landmark_full" };
+            let path = catalog.path(name).map_err(|e| err(&"config/models.toml", &e))?;
+            Model::load(&path, &opts).map_err(|e| err(&path.display(), &e))?
+        }
+    };
+    Ok(runner(model))
+}
+
 /// Loads Holistic's `hand_recrop` model (catalog entry `hand_recrop`): 1x256x256x3 in.
 pub(crate) fn load_recrop(cfg: &HandsConfig) -> Result<ModelRunner, HandsError> {
     let opts = RuntimeOptions { intra_threads: cfg.intra_threads, ..RuntimeOptions::default() };
