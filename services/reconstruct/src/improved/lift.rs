@@ -147,14 +147,15 @@ pub fn fuse_lengths(a: f64, rel_a: f64, b: f64, rel_b: f64) -> f64 {
 /// When the partner limb's image length bounds a limb's length ([`LiftParams::partner_image_bound`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PartnerBound {
-    /// Always (the first rounds').
+    /// Always (the first rounds'; the default's for shoulder pitch,
+    /// [`super::Ingredients::pitch_partner_bound`]).
     Always,
     /// Only where the partner's shoulder is not nearer the camera than the limb's own (world
     /// landmarks' depth): under perspective the nearer side of a turned body appears larger, so
     /// its projection can exceed the farther side's length, while the farther side's projection
     /// is still a lower bound for the nearer side.
     FartherOnly,
-    /// Never: the limb's own projection only.
+    /// Never: the limb's own projection only (the default's for every angle but shoulder pitch).
     Never,
 }
 
