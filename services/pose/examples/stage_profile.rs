@@ -3,8 +3,8 @@
 //! --loop-count N`), thread CPU time of each step (crop/letterbox, model, the rest), how often
 //! the detectors ran and how many hand ROIs a frame had. Also the JPEG decode of a frame (the
 //! capture stage's work), and the crops alone. One thread, inference on it (intra_threads = 1,
-//! as the services). Last, a proposal for the hands stage timed on its own: a frame's two hand
-//! ROIs through the landmark model on two threads instead of one after the other.
+//! as the services; `landmark_workers = 1`). Last, the hands stage's wall time per frame with
+//! `landmark_workers = 1` vs `2` (the second ROI on a worker thread), alternating.
 //!   cargo run --release -p mimic-pose --example stage_profile [-- LOOPS]
 //! Prints figures; nothing is asserted.
 
@@ -85,7 +85,9 @@ fn main() {
     }
 
     let mut pose = PoseEstimator::new(&PoseConfig::default()).expect("pose models (scripts/fetch-models.sh)");
-    let mut hands = HandEstimator::new(&HandsConfig::default()).expect("hand models");
+    // One thread: thread CPU time would miss a landmark worker's share.
+    let mut hands =
+        HandEstimator::new(&HandsConfig { landmark_workers: 1, ..HandsConfig::default() }).expect("hand models");
     // Warm-up (first-run set-up of the sessions), then a fresh track like a started service.
     pose.process(frames[0].view(), 0).unwrap();
     hands.process_all(frames[0].view()).unwrap();
@@ -115,41 +117,53 @@ fn main() {
             hand_lm_ms += t.landmarks_ms;
         }
     }
-    // A proposal for the hands stage, timed here on its own: the landmark runs of a frame's two
-    // ROIs on two threads (a second session of the same model) instead of one after the other.
-    // Same ROIs, same crops, same model: the outputs must be bit-identical.
-    let mut second = HandEstimator::new(&HandsConfig::default()).expect("hand models");
-    second.process_all(frames[0].view()).unwrap();
-    let (mut seq_wall, mut par_wall, mut pairs, mut identical) = (Vec::new(), Vec::new(), 0usize, true);
-    hands.reset();
-    for f in frames.iter().cycle().take(frames.len() * loops.clamp(1, 2)) {
+    // The hands stage's wall time per frame with the landmark model on one thread
+    // (landmark_workers = 1) and on two (= 2: a worker thread with its own session takes every
+    // second ROI), two estimators tracking the same frames, alternating which runs first so a
+    // busy machine penalises both alike. Same ROIs, same model: the hands must be bit-identical.
+    let make = |workers| {
+        let mut e = HandEstimator::new(&HandsConfig { landmark_workers: workers, ..HandsConfig::default() })
+            .expect("hand models");
+        e.process_all(frames[0].view()).unwrap();
+        e.reset();
+        e
+    };
+    let (mut seq, mut par) = (make(1), make(2));
+    let (mut seq_wall, mut par_wall, mut seq_two, mut par_two, mut identical) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), true);
+    for (k, f) in frames.iter().cycle().take(frames.len() * loops.clamp(1, 3)).enumerate() {
         let view = f.view();
-        hands.process_all(view).unwrap();
-        let rois: Vec<NormRect> = hands.last_roi_flags().iter().map(|(r, _)| *r).collect();
-        if rois.len() != 2 {
-            continue;
+        let timed = |e: &mut HandEstimator| {
+            let t0 = std::time::Instant::now();
+            let h = e.process_all(view).unwrap();
+            (h, t0.elapsed().as_secs_f64() * 1e3)
+        };
+        let ((a, ta), (b, tb)) = if k % 2 == 0 {
+            let a = timed(&mut seq);
+            (a, timed(&mut par))
+        } else {
+            let b = timed(&mut par);
+            (timed(&mut seq), b)
+        };
+        identical &= a == b && seq.last_roi_flags() == par.last_roi_flags();
+        seq_wall.push(ta);
+        par_wall.push(tb);
+        if seq.last_roi_flags().len() == 2 {
+            seq_two.push(ta);
+            par_two.push(tb);
         }
-        pairs += 1;
-        let t0 = std::time::Instant::now();
-        let a = second.landmarks_in_roi(view, &rois[0]).unwrap();
-        let b = second.landmarks_in_roi(view, &rois[1]).unwrap();
-        seq_wall.push(t0.elapsed().as_secs_f64() * 1e3);
-        let t1 = std::time::Instant::now();
-        let (pa, pb) = std::thread::scope(|sc| {
-            let worker = sc.spawn(|| second.landmarks_in_roi(view, &rois[1]).unwrap());
-            let pa = hands.landmarks_in_roi(view, &rois[0]).unwrap();
-            (pa, worker.join().expect("worker"))
-        });
-        par_wall.push(t1.elapsed().as_secs_f64() * 1e3);
-        identical &= pa == a && pb == b;
     }
-    if pairs > 0 {
+    println!("hands wall per frame, landmark_workers = 1: {}", summary(&seq_wall));
+    println!("hands wall per frame, landmark_workers = 2: {}", summary(&par_wall));
+    if !seq_two.is_empty() {
         println!(
-            "hands proposal, frames with 2 ROIs ({pairs}): landmarks one after the other wall {} | on two threads wall {} | outputs bit-identical: {identical}",
-            summary(&seq_wall),
-            summary(&par_wall)
+            "  frames with 2 ROIs ({}): 1 worker {} | 2 workers {}",
+            seq_two.len(),
+            summary(&seq_two),
+            summary(&par_two)
         );
     }
+    println!("  hands bit-identical: {identical}");
 
     let n = pose_cpu.len() as f64;
     println!(
