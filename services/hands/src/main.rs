@@ -48,7 +48,7 @@ fn run(args: Args) -> Result<()> {
     };
     let max_wait = Duration::from_millis(hands_cfg.from_pose.max_pose_wait_ms);
     let mut feed = PoseFeed::new();
-    tracing::info!(domain = %cfg.ipc.domain, from_pose, "hands ready");
+    tracing::info!(domain = %cfg.ipc.domain, from_pose, landmark_threads = estimator.landmark_threads(), "hands ready");
     let stats = serve_frames(
         &transport,
         Stage::Hands,
