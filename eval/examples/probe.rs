@@ -37,6 +37,10 @@ fn main() {
         }
         return;
     }
+    if std::env::args().any(|a| a == "--signs") {
+        sign_report();
+        return;
+    }
     if std::env::args().any(|a| a == "--hands") {
         hand_report();
         return;
@@ -472,6 +476,20 @@ fn geometry_variants() -> Vec<(String, mimic_reconstruct::improved::Ingredients)
         ("chirality fingers and thumb".into(), Ingredients { hand_chirality: Some(PalmarCue::FingersAndThumb), ..all }),
         ("own scale".into(), Ingredients { hand_own_scale: true, ..all }),
         (
+            "hand lift exact, body scale".into(),
+            Ingredients { hand_lift_exact: Some(mimic_reconstruct::improved::HandLiftScale::Body), ..all },
+        ),
+        (
+            "hand lift exact, hand scale".into(),
+            Ingredients { hand_lift_exact: Some(mimic_reconstruct::improved::HandLiftScale::Hand), ..all },
+        ),
+        ("hand lift linearised (previous)".into(), Ingredients { hand_lift: true, ..all }),
+        (
+            "hand lift exact, anthropometric scale".into(),
+            Ingredients { hand_lift_exact: Some(mimic_reconstruct::improved::HandLiftScale::Anthropometric), ..all },
+        ),
+        ("hand depth, anthropometric scale".into(), Ingredients { hand_anthropometric_scale: true, ..all }),
+        (
             "own scale + chirality fingers and thumb".into(),
             Ingredients { hand_own_scale: true, hand_chirality: Some(PalmarCue::FingersAndThumb), ..all },
         ),
@@ -527,6 +545,94 @@ fn compare_report() {
         let all = std::env::var("ALL").is_ok();
         if all || (0..5).any(|k| (ex[k].unwrap_or(0.0) - ey[k].unwrap_or(0.0)).abs() > 3.0) {
             println!("{:26} {:?} | {} | {}", x.image, x.arm, f(&ex), f(&ey));
+        }
+    }
+}
+
+/// Every dev arm whose upper arm or forearm is clearly out of the image plane (|true sine| > 0.3):
+/// the true, world and image-z depth signs, the elbow's and wrist's visibility, and the matched
+/// hand's own out-of-plane sine of wrist -> middle MCP (hand world landmarks), as candidate cues
+/// for the depth signs that world and image z get wrong together.
+fn sign_report() {
+    use mimic_eval::Observation;
+    use mimic_reconstruct::prepare;
+    let shared = mimic_common::config::shared_dir();
+    let manifest_path = shared.join("data/dev/manifest.jsonl");
+    let manifest = read_manifest(&manifest_path).unwrap();
+    let lm = LandmarkFile::read(&shared.join("data/dev/mediapipe_reference.jsonl")).unwrap();
+    let text = std::fs::read_to_string(&manifest_path).unwrap();
+    let joints: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let sine = |a: [f64; 3], b: [f64; 3]| {
+        let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        d[2] / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+    };
+    let opts = ReconstructOptions::default();
+    for (rec, js) in manifest.iter().zip(joints.iter()) {
+        let Observation::Detected { pose, hands } = lm.observe(rec) else { continue };
+        let (w, _h) = (pose.image_width as f64, pose.image_height as f64);
+        let img = |i: usize| {
+            let l = &pose.landmarks[i];
+            [l.x as f64 * w, l.y as f64 * pose.image_height as f64, l.z as f64 * w]
+        };
+        let wl = |i: usize| {
+            let l = &pose.world_landmarks_m[i];
+            [l.x as f64, l.y as f64, l.z as f64]
+        };
+        let j = &js["joints_3d_cam_m"];
+        let t = |name: &str| -> [f64; 3] { std::array::from_fn(|k| j[name][k].as_f64().unwrap()) };
+        let slots = prepare::match_hands(&pose, &hands, &opts);
+        let angles = mimic_reconstruct::improved::reconstruct_with(
+            &pose,
+            Some(&hands),
+            &opts,
+            &mimic_reconstruct::improved::Ingredients::default(),
+        );
+        for (arm, side, [s, e, wr]) in
+            [(mimic_common::Arm::Left, "left", [11, 13, 15]), (mimic_common::Arm::Right, "right", [12, 14, 16])]
+        {
+            let tu = sine(t(&format!("{side}_shoulder")), t(&format!("{side}_elbow")));
+            let tf = sine(t(&format!("{side}_elbow")), t(&format!("{side}_wrist")));
+            let th = sine(t(&format!("{side}_wrist")), t(&format!("{side}_middle_mcp")));
+            let hand = slots[arm.index()].map(|k| {
+                let q = &hands.hands[k].world_landmarks_m;
+                let p = |i: usize| [q[i].x as f64, q[i].y as f64, q[i].z as f64];
+                let l = &hands.hands[k].landmarks;
+                let pi = |i: usize| [l[i].x as f64 * w, l[i].y as f64 * pose.image_height as f64, l[i].z as f64 * w];
+                (sine(p(0), p(9)), sine(pi(0), pi(9)))
+            });
+            if tu.abs() < 0.3 && tf.abs() < 0.3 {
+                continue;
+            }
+            let (wu, wf) = (sine(wl(s), wl(e)), sine(wl(e), wl(wr)));
+            let (iu, iff) = (sine(img(s), img(e)), sine(img(e), img(wr)));
+            let flag = |tr: f64, a: f64, b: f64| {
+                if tr.abs() < 0.3 {
+                    "  "
+                } else if tr * a < 0.0 && tr * b < 0.0 {
+                    "XX"
+                } else if tr * a < 0.0 || tr * b < 0.0 {
+                    "x "
+                } else {
+                    "ok"
+                }
+            };
+            let (hw, hi) = hand.unwrap_or((f64::NAN, f64::NAN));
+            let got = angles.arm(arm);
+            let err = |k: mimic_common::ArmJoint, name: &str| {
+                let tr = js["truth_deg"][side][name].as_f64().unwrap_or(f64::NAN);
+                got.get_rad(k)
+                    .map_or(f64::NAN, |v| mimic_eval::metrics::angle_error_deg(k, (v as f64).to_degrees(), tr))
+            };
+            println!(
+                "{:26} {side:5} UA {} t {tu:5.2} w {wu:5.2} i {iu:5.2} | FA {} t {tf:5.2} w {wf:5.2} i {iff:5.2} | vis e {:.2} w {:.2} | hand t {th:5.2} w {hw:5.2} i {hi:5.2} | err roll {:5.1} elbow {:5.1}",
+                rec.image,
+                flag(tu, wu, iu),
+                flag(tf, wf, iff),
+                pose.landmarks[e].visibility,
+                pose.landmarks[wr].visibility,
+                err(mimic_common::ArmJoint::ShoulderRoll, "shoulder_roll"),
+                err(mimic_common::ArmJoint::ElbowBend, "elbow_bend"),
+            );
         }
     }
 }

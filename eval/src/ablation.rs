@@ -2,7 +2,7 @@
 //! table row per variant (overall MAE vs truth).
 
 use mimic_reconstruct::improved::{
-    self, BodyCalibration, DepthMagnitude, DepthSign, Ingredients, PalmarCue, PartnerBound,
+    self, BodyCalibration, DepthMagnitude, DepthSign, HandLiftScale, Ingredients, PalmarCue, PartnerBound,
 };
 use mimic_reconstruct::ReconstructOptions;
 use std::collections::HashMap;
@@ -194,6 +194,18 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
         ("improved + pose palm mirror average".into(), Ingredients { pose_palm_mirror_average: true, ..all }),
         ("improved + hand depth in the hand's own scale".into(), Ingredients { hand_own_scale: true, ..all }),
         ("improved + hand depth lifted from its lengths".into(), Ingredients { hand_lift: true, ..all }),
+        (
+            "improved + hand depth lifted from its lengths, exact fusion".into(),
+            Ingredients { hand_lift_exact: Some(HandLiftScale::Body), ..all },
+        ),
+        (
+            "improved + hand depth lifted from its lengths, exact fusion, anatomical hand scale".into(),
+            Ingredients { hand_lift_exact: Some(HandLiftScale::Anthropometric), ..all },
+        ),
+        (
+            "improved + hand depth in the anatomical hand scale".into(),
+            Ingredients { hand_anthropometric_scale: true, ..all },
+        ),
         ("improved + roll noise-bias correction".into(), Ingredients { roll_noise_debias: true, ..all }),
     ];
     if let Some(f) = focal_px {

@@ -645,6 +645,71 @@ pub fn hand_depth_lifted(hand: &Hand, image_width: u32, image_height: u32, px_pe
     Some(out)
 }
 
+/// Which scale turns the hand model's metric 3D lengths into pixels for [`hand_depth_lifted_exact`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HandLiftScale {
+    /// The body's pixels per metre ([`torso_scale`]): independent of the hand's orientation.
+    Body,
+    /// The hand's own ([`hand_scale`]): its image x/y fitted to its world x/y, which shrinks with
+    /// the world's own foreshortening of the palm.
+    Hand,
+    /// The anthropometric hand length for the torso's image height over the hand model's own
+    /// (flexion-invariant) hand length ([`anthropometric_hand_scale`]).
+    Anthropometric,
+}
+
+/// Hand length (wrist axis to the tip of the middle finger) per torso height, Winter (2009)
+/// Fig. 4.1: hand 0.108 H, torso 0.288 H (see [`UPPER_ARM_PER_TORSO`]).
+pub const HAND_PER_TORSO: f64 = 0.108 / 0.288;
+
+/// Pixels per metre at the hand from anatomy: the anthropometric hand length for the torso's
+/// image height (`torso_px`, [`HAND_PER_TORSO`]) over the hand model's own hand length, the sum
+/// of its middle finger chain's bone lengths in its world landmarks (wrist, middle MCP, PIP, DIP,
+/// tip: 0-9-10-11-12), which flexing the fingers does not change. Independent of the hand's and
+/// the body's orientation, and of the pose model's world scale.
+pub fn anthropometric_hand_scale(hand: &Hand, torso_px: f64) -> Option<f64> {
+    let q = &hand.world_landmarks_m;
+    if !(torso_px > 0.0 && [0, 9, 10, 11, 12].iter().all(|&i| finite(&q[i]))) {
+        return None;
+    }
+    let bone = |a: usize, b: usize| {
+        (((q[b].x - q[a].x) as f64).powi(2) + ((q[b].y - q[a].y) as f64).powi(2) + ((q[b].z - q[a].z) as f64).powi(2))
+            .sqrt()
+    };
+    let chain_m = bone(0, 9) + bone(9, 10) + bone(10, 11) + bone(11, 12);
+    let s = HAND_PER_TORSO * torso_px / chain_m;
+    (s.is_finite() && s > 0.0).then_some(s)
+}
+
+/// The hand's depth lifted like the arm's with the exact fusion ([`fused_depth_exact`]): each
+/// landmark's depth difference to the wrist from its 2D distance d and its 3D distance L in the
+/// hand model's world landmarks (metric; the palm's wrist-to-knuckle distances are rigid
+/// metacarpals) at `px_per_m`, fused with the world landmarks' angle out of the image plane by the
+/// same uncertainties as the arm's (length [`LENGTH_REL_SIGMA`], angle [`WORLD_SLOPE_SIGMA_RAD`]);
+/// the sign from the world landmarks. The exact fusion keeps the length's bound near the image
+/// plane, where the linearised one of [`hand_depth_lifted`] takes the (shallow) world angle.
+/// 2D unchanged; z relative to the wrist in image widths.
+pub fn hand_depth_lifted_exact(hand: &Hand, image_width: u32, image_height: u32, px_per_m: f64) -> Option<Hand> {
+    let (w, h) = (image_width as f64, image_height as f64);
+    let mut out = hand_depth_from_world(hand, image_width, px_per_m)?;
+    if h.is_nan() || h <= 0.0 {
+        return None;
+    }
+    let (l0, q0) = (&hand.landmarks[0], &hand.world_landmarks_m[0]);
+    for i in 1..HAND_LANDMARK_COUNT {
+        let (l, q) = (&hand.landmarks[i], &hand.world_landmarks_m[i]);
+        let d = ((l.x - l0.x) as f64 * w).hypot((l.y - l0.y) as f64 * h);
+        let (dx, dy, dz) = ((q.x - q0.x) as f64, (q.y - q0.y) as f64, (q.z - q0.z) as f64);
+        let length = px_per_m * (dx * dx + dy * dy + dz * dz).sqrt();
+        let elevation = dz.abs().atan2(dx.hypot(dy));
+        let m = fused_depth_exact(length, d, elevation, 0.0);
+        if m.is_finite() {
+            out.landmarks[i].z = (sign(dz) * m / w) as f32;
+        }
+    }
+    Some(out)
+}
+
 /// The hand with its image z (relative to the wrist, units of image width) replaced by the
 /// hand model's own metric 3D (world landmarks) times `px_per_m`. The scale is the body's
 /// ([`torso_scale`]), not one fitted to the hand: a hand's image and world landmarks often

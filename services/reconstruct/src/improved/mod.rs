@@ -112,7 +112,7 @@ use crate::paper::{self, PaperArmAngles};
 use crate::prepare::{self, ArmPoints};
 use crate::{LandmarkSource, ReconstructOptions};
 
-pub use lift::{BodyCalibration, DepthMagnitude, DepthSign, LiftParams, PalmarCue, PartnerBound};
+pub use lift::{BodyCalibration, DepthMagnitude, DepthSign, HandLiftScale, LiftParams, PalmarCue, PartnerBound};
 
 /// Sine of the band behind the frontal plane within which an arm still counts as in front:
 /// the spurious relative depth sqrt(2 * 0.05) that a 5% limb-length error gives (see the module
@@ -219,6 +219,13 @@ pub struct Ingredients {
     /// The hand's depth lifted from its 2D and the hand model's 3D lengths like the arm's
     /// ([`lift::hand_depth_lifted`], in the hand's own scale); needs `hand_world_depth`.
     pub hand_lift: bool,
+    /// The hand's depth lifted from its 2D and the hand model's 3D lengths with the exact fusion
+    /// ([`lift::hand_depth_lifted_exact`]) at this scale; `None`: off. Needs `hand_world_depth`;
+    /// takes precedence over `hand_lift`.
+    pub hand_lift_exact: Option<lift::HandLiftScale>,
+    /// The hand model's depth scaled by the anatomical pixels per metre at the hand
+    /// ([`lift::anthropometric_hand_scale`]) instead of the body's.
+    pub hand_anthropometric_scale: bool,
     /// The lift's depth magnitudes corrected for their noise bias like the elbow
     /// ([`LiftParams::depth_noise_debias`]).
     pub depth_noise_debias: bool,
@@ -282,6 +289,8 @@ impl Default for Ingredients {
             elbow_noise_debias: true,
             hand_own_scale: false,
             hand_lift: false,
+            hand_lift_exact: None,
+            hand_anthropometric_scale: false,
             depth_noise_debias: false,
             depth_image_length_noise: false,
             partner_image_bound: PartnerBound::Never,
@@ -319,6 +328,8 @@ impl Ingredients {
             elbow_noise_debias: false,
             hand_own_scale: false,
             hand_lift: false,
+            hand_lift_exact: None,
+            hand_anthropometric_scale: false,
             depth_noise_debias: false,
             depth_image_length_noise: false,
             partner_image_bound: PartnerBound::Always,
@@ -573,12 +584,25 @@ pub fn refine_landmarks(
         } else if ing.hand_world_depth && opts.landmark_source == LandmarkSource::Image {
             if let Some(px_per_m) = lift::torso_scale(pose) {
                 for hand in h.hands.iter_mut().filter(|x| x.is_present()) {
-                    let px_per_m = if ing.hand_own_scale {
+                    let px_per_m = if ing.hand_anthropometric_scale {
+                        lift::torso_px(pose).and_then(|t| lift::anthropometric_hand_scale(hand, t)).unwrap_or(px_per_m)
+                    } else if ing.hand_own_scale {
                         lift::hand_scale(hand, pose.image_width, pose.image_height).unwrap_or(px_per_m)
                     } else {
                         px_per_m
                     };
-                    let refined = if ing.hand_lift {
+                    let refined = if let Some(scale) = ing.hand_lift_exact {
+                        let scale = match scale {
+                            lift::HandLiftScale::Body => px_per_m,
+                            lift::HandLiftScale::Hand => {
+                                lift::hand_scale(hand, pose.image_width, pose.image_height).unwrap_or(px_per_m)
+                            }
+                            lift::HandLiftScale::Anthropometric => lift::torso_px(pose)
+                                .and_then(|t| lift::anthropometric_hand_scale(hand, t))
+                                .unwrap_or(px_per_m),
+                        };
+                        lift::hand_depth_lifted_exact(hand, pose.image_width, pose.image_height, scale)
+                    } else if ing.hand_lift {
                         let scale = lift::hand_scale(hand, pose.image_width, pose.image_height).unwrap_or(px_per_m);
                         lift::hand_depth_lifted(hand, pose.image_width, pose.image_height, scale)
                     } else if ing.hand_world_shape {

@@ -738,6 +738,8 @@ fn optional_hand_ingredients_keep_the_exact_round_trip() {
     for ing in [
         Ingredients { hand_own_scale: true, ..exact() },
         Ingredients { hand_lift: true, ..exact() },
+        Ingredients { hand_lift_exact: Some(lift::HandLiftScale::Body), ..exact() },
+        Ingredients { hand_lift_exact: Some(lift::HandLiftScale::Hand), ..exact() },
         Ingredients { partner_image_bound: lift::PartnerBound::FartherOnly, ..exact() },
         Ingredients { partner_image_bound: lift::PartnerBound::Never, ..exact() },
         Ingredients { depth_image_length_noise: true, ..exact() },
@@ -1162,4 +1164,60 @@ fn pitch_takes_the_partner_bound_lift_and_the_other_angles_the_own_one() {
     }
     // The two lifts do differ somewhere (the test can fail).
     assert!(pitch_differs);
+}
+
+/// The anatomical hand scale by hand: a straight middle finger chain of 0.2 m in the hand's world
+/// landmarks (bent at the PIP, so the chain, not the wrist-to-tip distance, counts) for a torso
+/// 288 px high is the Winter hand of 108 px, 540 px per metre.
+#[test]
+fn anthropometric_hand_scale_by_hand() {
+    let (_, hands) = frame(&ArmTarget::table_row(1).unwrap(), 0.0, false);
+    let mut hand = hands.hands[0];
+    let set = |h: &mut mimic_common::samples::Hand, i: usize, x: f32, y: f32| {
+        h.world_landmarks_m[i] = mimic_common::samples::Landmark::new(x, y, 0.0);
+    };
+    set(&mut hand, 0, 0.0, 0.0);
+    set(&mut hand, 9, 0.1, 0.0);
+    set(&mut hand, 10, 0.15, 0.0);
+    set(&mut hand, 11, 0.15, 0.03);
+    set(&mut hand, 12, 0.15, 0.05);
+    let s = lift::anthropometric_hand_scale(&hand, 288.0).unwrap();
+    assert!((s - 540.0).abs() < 1e-3, "{s}");
+    assert!(lift::anthropometric_hand_scale(&hand, 0.0).is_none());
+}
+
+/// The exact hand lift: on noise-free hands the depth it gives each landmark is the forward
+/// model's (lengths and world angle agree). A hand model whose depth alone is shallow (world z
+/// halved) is not deepened: its metric lengths shrink with its depth, so the lengths agree with
+/// the shallow angle (why the lift does not repair MediaPipe's shallow hands, eval/RESULTS.md).
+/// Under 2D and depth noise the angles stay within a degree of the default's.
+#[test]
+fn exact_hand_lift_round_trips_and_keeps_a_shallow_hands_depth() {
+    let t = ArmTarget::new(80.0, 70.0, 140.0, 200.0, 170.0);
+    let (pose, hands) = frame(&t, 30.0, false);
+    let px_per_m = lift::torso_scale(&pose).unwrap();
+    let (w, h) = (pose.image_width, pose.image_height);
+    for hand in hands.hands.iter().filter(|x| x.is_present()) {
+        let reference = lift::hand_depth_from_world(hand, w, px_per_m).unwrap();
+        let lifted = lift::hand_depth_lifted_exact(hand, w, h, px_per_m).unwrap();
+        for k in [5, 9, 17] {
+            let (a, b) = (reference.landmarks[k].z, lifted.landmarks[k].z);
+            assert!((a - b).abs() < 1e-4, "landmark {k}: {a} vs {b}");
+        }
+        let mut shallow = *hand;
+        let z0 = shallow.world_landmarks_m[0].z;
+        for q in shallow.world_landmarks_m.iter_mut() {
+            q.z = z0 + 0.5 * (q.z - z0);
+        }
+        let flat = lift::hand_depth_from_world(&shallow, w, px_per_m).unwrap();
+        let deep = lift::hand_depth_lifted_exact(&shallow, w, h, px_per_m).unwrap();
+        for k in [5, 17] {
+            let (truth, f, d) = (reference.landmarks[k].z, flat.landmarks[k].z, deep.landmarks[k].z);
+            assert!((d - f).abs() < 1e-4 && (f - 0.5 * truth).abs() < 1e-4, "landmark {k}: {truth} {f} {d}");
+        }
+    }
+    let default = mean_error(6.0, 0.05, Some(&Ingredients::default()));
+    let exact_lift = Ingredients { hand_lift_exact: Some(lift::HandLiftScale::Body), ..Ingredients::default() };
+    let lifted = mean_error(6.0, 0.05, Some(&exact_lift));
+    assert!(lifted < default + 1.0, "exact hand lift {lifted} vs default {default}");
 }
