@@ -84,6 +84,10 @@ fn main() {
                     Ingredients { hold_unobserved_palm: false, ..Default::default() },
                 ),
                 (
+                    "improved - generic viewpoint signs, video sign tracking",
+                    Ingredients { generic_view_signs: false, ..Default::default() },
+                ),
+                (
                     "improved - anatomical depth signs, video sign tracking",
                     Ingredients { anatomical_signs: false, ..Default::default() },
                 ),
@@ -475,6 +479,7 @@ fn geometry_variants() -> Vec<(String, mimic_reconstruct::improved::Ingredients)
         ("improved (all)".into(), all),
         ("chirality fingers and thumb".into(), Ingredients { hand_chirality: Some(PalmarCue::FingersAndThumb), ..all }),
         ("own scale".into(), Ingredients { hand_own_scale: true, ..all }),
+        ("without the generic viewpoint signs".into(), Ingredients { generic_view_signs: false, ..all }),
         (
             "hand lift exact, body scale".into(),
             Ingredients { hand_lift_exact: Some(mimic_reconstruct::improved::HandLiftScale::Body), ..all },

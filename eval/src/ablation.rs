@@ -185,6 +185,7 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
             Ingredients { neutral_unobserved_forearm: true, ..all },
         ),
         ("improved - anatomical depth signs".into(), Ingredients { anatomical_signs: false, ..all }),
+        ("improved - generic viewpoint in the depth signs".into(), Ingredients { generic_view_signs: false, ..all }),
         (
             "improved + pose palm solution nearest neutral".into(),
             Ingredients { pose_palm_nearest_neutral: true, ..all },

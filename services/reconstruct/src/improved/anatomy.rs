@@ -5,7 +5,8 @@
 //! where it matters. An arm has four sign combinations (upper arm, forearm). Each is scored by
 //! the evidence against it (the world landmarks' out-of-plane sine under the lift's own
 //! uncertainty model, [`SignEvidence::flip_cost`]) plus a penalty for each joint it puts outside
-//! its anatomical range ([`penalty`]); the cheapest wins, the world's signs on a tie.
+//! its anatomical range ([`penalty`]) plus the generic viewpoint's cost of a 3D bend the image
+//! does not show ([`generic_view_cost`]); the cheapest wins, the world's signs on a tie.
 //!
 //! Ranges of motion (degrees) from the American Academy of Orthopaedic Surgeons' "Joint Motion:
 //! Method of Measuring and Recording" (1965), the values Norkin & White ("Measurement of Joint
@@ -177,6 +178,22 @@ pub fn penalty(a: &PaperArmAngles, points: &ArmPoints, straight_blend_deg: (f64,
         cost += excess_cost((180.0 - WRIST_FLEXION_MAX_DEG) - w) + excess_cost(w - (180.0 + WRIST_EXTENSION_MAX_DEG));
     }
     cost
+}
+
+/// Cost (nats) of a candidate whose elbow deviates from straight by `bend3_deg` in 3D while the
+/// image shows a deviation of `bend2_deg`, under the generic viewpoint assumption (Freeman 1994,
+/// "The generic viewpoint assumption in a framework for visual perception", Nature 368): for a
+/// camera direction uniform relative to the arm, a bend of b projects to a near-straight image
+/// only when the view lies within about the image's resolvable deviation s of the bend plane, a
+/// fraction of order s / b of the directions. The cost is ln(max(b3, s) / max(b2, s)), at least 0
+/// and capped at [`RANGE_COST_CAP`]; `sigma_deg` s is the elbow's 2D uncertainty
+/// ([`super::elbow_sigma_deg`]). A straight-looking arm then prefers the depth signs that keep it
+/// straight in 3D (the same sign for both limbs) unless the evidence says otherwise.
+pub fn generic_view_cost(bend3_deg: f64, bend2_deg: f64, sigma_deg: f64) -> f64 {
+    if !(bend3_deg.is_finite() && bend2_deg.is_finite() && sigma_deg > 0.0) {
+        return 0.0;
+    }
+    (bend3_deg.max(sigma_deg) / bend2_deg.max(sigma_deg)).ln().clamp(0.0, RANGE_COST_CAP)
 }
 
 /// Angular speed of a limb that one frame's direction change is measured against (degrees per

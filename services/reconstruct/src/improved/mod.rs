@@ -70,7 +70,13 @@
 //!    landmarks' evidence against it under the lift's own uncertainty, plus a capped penalty per
 //!    joint outside the published ranges of motion (elbow flexion, pronation/supination, wrist
 //!    flexion/extension, shoulder extension). A posture the anatomy allows both ways keeps the
-//!    world's signs.
+//!    world's signs. **Generic viewpoint** ([`anatomy::generic_view_cost`],
+//!    [`Ingredients::generic_view_signs`]): a combination bent more in 3D than the image shows
+//!    also costs ln(bend_3d / bend_2d) (a bend looks straight only from the few view directions
+//!    near its plane), so a straight-looking arm whose upper arm's world depth is near zero takes
+//!    the forearm's side instead of a 3D bend. Dev (MediaPipe landmarks) 18.82 -> 18.58 (elbow
+//!    10.16 -> 9.26, roll 19.59 -> 19.46, forearm 39.81 -> 39.45, wrist 18.11 -> 18.25); dev
+//!    sequence static 15.14 -> 15.02, video 14.87 -> 14.77, with sign tracking 15.18 -> 14.19.
 //! 10. **Temporal depth-sign consistency** (video only, [`reconstruct_with_prior`],
 //!     [`anatomy::SignTracker`]): the same choice also weighs each limb's direction change since
 //!     the previous frame.
@@ -263,6 +269,10 @@ pub struct Ingredients {
     /// weighs each combination's change of limb direction since the previous frame
     /// ([`anatomy::TemporalPrior::change_cost`]). Needs `anatomical_signs`.
     pub temporal_signs: bool,
+    /// The anatomical sign choice also weighs the generic viewpoint: a candidate bent more in 3D
+    /// than the image shows costs ln(bend_3d / bend_2d) ([`anatomy::generic_view_cost`]). Needs
+    /// `anatomical_signs`.
+    pub generic_view_signs: bool,
     /// In video ([`anatomy::SignTracker`]): an arm whose hand is lost reports its last
     /// hand-measured forearm rotation and wrist bend, fading into the frame's own values over
     /// [`anatomy::HELD_PALM_DECAY_S`].
@@ -302,6 +312,7 @@ impl Default for Ingredients {
             pose_palm_nearest_neutral: false,
             anatomical_signs: true,
             temporal_signs: true,
+            generic_view_signs: true,
             hold_unobserved_palm: true,
         }
     }
@@ -341,6 +352,7 @@ impl Ingredients {
             pose_palm_nearest_neutral: false,
             anatomical_signs: false,
             temporal_signs: false,
+            generic_view_signs: false,
             hold_unobserved_palm: false,
         }
     }
@@ -784,7 +796,23 @@ fn reconstruct_inner(
         let mut points = body.arm(arm);
         if !flipped_bodies.is_empty() {
             let evidence = anatomy::SignEvidence::of(pose, &pose_r, raw);
+            // The image's elbow deviation from straight and its 2D uncertainty (degrees).
+            let image_bend = ing.generic_view_signs.then(|| {
+                let (w, h) = (pose.image_width as f64, pose.image_height as f64);
+                let p = |i: usize| Vec3::new(pose.landmarks[i].x as f64 * w, pose.landmarks[i].y as f64 * h, 0.0);
+                let (u, f) = (p(raw.elbow) - p(raw.shoulder), p(raw.wrist) - p(raw.elbow));
+                let bend = (u.dot(&f) / (u.norm() * f.norm())).clamp(-1.0, 1.0).acos().to_degrees();
+                (bend, elbow_sigma_deg(u.norm(), f.norm(), f64::NAN, f64::NAN, sigma_2d).unwrap_or(f64::NAN))
+            });
             let cost = |pts: &ArmPoints, f: anatomy::SignFlip| {
+                let generic = match image_bend {
+                    Some((b2, s)) => {
+                        let (u, f) = (pts.upper_arm(), pts.forearm());
+                        let b3 = (u.dot(&f) / (u.norm() * f.norm())).clamp(-1.0, 1.0).acos().to_degrees();
+                        anatomy::generic_view_cost(b3, b2, s)
+                    }
+                    None => 0.0,
+                };
                 let a = arm_angles_with_elbow_band(pts, ing, ing.straight_blend_deg);
                 let temporal = match (ing.temporal_signs, prior) {
                     (true, Some(p)) => p.change_cost(arm, pts),
@@ -793,6 +821,7 @@ fn reconstruct_inner(
                 evidence.flip_cost(f)
                     + anatomy::penalty(&a, pts, ing.straight_blend_deg.unwrap_or(STRAIGHT_BLEND_DEG))
                     + temporal
+                    + generic
             };
             let mut best = cost(points, anatomy::SignFlip::NONE);
             for (f, b) in &flipped_bodies {

@@ -1221,3 +1221,45 @@ fn exact_hand_lift_round_trips_and_keeps_a_shallow_hands_depth() {
     let lifted = mean_error(6.0, 0.05, Some(&exact_lift));
     assert!(lifted < default + 1.0, "exact hand lift {lifted} vs default {default}");
 }
+
+#[test]
+fn generic_view_cost_by_hand() {
+    // A 90-degree bend that looks straight (within s = 10): ln(90 / 10).
+    assert!((anatomy::generic_view_cost(90.0, 2.0, 10.0) - 9f64.ln()).abs() < 1e-12);
+    // Seen as bent as it is, or bent less in 3D than in the image: free.
+    assert_eq!(anatomy::generic_view_cost(60.0, 60.0, 10.0), 0.0);
+    assert_eq!(anatomy::generic_view_cost(20.0, 50.0, 10.0), 0.0);
+    // Within the image's resolution either way: free; capped; undefined input: free.
+    assert_eq!(anatomy::generic_view_cost(8.0, 1.0, 10.0), 0.0);
+    assert_eq!(anatomy::generic_view_cost(179.0, 0.0, 1.0), anatomy::RANGE_COST_CAP);
+    assert_eq!(anatomy::generic_view_cost(f64::NAN, 0.0, 10.0), 0.0);
+}
+
+/// A straight arm 30 degrees in front of the frontal plane whose upper arm alone has weak,
+/// wrong-signed world depth (reversed, a tenth of its size; the forearm's is right), the dev set's
+/// commonest confident sign error: the world's signs bend it by 60 degrees in 3D, which both
+/// depth solutions of the upper arm allow anatomically, while the image shows it straight. The
+/// generic viewpoint picks the straight arm, exactly; without it the bend stays. Without a hand,
+/// so that no palm range decides it.
+#[test]
+fn generic_viewpoint_keeps_a_straight_looking_arm_straight() {
+    let t = ArmTarget::new(90.0, 150.0, 180.0, 180.0, 180.0);
+    let tp = ArmTarget::table_row(1).unwrap();
+    let cal = BodyCalibration::from_t_pose(&frame(&tp, 0.0, false).0);
+    let base = Ingredients { depth_magnitude: DepthMagnitude::Lengths, calibration: cal, ..exact() };
+    let opts = ReconstructOptions::default();
+    let (mut pose, _) = frame(&t, 0.0, false);
+    for raw in Arm::BOTH {
+        let idx = prepare::ArmIndices::of(raw);
+        let wl = &mut pose.world_landmarks_m;
+        let hand = [idx.pinky, idx.index, idx.index + 2];
+        let d = -1.1 * (wl[idx.elbow].z - wl[idx.shoulder].z);
+        for i in [idx.elbow, idx.wrist].into_iter().chain(hand) {
+            wl[i].z += d;
+        }
+    }
+    let on = errors(&reconstruct_with(&pose, None, &opts, &base), &t);
+    assert!(on.iter().all(|e| *e < 0.1), "{on:?}");
+    let off = errors(&reconstruct_with(&pose, None, &opts, &Ingredients { generic_view_signs: false, ..base }), &t);
+    assert!(off[2] > 30.0 && off[7] > 30.0, "the world's signs alone should bend both elbows: {off:?}");
+}
