@@ -100,6 +100,9 @@ pub struct HandsTiming {
     pub landmarks_ms: f64,
     pub palm_detector_ran: bool,
     pub rois: usize,
+    /// ROIs the landmark worker ran (`landmark_workers = 2`; a job it had not started when the
+    /// caller finished its own ROI is run by the caller instead).
+    pub worker_rois: usize,
 }
 
 pub struct HandEstimator {
@@ -297,9 +300,20 @@ impl HandEstimator {
             return (self.landmarks_in_roi(image, a), Err(e));
         }
         let ra = self.landmarks_in_roi(image, a);
-        let rb = worker
-            .collect()
-            .and_then(|out| Ok(pipeline::decode_hand_landmarks(&out, self.landmark_input.width, b, &pad_b)?));
+        // Not started yet (no core was free for the worker): run it here rather than wait for it.
+        let out_b = match worker.take_back() {
+            Some(input) => {
+                let out = (self.landmark_model)(&[&input])
+                    .map_err(|message| HandsError::Inference { what: "hand landmark", message });
+                worker.give_back(input);
+                out
+            }
+            None => {
+                self.timing.worker_rois += 1;
+                worker.collect()
+            }
+        };
+        let rb = out_b.and_then(|out| Ok(pipeline::decode_hand_landmarks(&out, self.landmark_input.width, b, &pad_b)?));
         (ra, rb)
     }
 

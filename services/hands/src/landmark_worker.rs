@@ -2,9 +2,13 @@
 //! hand ROI is inferred while the caller runs the first (`landmark_workers = 2`). The caller
 //! crops and decodes; only the model run (~6.6 ms of the ~7 ms per ROI) moves to the worker. The
 //! crop travels over a channel and comes back with the outputs, so no buffer is allocated per
-//! frame. At most one job is in flight: [`LandmarkWorker::submit`] then [`LandmarkWorker::collect`].
+//! frame. At most one job is in flight: [`LandmarkWorker::submit`], then the caller runs its own
+//! ROI, then [`LandmarkWorker::take_back`]: a job the worker has not started yet (its thread was
+//! not scheduled: every core busy) comes back and the caller runs it itself, so a frame never
+//! waits on a thread that has not run; otherwise [`LandmarkWorker::collect`] waits for it.
 
 use std::sync::mpsc::{self, Receiver, Sender};
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 
 use crate::estimator::{HandsError, ModelRunner};
@@ -15,9 +19,18 @@ struct Done {
     output: Result<Vec<Vec<f32>>, String>,
 }
 
+/// The job's input until the worker or the caller (taking it back) takes it.
+type Slot = Arc<Mutex<Option<Vec<f32>>>>;
+
+fn lock(slot: &Slot) -> MutexGuard<'_, Option<Vec<f32>>> {
+    // Nothing panics while holding it (a take or a put); a poisoned slot is still consistent.
+    slot.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 pub(crate) struct LandmarkWorker {
-    /// `None` only while dropping: closing it ends the worker's loop.
-    jobs: Option<Sender<Vec<f32>>>,
+    /// One wake-up per submitted job; `None` only while dropping: closing it ends the loop.
+    jobs: Option<Sender<()>>,
+    slot: Slot,
     done: Receiver<Done>,
     thread: Option<JoinHandle<()>>,
     /// The input buffer while no job is in flight.
@@ -27,13 +40,18 @@ pub(crate) struct LandmarkWorker {
 impl LandmarkWorker {
     /// Starts the thread owning `model`; `input_len` is the model's input tensor length.
     pub(crate) fn spawn(mut model: ModelRunner, input_len: usize) -> Result<Self, HandsError> {
-        let (jobs, job_rx) = mpsc::channel::<Vec<f32>>();
+        let (jobs, job_rx) = mpsc::channel::<()>();
         let (done_tx, done) = mpsc::channel::<Done>();
+        let slot: Slot = Arc::new(Mutex::new(None));
+        let worker_slot = Arc::clone(&slot);
         let thread = std::thread::Builder::new()
             .name("hand-landmarks".into())
             .spawn(move || {
-                // Ends when the estimator drops the job sender or stops listening.
-                for input in job_rx {
+                // Ends when the estimator drops the job sender or stops listening. A wake-up
+                // whose job the caller took back finds the slot empty (or the next job, whose
+                // own wake-up then finds it empty): one answer per job the worker took.
+                for () in job_rx {
+                    let Some(input) = lock(&worker_slot).take() else { continue };
                     let output = model(&[&input]);
                     if done_tx.send(Done { input, output }).is_err() {
                         break;
@@ -41,7 +59,7 @@ impl LandmarkWorker {
                 }
             })
             .map_err(|e| HandsError::Worker { message: format!("cannot start the landmark thread: {e}") })?;
-        Ok(Self { jobs: Some(jobs), done, thread: Some(thread), spare: Some(vec![0.0; input_len]) })
+        Ok(Self { jobs: Some(jobs), slot, done, thread: Some(thread), spare: Some(vec![0.0; input_len]) })
     }
 
     /// The buffer to crop the next job's input into; `None` while a job is in flight or after
@@ -54,7 +72,20 @@ impl LandmarkWorker {
     pub(crate) fn submit(&mut self) -> Result<(), HandsError> {
         let input = self.spare.take().ok_or_else(|| HandsError::Worker { message: "no free input buffer".into() })?;
         let jobs = self.jobs.as_ref().ok_or_else(|| HandsError::Worker { message: "stopped".into() })?;
-        jobs.send(input).map_err(|_| HandsError::Worker { message: "the landmark thread has stopped".into() })
+        *lock(&self.slot) = Some(input);
+        jobs.send(()).map_err(|_| HandsError::Worker { message: "the landmark thread has stopped".into() })
+    }
+
+    /// The submitted job's input if the worker has not started it (then no answer will come,
+    /// and [`Self::give_back`] returns the buffer after the caller ran it); `None`: the worker
+    /// has it, [`Self::collect`] waits for the answer.
+    pub(crate) fn take_back(&mut self) -> Option<Vec<f32>> {
+        lock(&self.slot).take()
+    }
+
+    /// Returns a buffer [`Self::take_back`] gave.
+    pub(crate) fn give_back(&mut self, input: Vec<f32>) {
+        self.spare = Some(input);
     }
 
     /// Waits for the submitted job's outputs. A worker that died (its thread ended, e.g. a
@@ -99,9 +130,32 @@ mod tests {
             w.input_buffer().unwrap()[0] = x;
             w.submit().unwrap();
             assert!(w.input_buffer().is_none(), "the buffer is with the worker");
+            // Wait until the worker has taken it (it cannot be taken back then).
+            while lock(&w.slot).is_some() {
+                std::thread::yield_now();
+            }
+            assert!(w.take_back().is_none());
             assert_eq!(w.collect().unwrap(), vec![vec![x * 2.0]]);
             assert_eq!(w.input_buffer().map(|b| b.len()), Some(3));
         }
+        // Jobs taken back before the worker ran them get no answer: the next collected answer
+        // is the next job's, whichever wake-up the worker takes it on.
+        for x in [3.0f32, 4.0] {
+            w.input_buffer().unwrap()[0] = x;
+            w.submit().unwrap();
+            if let Some(buf) = w.take_back() {
+                assert_eq!(buf[0], x);
+                w.give_back(buf);
+            } else {
+                assert_eq!(w.collect().unwrap(), vec![vec![x * 2.0]]);
+            }
+        }
+        w.input_buffer().unwrap()[0] = 5.0;
+        w.submit().unwrap();
+        while lock(&w.slot).is_some() {
+            std::thread::yield_now();
+        }
+        assert_eq!(w.collect().unwrap(), vec![vec![10.0]]);
         // A model error is an inference error; the worker keeps running.
         w.input_buffer().unwrap()[0] = -1.0;
         w.submit().unwrap();

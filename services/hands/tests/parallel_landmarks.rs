@@ -2,7 +2,8 @@
 //! the landmark model) gives exactly the hands of `landmark_workers = 1` (one ROI after the
 //! other): every output bit, every ROI and presence flag, every tracked ROI, on the dev images
 //! (static mode, palm path + hands from MediaPipe's pose) and the dev sequence (video mode,
-//! tracking, hands from the frame's pose and ROIs seeded from it). Real models.
+//! tracking, hands from the frame's pose and ROIs seeded from it), whichever thread ran each ROI
+//! (the caller takes back a job the worker has not started). Real models.
 //!
 //! Needs models/ (scripts/fetch-models.sh); fails with a message saying so when it is missing.
 
@@ -34,7 +35,7 @@ fn compare(
     let records = read_records(&dir.join(reference)).unwrap();
     assert!(!records.is_empty(), "{reference}");
     let (mut seq, mut par) = pair(mode);
-    let mut multi = 0;
+    let (mut multi, mut by_worker) = (0, 0);
     for (k, r) in records.iter().enumerate() {
         let pose = r.pose_landmarks().unwrap();
         let (px, w, h) = support::load_rgb(&dir.join(&r.source));
@@ -46,8 +47,13 @@ fn compare(
         assert_eq!(seq.tracked_rois(), par.tracked_rois(), "{}: tracked ROIs differ", r.source);
         assert_eq!(seq.seeded_rois(), par.seeded_rois(), "{}: seeded ROIs differ", r.source);
         multi += (par.last_roi_flags().len() >= 2) as usize;
+        by_worker += par.last_timing().worker_rois;
     }
     assert_eq!(par.landmark_threads(), 2, "the worker is still alive");
+    // A job the worker has not started when the caller is done with its own ROI is run by the
+    // caller; the worker gets ~7 ms to start, so on any machine it takes some.
+    assert!(by_worker > 0, "the worker ran no ROI");
+    eprintln!("{reference}: {multi} frames with 2+ ROIs, {by_worker} ROIs run by the worker");
     multi
 }
 

@@ -129,6 +129,7 @@ fn main() {
         e
     };
     let (mut seq, mut par) = (make(1), make(2));
+    let (mut worker_rois, mut pair_rois) = (0usize, 0usize);
     let (mut seq_wall, mut par_wall, mut seq_two, mut par_two, mut identical) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), true);
     for (k, f) in frames.iter().cycle().take(frames.len() * loops.clamp(1, 3)).enumerate() {
@@ -146,6 +147,8 @@ fn main() {
             (timed(&mut seq), b)
         };
         identical &= a == b && seq.last_roi_flags() == par.last_roi_flags();
+        worker_rois += par.last_timing().worker_rois;
+        pair_rois += par.last_roi_flags().len() / 2;
         seq_wall.push(ta);
         par_wall.push(tb);
         if seq.last_roi_flags().len() == 2 {
@@ -163,7 +166,9 @@ fn main() {
             summary(&par_two)
         );
     }
-    println!("  hands bit-identical: {identical}");
+    println!(
+        "  ROIs run by the worker: {worker_rois} of {pair_rois} offered (the rest it had not started in time) | hands bit-identical: {identical}"
+    );
 
     let n = pose_cpu.len() as f64;
     println!(
