@@ -40,7 +40,8 @@ pub struct HandsConfig {
     pub intra_threads: usize,
     /// Threads running the landmark model over a frame's hand ROIs: 1 one after the other on
     /// the stage's thread; 2 a persistent worker thread with its own session of the model takes
-    /// every second ROI (same hands, bit for bit; lower latency, not less CPU).
+    /// every second ROI (same hands, bit for bit; lower latency, not less CPU, and only with a
+    /// free core: on two cores the pose stage runs beside the hands, see config/hands.toml).
     pub landmark_workers: usize,
     /// Hands from the pose (MediaPipe Holistic's hand path) for arms the palm path missed.
     pub from_pose: FromPoseConfig,
@@ -79,7 +80,7 @@ impl Default for HandsConfig {
             min_detection_confidence: 0.5,
             min_tracking_confidence: 0.5,
             intra_threads: 1,
-            landmark_workers: 2,
+            landmark_workers: 1,
             from_pose: FromPoseConfig::default(),
         }
     }
