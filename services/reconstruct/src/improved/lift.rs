@@ -625,6 +625,19 @@ pub fn hand_scale(hand: &Hand, image_width: u32, image_height: u32) -> Option<f6
 /// points into the image, then gets the depth its width requires rather than the hand model's
 /// (often shallower) depth. 2D unchanged; z relative to the wrist in image widths.
 pub fn hand_depth_lifted(hand: &Hand, image_width: u32, image_height: u32, px_per_m: f64) -> Option<Hand> {
+    lift_hand_depth(hand, image_width, image_height, px_per_m, fused_depth)
+}
+
+/// Each hand landmark's depth difference to the wrist from its 2D distance d, its 3D distance L
+/// at `px_per_m` and the world angle out of the image plane, by `fuse(L, d, elevation)`; the sign
+/// from the world landmarks; z in image widths.
+fn lift_hand_depth(
+    hand: &Hand,
+    image_width: u32,
+    image_height: u32,
+    px_per_m: f64,
+    fuse: impl Fn(f64, f64, f64) -> f64,
+) -> Option<Hand> {
     let (w, h) = (image_width as f64, image_height as f64);
     let mut out = hand_depth_from_world(hand, image_width, px_per_m)?;
     if h.is_nan() || h <= 0.0 {
@@ -637,7 +650,7 @@ pub fn hand_depth_lifted(hand: &Hand, image_width: u32, image_height: u32, px_pe
         let (dx, dy, dz) = ((q.x - q0.x) as f64, (q.y - q0.y) as f64, (q.z - q0.z) as f64);
         let length = px_per_m * (dx * dx + dy * dy + dz * dz).sqrt();
         let elevation = dz.abs().atan2(dx.hypot(dy));
-        let m = fused_depth(length, d, elevation);
+        let m = fuse(length, d, elevation);
         if m.is_finite() {
             out.landmarks[i].z = (sign(dz) * m / w) as f32;
         }
@@ -690,24 +703,9 @@ pub fn anthropometric_hand_scale(hand: &Hand, torso_px: f64) -> Option<f64> {
 /// plane, where the linearised one of [`hand_depth_lifted`] takes the (shallow) world angle.
 /// 2D unchanged; z relative to the wrist in image widths.
 pub fn hand_depth_lifted_exact(hand: &Hand, image_width: u32, image_height: u32, px_per_m: f64) -> Option<Hand> {
-    let (w, h) = (image_width as f64, image_height as f64);
-    let mut out = hand_depth_from_world(hand, image_width, px_per_m)?;
-    if h.is_nan() || h <= 0.0 {
-        return None;
-    }
-    let (l0, q0) = (&hand.landmarks[0], &hand.world_landmarks_m[0]);
-    for i in 1..HAND_LANDMARK_COUNT {
-        let (l, q) = (&hand.landmarks[i], &hand.world_landmarks_m[i]);
-        let d = ((l.x - l0.x) as f64 * w).hypot((l.y - l0.y) as f64 * h);
-        let (dx, dy, dz) = ((q.x - q0.x) as f64, (q.y - q0.y) as f64, (q.z - q0.z) as f64);
-        let length = px_per_m * (dx * dx + dy * dy + dz * dz).sqrt();
-        let elevation = dz.abs().atan2(dx.hypot(dy));
-        let m = fused_depth_exact(length, d, elevation, 0.0);
-        if m.is_finite() {
-            out.landmarks[i].z = (sign(dz) * m / w) as f32;
-        }
-    }
-    Some(out)
+    lift_hand_depth(hand, image_width, image_height, px_per_m, |length, d, elevation| {
+        fused_depth_exact(length, d, elevation, 0.0)
+    })
 }
 
 /// The hand with its image z (relative to the wrist, units of image width) replaced by the
