@@ -163,6 +163,10 @@ fn launch_records_every_channel_and_replay_through_reconstruct_is_bit_identical(
             first.to_str().unwrap(),
             "--topics",
             "frames",
+            // Frames keep the newest-frame policy on replay: at half speed this polling reader's
+            // 4-frame queue lasts 267 ms, not 133, when a loaded machine deschedules it.
+            "--speed",
+            "0.5",
             "--wait-subscribers",
             "1",
             "--config",
