@@ -17,16 +17,6 @@ fn hand_image() -> (Vec<u8>, u32, u32) {
     load_rgb(&golden_dir().join("images/synth_hand_480.png"))
 }
 
-fn rect(v: &serde_json::Value) -> NormRect {
-    NormRect {
-        x_center: f(&v["x_center"]),
-        y_center: f(&v["y_center"]),
-        width: f(&v["width"]),
-        height: f(&v["height"]),
-        rotation: f(&v["rotation"]),
-    }
-}
-
 fn assert_rect_close(a: &NormRect, b: &NormRect, tol: f32) {
     let d = [
         a.x_center - b.x_center,

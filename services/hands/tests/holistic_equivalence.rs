@@ -20,18 +20,6 @@ use mimic_hands::{HandEstimator, HandsConfig, ImageView, RunMode};
 use mimic_vision::image_ops::NormRect;
 use serde_json::Value;
 
-fn rect(v: &Value) -> NormRect {
-    let f = |k: &str| support::f(&v[k]);
-    NormRect {
-        x_center: f("x_center"),
-        y_center: f("y_center"),
-        width: f("width"),
-        height: f("height"),
-        rotation: f("rotation"),
-    }
-}
-
-/// Largest difference of centre and size in pixels, and of rotation in radians.
 fn rect_diff(a: &NormRect, b: &NormRect, w: u32, h: u32) -> (f32, f32) {
     let (w, h) = (w as f32, h as f32);
     let px = [
@@ -86,7 +74,7 @@ fn hands_from_pose_match_holistic_on_dev_images() {
             for (name, ours_roi, key) in
                 [("ROI from pose", &o.roi_from_pose, "roi_from_pose"), ("re-crop ROI", &o.hand.roi, "roi_from_recrop")]
             {
-                let (dpx, drot) = rect_diff(ours_roi, &rect(&t[key]), w, h);
+                let (dpx, drot) = rect_diff(ours_roi, &support::rect(&t[key]), w, h);
                 worst_roi_px = worst_roi_px.max(dpx);
                 // Sub-pixel: the ROI from the pose is arithmetic on the same landmarks; the
                 // re-crop ROI passes a uint8 crop through ONNX Runtime instead of XNNPACK.

@@ -31,6 +31,18 @@ pub fn f(v: &serde_json::Value) -> f32 {
     v.as_f64().expect("number") as f32
 }
 
+/// A MediaPipe NormalizedRect as the goldens write it (`x_center`, `y_center`, `width`, `height`,
+/// `rotation`).
+pub fn rect(v: &serde_json::Value) -> mimic_vision::image_ops::NormRect {
+    mimic_vision::image_ops::NormRect {
+        x_center: f(&v["x_center"]),
+        y_center: f(&v["y_center"]),
+        width: f(&v["width"]),
+        height: f(&v["height"]),
+        rotation: f(&v["rotation"]),
+    }
+}
+
 /// (max |diff| in uint8 levels, fraction of values that differ) of two tensors in a range.
 pub fn level_diff(a: &[f32], b: &[f32], lo: f32, hi: f32) -> (f32, f64) {
     assert_eq!(a.len(), b.len());
