@@ -43,7 +43,7 @@ fn main() -> Result<()> {
         let hands = if from_pose {
             // The service's path when the frame's own pose came in time.
             let mut hands = est.process_all(view)?;
-            if hands.len() < cfg.max_num_hands && pose.is_present() {
+            if pose.is_present() {
                 added += est.add_hands_from_pose(view, &pose, &mut hands)?;
             }
             HandEstimator::sample(&hands, view.width(), view.height())

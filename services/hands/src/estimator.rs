@@ -451,13 +451,17 @@ impl HandEstimator {
     /// Adds to `hands` (this frame's palm-path hands) the [`Self::hands_from_pose`] of `pose`,
     /// the same frame's pose; in video mode they are tracked from the next frame on, like
     /// Holistic, which takes a hand's ROI from the pose whenever tracking has none. Needs the
-    /// re-crop model (`from_pose.enabled` at construction). Returns how many were added.
+    /// re-crop model (`from_pose.enabled` at construction). Returns how many were added; none,
+    /// without running a model, when `hands` already holds `max_num_hands` (as the service).
     pub fn add_hands_from_pose(
         &mut self,
         image: ImageView<'_>,
         pose: &PoseLandmarks,
         hands: &mut Vec<HandResult>,
     ) -> Result<usize, HandsError> {
+        if hands.len() >= self.cfg.max_num_hands {
+            return Ok(0);
+        }
         let found = self.hands_from_pose(image, pose, hands)?;
         let n = found.len();
         for h in found {
@@ -483,7 +487,7 @@ impl HandEstimator {
         pose: &PoseLandmarks,
     ) -> Result<HandLandmarks, HandsError> {
         let mut hands = self.process_all(image)?;
-        if self.cfg.from_pose.enabled && self.recrop_model.is_some() && hands.len() < self.cfg.max_num_hands {
+        if self.cfg.from_pose.enabled && self.recrop_model.is_some() {
             self.add_hands_from_pose(image, pose, &mut hands)?;
         }
         Ok(Self::sample(&hands, image.width(), image.height()))

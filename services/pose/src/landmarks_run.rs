@@ -273,9 +273,7 @@ impl FrameRunner<'_> {
                 self.summary.palm_detector_runs += 1;
             }
             if let (true, Some(p)) = (self.hands_from_pose, &frame_pose) {
-                if found.len() < h.config().max_num_hands {
-                    self.summary.hands_from_pose += h.add_hands_from_pose(view, p, &mut found)?;
-                }
+                self.summary.hands_from_pose += h.add_hands_from_pose(view, p, &mut found)?;
             }
             let lm3 = |l: &[f32; 3]| vec![r7(l[0]), r7(l[1]), r7(l[2])];
             rec.hands = found
