@@ -19,39 +19,59 @@ fn input_side(model: &Model) -> Option<u32> {
     (shape.len() == 4 && shape[1] == shape[2] && shape[1] > 0).then(|| shape[1] as u32)
 }
 
-/// Loads (palm detector, landmark model, landmark input side).
-pub(crate) fn load(cfg: &HandsConfig) -> Result<(ModelRunner, ModelRunner, u32), HandsError> {
-    let opts = RuntimeOptions { intra_threads: cfg.intra_threads, ..RuntimeOptions::default() };
-    let err = |what: &'static str, path: &dyn std::fmt::Display, e: &dyn std::fmt::Display| HandsError::ModelLoad {
-        what,
+/// The two models of the configured hand pipeline.
+#[derive(Clone, Copy)]
+enum Role {
+    PalmDetection,
+    HandLandmark,
+}
+
+impl Role {
+    fn what(self) -> &'static str {
+        match self {
+            Role::PalmDetection => "palm detection",
+            Role::HandLandmark => "hand landmark",
+        }
+    }
+}
+
+/// One session of `role`'s configured model: from the user's `.task` bundle or the catalog's
+/// full or lite file.
+fn load_model(cfg: &HandsConfig, role: Role, opts: &RuntimeOptions) -> Result<Model, HandsError> {
+    let err = |path: &dyn std::fmt::Display, e: &dyn std::fmt::Display| HandsError::ModelLoad {
+        what: role.what(),
         path: path.to_string(),
         message: e.to_string(),
     };
-    let (palm, landmarks) = match (cfg.model, &cfg.task_file) {
+    match (cfg.model, &cfg.task_file) {
         (HandModelChoice::Task, Some(task)) => {
             let task = resolve(task);
-            (
-                Model::load_from_task(&task, TASK_DETECTOR, &opts)
-                    .map_err(|e| err("palm detection", &task.display(), &e))?,
-                Model::load_from_task(&task, TASK_LANDMARKS, &opts)
-                    .map_err(|e| err("hand landmark", &task.display(), &e))?,
-            )
+            let inner = match role {
+                Role::PalmDetection => TASK_DETECTOR,
+                Role::HandLandmark => TASK_LANDMARKS,
+            };
+            Model::load_from_task(&task, inner, opts).map_err(|e| err(&task.display(), &e))
         }
         (choice, _) => {
-            let catalog = ModelCatalog::load_default().map_err(|e| err("hands", &"config/models.toml", &e))?;
-            let (p, l) = if choice == HandModelChoice::Lite {
-                ("palm_detection_lite", "hand_landmark_lite")
-            } else {
-                ("palm_detection_full", "hand_landmark_full")
+            let lite = choice == HandModelChoice::Lite;
+            let name = match (role, lite) {
+                (Role::PalmDetection, true) => "palm_detection_lite",
+                (Role::PalmDetection, false) => "palm_detection_full",
+                (Role::HandLandmark, true) => "hand_landmark_lite",
+                (Role::HandLandmark, false) => "hand_landmark_full",
             };
-            let pp = catalog.path(p).map_err(|e| err("palm detection", &"config/models.toml", &e))?;
-            let lp = catalog.path(l).map_err(|e| err("hand landmark", &"config/models.toml", &e))?;
-            (
-                Model::load(&pp, &opts).map_err(|e| err("palm detection", &pp.display(), &e))?,
-                Model::load(&lp, &opts).map_err(|e| err("hand landmark", &lp.display(), &e))?,
-            )
+            let catalog = ModelCatalog::load_default().map_err(|e| err(&"config/models.toml", &e))?;
+            let path = catalog.path(name).map_err(|e| err(&"config/models.toml", &e))?;
+            Model::load(&path, opts).map_err(|e| err(&path.display(), &e))
         }
-    };
+    }
+}
+
+/// Loads (palm detector, landmark model, landmark input side).
+pub(crate) fn load(cfg: &HandsConfig) -> Result<(ModelRunner, ModelRunner, u32), HandsError> {
+    let opts = RuntimeOptions { intra_threads: cfg.intra_threads, ..RuntimeOptions::default() };
+    let palm = load_model(cfg, Role::PalmDetection, &opts)?;
+    let landmarks = load_model(cfg, Role::HandLandmark, &opts)?;
     if input_side(&palm) != Some(crate::pipeline::PALM_INPUT.width) {
         return Err(HandsError::ModelLoad {
             what: "palm detection",
@@ -78,24 +98,7 @@ pub(crate) fn load(cfg: &HandsConfig) -> Result<(ModelRunner, ModelRunner, u32),
 /// landmark worker thread.
 pub(crate) fn load_landmark(cfg: &HandsConfig) -> Result<ModelRunner, HandsError> {
     let opts = RuntimeOptions { intra_threads: cfg.intra_threads, ..RuntimeOptions::default() };
-    let err = |path: &dyn std::fmt::Display, e: &dyn std::fmt::Display| HandsError::ModelLoad {
-        what: "hand landmark",
-        path: path.to_string(),
-        message: e.to_string(),
-    };
-    let model = match (cfg.model, &cfg.task_file) {
-        (HandModelChoice::Task, Some(task)) => {
-            let task = resolve(task);
-            Model::load_from_task(&task, TASK_LANDMARKS, &opts).map_err(|e| err(&task.display(), &e))?
-        }
-        (choice, _) => {
-            let catalog = ModelCatalog::load_default().map_err(|e| err(&"config/models.toml", &e))?;
-            let name = if choice == HandModelChoice::Lite { "hand_landmark_lite" } else { "hand_landmark_full" };
-            let path = catalog.path(name).map_err(|e| err(&"config/models.toml", &e))?;
-            Model::load(&path, &opts).map_err(|e| err(&path.display(), &e))?
-        }
-    };
-    Ok(runner(model))
+    Ok(runner(load_model(cfg, Role::HandLandmark, &opts)?))
 }
 
 /// Loads Holistic's `hand_recrop` model (catalog entry `hand_recrop`): 1x256x256x3 in.
