@@ -1,7 +1,7 @@
 //! `config/hands.toml`.
 
 use mimic_common::config::{load_toml, ConfigError, FieldError, Validate};
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::path::{Path, PathBuf};
 
 /// Static-image mode detects palms every frame; video mode tracks hands from the previous
@@ -41,10 +41,87 @@ pub struct HandsConfig {
     /// Threads running the landmark model over a frame's hand ROIs: 1 one after the other on
     /// the stage's thread; 2 a persistent worker thread with its own session of the model takes
     /// every second ROI (same hands, bit for bit; lower latency, not less CPU, and only with a
-    /// free core: on two cores the pose stage runs beside the hands, see config/hands.toml).
-    pub landmark_workers: usize,
+    /// free core: on two cores the pose stage runs beside the hands, see config/hands.toml);
+    /// `"auto"` (default) picks by the CPUs this process may use ([`LandmarkWorkers::resolve`]).
+    pub landmark_workers: LandmarkWorkers,
     /// Hands from the pose (MediaPipe Holistic's hand path) for arms the palm path missed.
     pub from_pose: FromPoseConfig,
+}
+
+/// `landmark_workers`: `"auto"` or a fixed count (1 or 2, checked by validation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LandmarkWorkers {
+    Auto,
+    Fixed(usize),
+}
+
+impl LandmarkWorkers {
+    /// The worker count for this machine: a fixed count as given; `Auto` by
+    /// [`landmark_workers_for_cpus`] of [`available_cpus`].
+    pub fn resolve(self) -> usize {
+        match self {
+            Self::Auto => landmark_workers_for_cpus(available_cpus()),
+            Self::Fixed(n) => n,
+        }
+    }
+}
+
+/// `landmark_workers = "auto"`: 2 with at least 4 CPUs, else 1. The pose stage runs beside the
+/// hands on the same frames, so a second landmark thread only helps when a core is left for it:
+/// on 2 cores it took the pose's core (60 fps pipeline 2-8% fewer goals), while with a free core
+/// it cuts a two-hand frame from 17.2 to 11.7 ms p50, which 60 fps needs (hands is the slowest
+/// stage at ~17 ms with one thread).
+pub fn landmark_workers_for_cpus(cpus: usize) -> usize {
+    if cpus >= 4 {
+        2
+    } else {
+        1
+    }
+}
+
+/// CPUs this process may run on (`available_parallelism`: honours cgroup quotas and the
+/// affinity mask); 1 when it cannot tell.
+pub fn available_cpus() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+impl Serialize for LandmarkWorkers {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Self::Auto => s.serialize_str("auto"),
+            Self::Fixed(n) => s.serialize_u64(*n as u64),
+        }
+    }
+}
+
+/// An integer (its range is checked by validation) or the string `"auto"`; the errors name the
+/// field, since serde's own would not.
+impl<'de> Deserialize<'de> for LandmarkWorkers {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visitor;
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = LandmarkWorkers;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("1, 2 or \"auto\" for landmark_workers")
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Self::Value, E> {
+                Ok(LandmarkWorkers::Fixed(usize::try_from(v).unwrap_or(usize::MAX)))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Self::Value, E> {
+                u64::try_from(v)
+                    .map_err(|_| E::custom(format!("landmark_workers: must be 1, 2 or \"auto\", got {v}")))
+                    .and_then(|v| self.visit_u64(v))
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Self::Value, E> {
+                if v == "auto" {
+                    Ok(LandmarkWorkers::Auto)
+                } else {
+                    Err(E::custom(format!("landmark_workers: must be 1, 2 or \"auto\", got {v:?}")))
+                }
+            }
+        }
+        d.deserialize_any(Visitor)
+    }
 }
 
 /// `[from_pose]` of `config/hands.toml`: MediaPipe Holistic's hand ROI from the pose's wrist,
@@ -80,7 +157,7 @@ impl Default for HandsConfig {
             min_detection_confidence: 0.5,
             min_tracking_confidence: 0.5,
             intra_threads: 1,
-            landmark_workers: 1,
+            landmark_workers: LandmarkWorkers::Auto,
             from_pose: FromPoseConfig::default(),
         }
     }
@@ -107,13 +184,15 @@ impl Validate for HandsConfig {
         if self.intra_threads == 0 {
             return Err(FieldError::new("intra_threads", "must be at least 1"));
         }
-        // A frame has at most max_num_hands (2) palm/tracked ROIs plus rare extras, on a machine
-        // of two cores: more threads than 2 would only wait.
-        if !(1..=2).contains(&self.landmark_workers) {
-            return Err(FieldError::new(
-                "landmark_workers",
-                format!("must be 1 (sequential) or 2 (second ROI on a worker thread), got {}", self.landmark_workers),
-            ));
+        // A frame has at most max_num_hands (2) palm/tracked ROIs plus rare extras: a third
+        // thread would only wait.
+        if let LandmarkWorkers::Fixed(n) = self.landmark_workers {
+            if !(1..=2).contains(&n) {
+                return Err(FieldError::new(
+                    "landmark_workers",
+                    format!("must be 1 (sequential), 2 (second ROI on a worker thread) or \"auto\", got {n}"),
+                ));
+            }
         }
         // A pose frame comes at most one frame period (33 ms at 30 fps) plus the pose stage's
         // latency after the hands frame; waiting longer than a second only stalls the stream.
@@ -157,12 +236,26 @@ mod tests {
     fn errors_name_the_field() {
         let e = parse_toml::<HandsConfig>("max_num_hands = 0", Path::new("hands.toml")).unwrap_err().to_string();
         assert!(e.contains("max_num_hands"), "{e}");
-        for bad in ["landmark_workers = 0", "landmark_workers = 3"] {
+        for bad in [
+            "landmark_workers = 0",
+            "landmark_workers = 3",
+            "landmark_workers = -1",
+            "landmark_workers = \"Auto\"",
+            "landmark_workers = \"two\"",
+            "landmark_workers = 1.5",
+        ] {
             let e = parse_toml::<HandsConfig>(bad, Path::new("hands.toml")).unwrap_err().to_string();
-            assert!(e.contains("landmark_workers"), "{e}");
+            assert!(e.contains("landmark_workers") && e.contains("auto"), "{bad}: {e}");
         }
-        let one = parse_toml::<HandsConfig>("landmark_workers = 1", Path::new("hands.toml")).unwrap();
-        assert_eq!(one.landmark_workers, 1);
+        for (text, expected) in [
+            ("landmark_workers = 1", LandmarkWorkers::Fixed(1)),
+            ("landmark_workers = 2", LandmarkWorkers::Fixed(2)),
+            ("landmark_workers = \"auto\"", LandmarkWorkers::Auto),
+            ("", LandmarkWorkers::Auto),
+        ] {
+            let cfg = parse_toml::<HandsConfig>(text, Path::new("hands.toml")).unwrap();
+            assert_eq!(cfg.landmark_workers, expected, "{text}");
+        }
         let e = parse_toml::<HandsConfig>("min_detection_confidence = -1.0", Path::new("hands.toml"))
             .unwrap_err()
             .to_string();
@@ -174,6 +267,23 @@ mod tests {
         let e =
             parse_toml::<HandsConfig>("[from_pose]\nenable = true", Path::new("hands.toml")).unwrap_err().to_string();
         assert!(e.contains("enable"), "{e}");
+    }
+
+    #[test]
+    fn auto_landmark_workers_take_a_second_thread_from_four_cpus() {
+        let workers: Vec<usize> = (1..=8).map(landmark_workers_for_cpus).collect();
+        assert_eq!(workers, [1, 1, 1, 2, 2, 2, 2, 2]);
+        assert_eq!(LandmarkWorkers::Auto.resolve(), landmark_workers_for_cpus(available_cpus()));
+        assert_eq!(LandmarkWorkers::Fixed(2).resolve(), 2);
+        assert_eq!(LandmarkWorkers::Fixed(1).resolve(), 1);
+    }
+
+    #[test]
+    fn landmark_workers_serialize_as_written() {
+        for (value, text) in [(LandmarkWorkers::Auto, "\"auto\""), (LandmarkWorkers::Fixed(2), "2")] {
+            assert_eq!(serde_json::to_string(&value).unwrap(), text);
+            assert_eq!(serde_json::from_str::<LandmarkWorkers>(text).unwrap(), value);
+        }
     }
 
     #[test]

@@ -132,11 +132,12 @@ pub struct HandEstimator {
 
 impl HandEstimator {
     /// Loads the configured models (and `hand_recrop` when `from_pose.enabled`).
-    /// With `landmark_workers = 2`, a second session of the landmark model on a worker thread.
+    /// With `landmark_workers` 2 (or `"auto"` resolving to 2 on this machine), a second session
+    /// of the landmark model on a worker thread.
     pub fn new(cfg: &HandsConfig) -> Result<Self, HandsError> {
         let (palm, landmarks, side) = crate::models::load(cfg)?;
         let mut est = Self::with_models(cfg, palm, landmarks, side);
-        if cfg.landmark_workers >= 2 {
+        if cfg.landmark_workers.resolve() >= 2 {
             est = est.with_landmark_worker(crate::models::load_landmark(cfg)?)?;
         }
         Ok(if cfg.from_pose.enabled { est.with_recrop_model(crate::models::load_recrop(cfg)?) } else { est })

@@ -48,7 +48,14 @@ fn run(args: Args) -> Result<()> {
     };
     let max_wait = Duration::from_millis(hands_cfg.from_pose.max_pose_wait_ms);
     let mut feed = PoseFeed::new();
-    tracing::info!(domain = %cfg.ipc.domain, from_pose, landmark_threads = estimator.landmark_threads(), "hands ready");
+    // The landmark threads actually running (landmark_workers resolved, "auto" by the CPUs).
+    tracing::info!(
+        domain = %cfg.ipc.domain,
+        from_pose,
+        landmark_threads = estimator.landmark_threads(),
+        cpus = mimic_hands::config::available_cpus(),
+        "hands ready"
+    );
     let stats = serve_frames(
         &transport,
         Stage::Hands,

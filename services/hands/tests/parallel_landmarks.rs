@@ -12,12 +12,17 @@ mod support;
 use std::path::Path;
 
 use mimic_common::landmarks_jsonl::read_records;
+use mimic_hands::config::LandmarkWorkers;
 use mimic_hands::{HandEstimator, HandsConfig, ImageView, RunMode};
 
 fn pair(mode: RunMode) -> (HandEstimator, HandEstimator) {
     let make = |workers| {
-        HandEstimator::new(&HandsConfig { mode, landmark_workers: workers, ..HandsConfig::default() })
-            .unwrap_or_else(|e| panic!("cannot load the hand models ({e}): run scripts/fetch-models.sh first"))
+        HandEstimator::new(&HandsConfig {
+            mode,
+            landmark_workers: LandmarkWorkers::Fixed(workers),
+            ..HandsConfig::default()
+        })
+        .unwrap_or_else(|e| panic!("cannot load the hand models ({e}): run scripts/fetch-models.sh first"))
     };
     let (seq, par) = (make(1), make(2));
     assert_eq!((seq.landmark_threads(), par.landmark_threads()), (1, 2));

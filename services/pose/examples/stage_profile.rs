@@ -10,6 +10,7 @@
 
 use std::path::PathBuf;
 
+use mimic_hands::config::LandmarkWorkers;
 use mimic_hands::{HandEstimator, HandsConfig};
 use mimic_pose::{PoseConfig, PoseEstimator};
 use mimic_vision::image_ops::{crop_to_tensor, decode_image_file, letterbox, BorderMode, NormRect, TensorSpec};
@@ -87,7 +88,8 @@ fn main() {
     let mut pose = PoseEstimator::new(&PoseConfig::default()).expect("pose models (scripts/fetch-models.sh)");
     // One thread: thread CPU time would miss a landmark worker's share.
     let mut hands =
-        HandEstimator::new(&HandsConfig { landmark_workers: 1, ..HandsConfig::default() }).expect("hand models");
+        HandEstimator::new(&HandsConfig { landmark_workers: LandmarkWorkers::Fixed(1), ..HandsConfig::default() })
+            .expect("hand models");
     // Warm-up (first-run set-up of the sessions), then a fresh track like a started service.
     pose.process(frames[0].view(), 0).unwrap();
     hands.process_all(frames[0].view()).unwrap();
@@ -122,8 +124,11 @@ fn main() {
     // second ROI), two estimators tracking the same frames, alternating which runs first so a
     // busy machine penalises both alike. Same ROIs, same model: the hands must be bit-identical.
     let make = |workers| {
-        let mut e = HandEstimator::new(&HandsConfig { landmark_workers: workers, ..HandsConfig::default() })
-            .expect("hand models");
+        let mut e = HandEstimator::new(&HandsConfig {
+            landmark_workers: LandmarkWorkers::Fixed(workers),
+            ..HandsConfig::default()
+        })
+        .expect("hand models");
         e.process_all(frames[0].view()).unwrap();
         e.reset();
         e
