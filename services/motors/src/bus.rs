@@ -69,8 +69,8 @@ pub fn open_bus(port: &Path, baud: u32, protocol: Protocol) -> std::io::Result<B
     open_bus_with_timeout(port, baud, protocol, Duration::from_millis(34))
 }
 
-/// Like [`open_bus`] with another reply timeout (for reads we parse ourselves; `dynamixel2`'s
-/// ping and write keep its own 34 ms).
+/// Like [`open_bus`] with another reply timeout (every instruction that gets a reply; a loaded
+/// host, e.g. the emulator's thread on a busy test machine, may need more than 34 ms).
 pub fn open_bus_with_timeout(
     port: &Path,
     baud: u32,
@@ -93,11 +93,11 @@ pub fn open_bus_with_timeout(
 
 // ---------------------------------------------------------------- Protocol 2.0 (dynamixel2)
 
-/// Protocol 2.0 through `dynamixel2`: the bus, ping, write, sync write and the encoding of every
-/// instruction. Replies that carry register data (Read, Sync Read) are parsed by our strict
-/// packet layer instead: `dynamixel2` 0.9.1 fails to remove byte stuffing when three or more
-/// 0xFF precede the stuffed 0xFD (its matcher restarts at the wrong state), which happens on
-/// real servos whenever e.g. a velocity of -1 (FF FF FF FF) precedes a byte 0xFD.
+/// Protocol 2.0 through `dynamixel2`: the bus, sync write and the encoding of every instruction.
+/// Replies are parsed by our strict packet layer instead: `dynamixel2` 0.9.1 fails to remove
+/// byte stuffing when three or more 0xFF precede the stuffed 0xFD (its matcher restarts at the
+/// wrong state), which happens on real servos whenever e.g. a velocity of -1 (FF FF FF FF)
+/// precedes a byte 0xFD; and its ping and write wait a fixed 34 ms, not `reply_timeout`.
 pub struct V2Bus {
     bus: dynamixel2::Bus<Vec<u8>, Vec<u8>>,
     /// A second handle on the same port, for reading replies ourselves.
@@ -172,6 +172,18 @@ impl V2Bus {
             }
         }
     }
+
+    /// The status packet of `id` with `len` parameters, waiting at most [`Self::timeout`];
+    /// replies from other ids are skipped.
+    fn reply(&mut self, id: u8, len: u16) -> Result<Reply, BusError> {
+        loop {
+            match self.receive(len as usize, id)? {
+                None => return Err(BusError::Timeout { id }),
+                Some(p) if p.id != id => tracing::debug!(id = p.id, expected = id, "reply from another id ignored"),
+                Some(p) => return reply_from_v2(id, p, len),
+            }
+        }
+    }
 }
 
 /// True when `params` contain `FF FF FD` (Protocol 2.0 must stuff them).
@@ -189,27 +201,6 @@ fn reply_from_v2(id: u8, p: StatusPacket, len: u16) -> Result<Reply, BusError> {
     Ok(Reply { id, data: p.params, alert: p.error & v2::error_code::ALERT_BIT != 0, hardware_error: None })
 }
 
-fn map_read_error(id: u8, e: dynamixel2::ReadError) -> BusError {
-    use dynamixel2::{InvalidMessage, ReadError};
-    match e {
-        ReadError::Io(e) if e.kind() == std::io::ErrorKind::TimedOut => BusError::Timeout { id },
-        ReadError::Io(e) => BusError::Io(e),
-        ReadError::InvalidMessage(InvalidMessage::InvalidChecksum(_)) => BusError::Checksum { id },
-        ReadError::InvalidMessage(m) => BusError::Malformed { id, reason: format!("{m:?}") },
-        ReadError::MotorError(m) => BusError::Status { id, error: m.raw },
-        ReadError::BufferFull(b) => {
-            BusError::Malformed { id, reason: format!("reply larger than the read buffer: {b:?}") }
-        }
-    }
-}
-
-fn map_transfer_error(id: u8, e: dynamixel2::TransferError) -> BusError {
-    match e {
-        dynamixel2::TransferError::ReadError(e) => map_read_error(id, e),
-        dynamixel2::TransferError::WriteError(e) => map_write_error(e),
-    }
-}
-
 fn map_write_error(e: dynamixel2::WriteError) -> BusError {
     match e {
         dynamixel2::WriteError::Write(e) | dynamixel2::WriteError::DiscardBuffer(e) => BusError::Io(e),
@@ -225,22 +216,17 @@ impl ServoBus for V2Bus {
     }
 
     fn ping(&mut self, id: u8) -> Result<u16, BusError> {
-        self.bus.ping(id).map(|r| r.data.model).map_err(|e| map_transfer_error(id, e))
+        self.send(id, inst::PING, &[])?;
+        // Model number (little endian) and firmware version.
+        let r = self.reply(id, 3)?;
+        Ok(u16::from_le_bytes([r.data[0], r.data[1]]))
     }
 
     fn read(&mut self, id: u8, addr: u16, len: u16) -> Result<Reply, BusError> {
         let mut params = addr.to_le_bytes().to_vec();
         params.extend_from_slice(&len.to_le_bytes());
         self.send(id, inst::READ, &params)?;
-        loop {
-            match self.receive(len as usize, id)? {
-                None => return Err(BusError::Timeout { id }),
-                Some(p) if p.id != id => {
-                    tracing::debug!(id = p.id, expected = id, "read: reply from another id ignored")
-                }
-                Some(p) => return reply_from_v2(id, p, len),
-            }
-        }
+        self.reply(id, len)
     }
 
     fn write(&mut self, id: u8, addr: u16, data: &[u8]) -> Result<Reply, BusError> {
@@ -249,16 +235,13 @@ impl ServoBus for V2Bus {
         if needs_stuffing(&params) {
             // dynamixel2 0.9.1 would send these parameters unstuffed (see the type's docs).
             self.send_raw(id, inst::WRITE, &params)?;
-            if id == BROADCAST_ID {
-                return Ok(Reply { id, data: Vec::new(), alert: false, hardware_error: None });
-            }
-            return match self.receive(0, id)? {
-                None => Err(BusError::Timeout { id }),
-                Some(p) => reply_from_v2(id, p, 0),
-            };
+        } else {
+            self.send(id, inst::WRITE, &params)?;
         }
-        let r = self.bus.write(id, addr, data).map_err(|e| map_transfer_error(id, e))?;
-        Ok(Reply { id, data: Vec::new(), alert: r.alert, hardware_error: None })
+        if id == BROADCAST_ID {
+            return Ok(Reply { id, data: Vec::new(), alert: false, hardware_error: None });
+        }
+        self.reply(id, 0)
     }
 
     fn sync_write(&mut self, addr: u16, len: u16, items: &[(u8, Vec<u8>)]) -> Result<(), BusError> {

@@ -1,12 +1,22 @@
 //! The driver (both protocols, every instruction it uses) against the emulator on a real
 //! pseudo-terminal, and the start-up errors for a missing port, wrong baud, absent servo and
 //! wrong model.
+//!
+//! The emulator is a thread: on a loaded machine it may answer later than the driver's
+//! production reply timeout (34 ms, the SDK's), so the tests that need replies wait
+//! [`REPLY_TIMEOUT`]. Tests that expect no answer at all (wrong baud or protocol) keep the
+//! production timeout: a late emulator cannot turn their silence into a reply.
+
+use std::time::Duration;
 
 use mimic_common::config::{NicoConfig, Protocol, ServoModel};
-use mimic_motors::bus::{open_bus, BusError};
+use mimic_motors::bus::{open_bus_with_timeout, BusError};
 use mimic_motors::control_table::{le_value, ControlTable};
 use mimic_motors::emulator::{Emulator, EmulatorConfig, Fault, ServoSpec};
 use mimic_motors::{MotorController, MotorError, MotorsConfig};
+
+/// Reply timeout where replies are expected (the absent or silent servos' timeouts cost this).
+const REPLY_TIMEOUT: Duration = Duration::from_millis(500);
 
 fn emulator(protocol: Protocol, servos: &[(u8, ServoModel)]) -> Emulator {
     let servos = servos.iter().map(|&(id, model)| ServoSpec { id, model, start_ticks: 2048 }).collect();
@@ -18,7 +28,7 @@ fn every_instruction_on_both_protocols() {
     for protocol in [Protocol::V1, Protocol::V2] {
         let emu = emulator(protocol, &[(1, ServoModel::Mx28), (2, ServoModel::Mx64), (3, ServoModel::Mx28)]);
         let t = ControlTable::for_protocol(protocol);
-        let mut bus = open_bus(emu.port_path(), 1_000_000, protocol).unwrap();
+        let mut bus = open_bus_with_timeout(emu.port_path(), 1_000_000, protocol, REPLY_TIMEOUT).unwrap();
         assert_eq!(bus.protocol(), protocol);
         // Ping returns the model number (1.0 reads it after the ping).
         assert_eq!(bus.ping(1).unwrap(), ServoModel::Mx28.model_number(protocol));
@@ -72,7 +82,7 @@ fn protocol2_replies_needing_byte_stuffing_are_read_correctly() {
     // 0.9.1 gets wrong in both directions, see bus.rs; the strict emulator drops such a packet
     // sent unstuffed, as a servo would).
     let emu = emulator(Protocol::V2, &[(1, ServoModel::Mx28), (2, ServoModel::Mx28)]);
-    let mut bus = open_bus(emu.port_path(), 1_000_000, Protocol::V2).unwrap();
+    let mut bus = open_bus_with_timeout(emu.port_path(), 1_000_000, Protocol::V2, REPLY_TIMEOUT).unwrap();
     let expected = [0xFF, 0xFF, 0xFF, 0xFF, 0xFD, 0x07, 0x00, 0x00];
     for id in [1, 2] {
         bus.write(id, 112, &expected).unwrap();
@@ -93,8 +103,15 @@ fn nico(protocol: Protocol) -> NicoConfig {
     n
 }
 
+/// The real driver on the test's port, with the production reply timeout: for the tests that
+/// expect no answer.
 fn real_bus_cfg() -> MotorsConfig {
     MotorsConfig { simulate: false, ..MotorsConfig::default() }
+}
+
+/// The same, waiting [`REPLY_TIMEOUT`]: for the tests that need the servos' replies.
+fn answering_bus_cfg() -> MotorsConfig {
+    MotorsConfig { reply_timeout_ms: REPLY_TIMEOUT.as_millis() as u64, ..real_bus_cfg() }
 }
 
 #[test]
@@ -137,12 +154,12 @@ fn absent_servo_names_its_id_and_joint() {
     let mut cfg = EmulatorConfig::from_nico(&n);
     cfg.servos.retain(|s| s.id != 6);
     let emu = Emulator::start(cfg).unwrap();
-    let err = MotorController::open_port(&n, &real_bus_cfg(), emu.port_path(), None).unwrap_err();
+    let err = MotorController::open_port(&n, &answering_bus_cfg(), emu.port_path(), None).unwrap_err();
     let text = err.to_string();
     assert!(matches!(err, MotorError::ServoAbsent { id: 6, .. }), "{text}");
     assert!(text.contains("l_elbow_y") && text.contains("MX-64"), "{text}");
     // With require_all_servos = false it starts, reports the servo absent and drives the rest.
-    let cfg = MotorsConfig { require_all_servos: false, ..real_bus_cfg() };
+    let cfg = MotorsConfig { require_all_servos: false, ..answering_bus_cfg() };
     let mut c = MotorController::open_port(&n, &cfg, emu.port_path(), None).unwrap();
     let state = c.step(mimic_common::clock::monotonic_ns()).unwrap();
     let elbow = mimic_common::NicoJoint::from_name("l_elbow_y").unwrap().index();
@@ -160,7 +177,7 @@ fn wrong_model_is_refused() {
         }
     }
     let emu = Emulator::start(cfg).unwrap();
-    let err = MotorController::open_port(&n, &real_bus_cfg(), emu.port_path(), None).unwrap_err();
+    let err = MotorController::open_port(&n, &answering_bus_cfg(), emu.port_path(), None).unwrap_err();
     assert!(matches!(err, MotorError::WrongModel { id: 2, found: 29, expected: 310, .. }), "{err}");
     assert!(err.to_string().contains("l_shoulder_y"));
 }
