@@ -11,6 +11,7 @@
 #[path = "../../pose/benches/support/mod.rs"]
 mod support;
 
+use mimic_hands::config::LandmarkWorkers;
 use mimic_hands::{HandEstimator, HandsConfig, RunMode};
 use support::{load_frame_sets, repeats, stats, timed};
 
@@ -23,8 +24,13 @@ fn main() {
         ("dev sequence (49), video", &frames.seq, RunMode::Video),
     ];
     for (name, frames, mode) in cases {
-        let mut hands = HandEstimator::new(&HandsConfig { mode, intra_threads: 1, ..HandsConfig::default() })
-            .expect("hand models (run scripts/fetch-models.sh)");
+        let mut hands = HandEstimator::new(&HandsConfig {
+            mode,
+            intra_threads: 1,
+            landmark_workers: LandmarkWorkers::Fixed(1),
+            ..HandsConfig::default()
+        })
+        .expect("hand models (run scripts/fetch-models.sh)");
         // Warm-up frame (first-run set-up of the sessions).
         hands.process_all(frames[0].view()).unwrap();
         let (mut wall, mut cpu, mut palm, mut lms) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());

@@ -1,6 +1,7 @@
 //! `config/hands.toml`.
 
 use mimic_common::config::{load_toml, ConfigError, FieldError, Validate};
+use mimic_vision::image_ops::FlipAverage;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::path::{Path, PathBuf};
 
@@ -46,6 +47,9 @@ pub struct HandsConfig {
     pub landmark_workers: LandmarkWorkers,
     /// Hands from the pose (MediaPipe Holistic's hand path) for arms the palm path missed.
     pub from_pose: FromPoseConfig,
+    /// The landmark model also on the mirror image of each hand crop, the two averaged
+    /// ([`FlipAverage`]); `off` (the default here) is MediaPipe's graph.
+    pub flip_average: FlipAverage,
 }
 
 /// `landmark_workers`: `"auto"` or a fixed count (1 or 2, checked by validation).
@@ -159,6 +163,7 @@ impl Default for HandsConfig {
             intra_threads: 1,
             landmark_workers: LandmarkWorkers::Auto,
             from_pose: FromPoseConfig::default(),
+            flip_average: FlipAverage::Off,
         }
     }
 }

@@ -4,7 +4,9 @@ use std::time::Instant;
 
 use mimic_common::samples::{Hand, HandLandmarks, Handedness, Landmark, PoseLandmarks, HAND_LANDMARK_COUNT, MAX_HANDS};
 use mimic_common::Arm;
-use mimic_vision::image_ops::{crop_to_tensor, letterbox, rect_iou, ImageError, ImageView, NormRect, TensorSpec};
+use mimic_vision::image_ops::{
+    crop_to_tensor, letterbox, mirror_tensor, rect_iou, ImageError, ImageView, NormRect, TensorSpec,
+};
 use mimic_vision::ssd::{generate_anchors, Anchor, AnchorOptions};
 
 use crate::config::{HandsConfig, RunMode};
@@ -116,6 +118,8 @@ pub struct HandEstimator {
     recrop_buf: Vec<f32>,
     palm_buf: Vec<f32>,
     landmark_buf: Vec<f32>,
+    /// The mirrored crop of the flip average.
+    mirrored_buf: Vec<f32>,
     /// `landmark_workers = 2`: the thread running a frame's second ROI (its own session of the
     /// landmark model); `None`: every ROI on the caller's thread. Dropped (the estimator goes on
     /// sequentially) after it died.
@@ -151,9 +155,16 @@ impl HandEstimator {
         Ok(self)
     }
 
-    /// Threads running the landmark model for a frame: 2 with a live worker, else 1.
+    /// Threads running the landmark model for a frame: 2 with a live worker, else 1 (the flip
+    /// average runs on the stage's thread).
     pub fn landmark_threads(&self) -> usize {
-        1 + self.worker.is_some() as usize
+        1 + (self.worker.is_some() && !self.flip_average()) as usize
+    }
+
+    /// Whether the landmark model also runs on each crop's mirror image
+    /// ([`mimic_vision::image_ops::FlipAverage`]).
+    fn flip_average(&self) -> bool {
+        self.cfg.flip_average.applies(self.cfg.mode == RunMode::Video)
     }
 
     /// Adds the `hand_recrop` model runner (1x256x256x3 in, 4 floats out) for
@@ -184,6 +195,7 @@ impl HandEstimator {
             recrop_buf: Vec::new(),
             palm_buf: vec![0.0; pipeline::PALM_INPUT.len()],
             landmark_buf: vec![0.0; landmark_input.len()],
+            mirrored_buf: Vec::new(),
             worker: None,
             tracked: Vec::new(),
             seeded: Vec::new(),
@@ -243,8 +255,14 @@ impl HandEstimator {
     /// step `process_all` runs per ROI, exposed to trace decisions against MediaPipe's ROIs.
     pub fn landmarks_in_roi(&mut self, image: ImageView<'_>, roi: &NormRect) -> Result<HandLandmarkResult, HandsError> {
         let pad = crop_to_tensor(image, Some(roi), &self.landmark_input, &mut self.landmark_buf)?;
-        let out = (self.landmark_model)(&[&self.landmark_buf])
+        let mut out = (self.landmark_model)(&[&self.landmark_buf])
             .map_err(|message| HandsError::Inference { what: "hand landmark", message })?;
+        if self.flip_average() {
+            mirror_tensor(&self.landmark_buf, &self.landmark_input, &mut self.mirrored_buf);
+            let mirrored = (self.landmark_model)(&[&self.mirrored_buf])
+                .map_err(|message| HandsError::Inference { what: "hand landmark (mirrored)", message })?;
+            out = pipeline::average_outputs(&out, &pipeline::unmirror_outputs(&mirrored, self.landmark_input.width));
+        }
         Ok(pipeline::decode_hand_landmarks(&out, self.landmark_input.width, roi, &pad)?)
     }
 
@@ -259,7 +277,9 @@ impl HandEstimator {
         let mut out = Vec::with_capacity(rois.len());
         let mut rest = rois;
         while !rest.is_empty() {
-            match (rest, self.worker.take()) {
+            // The flip average runs both of a ROI's passes here (the worker runs one pass).
+            let worker = if self.flip_average() { None } else { self.worker.take() };
+            match (rest, worker) {
                 ([a, b, ..], Some(mut worker)) => {
                     let (ra, rb) = self.landmarks_pair(image, a, b, &mut worker);
                     // A worker that stopped is reported once; later frames run on this thread.

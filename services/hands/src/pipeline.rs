@@ -98,6 +98,31 @@ fn check_len(index: usize, v: &[f32], expected: usize) -> Result<(), DecodeError
     Ok(())
 }
 
+/// The landmark model's outputs on the mirror image of its crop (landmarks 63 in input pixels,
+/// flag, handedness, world 63), mapped back to the crop: x -> `input_size` - x, world x -> -x,
+/// and the handedness reversed (a mirrored left hand looks like a right hand). Lengths are
+/// checked by [`decode_hand_landmarks`].
+pub fn unmirror_outputs(outputs: &[Vec<f32>], input_size: u32) -> Vec<Vec<f32>> {
+    let mut out = outputs.to_vec();
+    if out.len() >= 4 {
+        for p in out[0].chunks_exact_mut(3) {
+            p[0] = input_size as f32 - p[0];
+        }
+        for h in out[2].iter_mut() {
+            *h = 1.0 - *h;
+        }
+        for p in out[3].chunks_exact_mut(3) {
+            p[0] = -p[0];
+        }
+    }
+    out
+}
+
+/// The element-wise mean of two runs' outputs on the same crop (the flip average).
+pub fn average_outputs(a: &[Vec<f32>], b: &[Vec<f32>]) -> Vec<Vec<f32>> {
+    a.iter().zip(b).map(|(x, y)| x.iter().zip(y).map(|(p, q)| 0.5 * (p + q)).collect()).collect()
+}
+
 /// Decodes the landmark model outputs (landmarks 63, flag, handedness, world 63) for the crop of
 /// `roi` made with `padding` from an input of `input_size` pixels.
 pub fn decode_hand_landmarks(
@@ -195,6 +220,26 @@ pub fn associate(lists: &[&[NormRect]], threshold: f32) -> Vec<NormRect> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn unmirrored_outputs_mirror_x_and_handedness_and_twice_is_identity() {
+        let lm: Vec<f32> = (0..HAND_LANDMARK_COUNT * 3).map(|i| i as f32).collect();
+        let world: Vec<f32> = (0..HAND_LANDMARK_COUNT * 3).map(|i| 0.01 * i as f32 - 0.2).collect();
+        let outputs = vec![lm.clone(), vec![0.9], vec![0.8], world.clone()];
+        let u = unmirror_outputs(&outputs, 224);
+        assert_eq!((u[0][0], u[0][1], u[0][2]), (224.0, 1.0, 2.0));
+        assert_eq!((u[0][3], u[0][4]), (221.0, 4.0));
+        assert_eq!(u[1], vec![0.9]);
+        assert!((u[2][0] - 0.2).abs() < 1e-6, "a mirrored left hand is a right hand: {:?}", u[2]);
+        assert_eq!((u[3][0], u[3][1], u[3][2]), (0.2, world[1], world[2]));
+        assert_eq!(unmirror_outputs(&u, 224), outputs);
+        // The mean of a run and its own mirror image's run, mapped back: x at the crop's centre
+        // line between them, handedness undecided.
+        let a = average_outputs(&outputs, &u);
+        assert_eq!(a[0][0], 112.0);
+        assert!((a[2][0] - 0.5).abs() < 1e-6);
+        assert!(a[3].chunks(3).all(|p| p[0].abs() < 1e-6));
+    }
 
     fn rect(x: f32, y: f32, s: f32) -> NormRect {
         NormRect { x_center: x, y_center: y, width: s, height: s, rotation: 0.3 }

@@ -1,6 +1,7 @@
 //! `config/pose.toml`.
 
 use mimic_common::config::{load_toml, ConfigError, FieldError, Validate};
+use mimic_vision::image_ops::FlipAverage;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -42,6 +43,9 @@ pub struct PoseConfig {
     pub heatmap_kernel: usize,
     /// Inference threads (1 = one core).
     pub intra_threads: usize,
+    /// The landmark model also on the mirror image of its crop, the two averaged
+    /// ([`FlipAverage`]); `off` (the default here) is MediaPipe's graph.
+    pub flip_average: FlipAverage,
 }
 
 impl Default for PoseConfig {
@@ -55,6 +59,7 @@ impl Default for PoseConfig {
             smooth_landmarks: true,
             heatmap_kernel: crate::pipeline::HEATMAP_KERNEL,
             intra_threads: 1,
+            flip_average: FlipAverage::Off,
         }
     }
 }

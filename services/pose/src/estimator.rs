@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use mimic_common::samples::{Landmark, PoseLandmarks, POSE_LANDMARK_COUNT};
-use mimic_vision::image_ops::{crop_to_tensor, letterbox, ImageError, ImageView, NormRect, TensorSpec};
+use mimic_vision::image_ops::{crop_to_tensor, letterbox, mirror_tensor, ImageError, ImageView, NormRect, TensorSpec};
 use mimic_vision::ssd::{generate_anchors, Anchor, AnchorOptions};
 
 use crate::config::{PoseConfig, RunMode};
@@ -52,6 +52,8 @@ pub struct PoseEstimator {
     anchors: Vec<Anchor>,
     detector_buf: Vec<f32>,
     landmark_buf: Vec<f32>,
+    /// The mirrored crop of the flip average.
+    mirrored_buf: Vec<f32>,
     /// Video mode: the ROI tracked from the previous frame's landmarks.
     tracked_roi: Option<NormRect>,
     track_detection_score: f32,
@@ -89,6 +91,7 @@ impl PoseEstimator {
             anchors: generate_anchors(&AnchorOptions::pose_detection()),
             detector_buf: vec![0.0; pipeline::DETECTOR_INPUT.len()],
             landmark_buf: vec![0.0; landmark_input.len()],
+            mirrored_buf: Vec::new(),
             tracked_roi: None,
             track_detection_score: 0.0,
             landmark_smoother: LandmarksSmoother::new(LANDMARK_FILTER, false),
@@ -230,18 +233,27 @@ impl PoseEstimator {
         Ok(result)
     }
 
-    /// Crop + landmark model + decoding for one ROI; None when the presence flag fails.
-    fn landmarks_for_roi(
+    /// Crop + landmark model(s) + decoding for one ROI (the step `process` runs after the
+    /// detector or the tracker chose the ROI); None when the presence flag fails.
+    pub fn landmarks_for_roi(
         &mut self,
         image: ImageView<'_>,
         roi: &NormRect,
     ) -> Result<Option<pipeline::PoseLandmarkResult>, PoseError> {
         let pad = crop_to_tensor(image, Some(roi), &self.landmark_input, &mut self.landmark_buf)?;
+        let kernel = (self.cfg.heatmap_kernel > 0).then_some(self.cfg.heatmap_kernel);
+        let size = self.landmark_input.width;
         let out = (self.landmark_model)(&[&self.landmark_buf])
             .map_err(|message| PoseError::Inference { what: "pose landmark", message })?;
-        let outputs = PoseModelOutputs::from_outputs(&out)?;
-        let kernel = (self.cfg.heatmap_kernel > 0).then_some(self.cfg.heatmap_kernel);
-        let decoded = pipeline::decode_pose_landmarks(&outputs, self.landmark_input.width, roi, &pad, kernel)?;
+        let mut crop = pipeline::decode_in_crop(&PoseModelOutputs::from_outputs(&out)?, size, kernel)?;
+        if self.cfg.flip_average.applies(self.cfg.mode == RunMode::Video) {
+            mirror_tensor(&self.landmark_buf, &self.landmark_input, &mut self.mirrored_buf);
+            let out = (self.landmark_model)(&[&self.mirrored_buf])
+                .map_err(|message| PoseError::Inference { what: "pose landmark (mirrored)", message })?;
+            let mirrored = pipeline::decode_in_crop(&PoseModelOutputs::from_outputs(&out)?, size, kernel)?;
+            crop = crop.average(&mirrored.unmirrored());
+        }
+        let decoded = crop.project(roi, &pad);
         // Strict: a flag equal to the threshold fails (ThresholdingCalculator).
         Ok((decoded.flag > self.cfg.min_tracking_confidence).then_some(decoded))
     }

@@ -153,15 +153,108 @@ impl<'a> PoseModelOutputs<'a> {
     }
 }
 
-/// Decodes the landmark model's outputs for the crop of `roi` (made with `padding`) from an
-/// input of `input_size` pixels. Heatmap refinement uses `kernel` (None = no refinement).
-pub fn decode_pose_landmarks(
+/// Landmark pairs that swap under a horizontal mirror image (the subject's left and right).
+pub const MIRROR_PAIRS: [(usize, usize); 16] = [
+    (1, 4),
+    (2, 5),
+    (3, 6),
+    (7, 8),
+    (9, 10),
+    (11, 12),
+    (13, 14),
+    (15, 16),
+    (17, 18),
+    (19, 20),
+    (21, 22),
+    (23, 24),
+    (25, 26),
+    (27, 28),
+    (29, 30),
+    (31, 32),
+];
+
+/// The landmark model's outputs decoded in its input crop, before projection to the image:
+/// landmarks in tensor-normalised coordinates (heatmap-refined), world landmarks in the crop's
+/// frame (before the ROI's rotation).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CropLandmarks {
+    pub flag: f32,
+    pub landmarks: [PoseLandmark; MODEL_LANDMARK_COUNT],
+    pub world: [[f32; 3]; BODY_LANDMARK_COUNT],
+}
+
+impl CropLandmarks {
+    /// What the model said about the mirror image of its crop, mapped back to the crop: x
+    /// mirrored (tensor x -> 1 - x, world x -> -x) and the left/right landmarks swapped
+    /// ([`MIRROR_PAIRS`]). The input of [`Self::average`] for the flip average.
+    pub fn unmirrored(&self) -> Self {
+        let mut out = self.clone();
+        for lm in out.landmarks.iter_mut() {
+            lm.x = 1.0 - lm.x;
+        }
+        for w in out.world.iter_mut() {
+            w[0] = -w[0];
+        }
+        for &(a, b) in &MIRROR_PAIRS {
+            out.landmarks.swap(a, b);
+            out.world.swap(a, b);
+        }
+        out
+    }
+
+    /// The mean of two decodings of the same crop (flag, coordinates, visibility, presence).
+    pub fn average(&self, other: &Self) -> Self {
+        let mean = |a: f32, b: f32| 0.5 * (a + b);
+        let mut out = self.clone();
+        out.flag = mean(self.flag, other.flag);
+        for (o, b) in out.landmarks.iter_mut().zip(&other.landmarks) {
+            *o = PoseLandmark {
+                x: mean(o.x, b.x),
+                y: mean(o.y, b.y),
+                z: mean(o.z, b.z),
+                visibility: mean(o.visibility, b.visibility),
+                presence: mean(o.presence, b.presence),
+            };
+        }
+        for (o, b) in out.world.iter_mut().zip(&other.world) {
+            *o = [mean(o[0], b[0]), mean(o[1], b[1]), mean(o[2], b[2])];
+        }
+        out
+    }
+
+    /// Projected to the image through the crop of `roi` (made with `padding`); world landmarks
+    /// rotated by the ROI's rotation, with the landmarks' visibility and presence.
+    pub fn project(&self, roi: &NormRect, padding: &Padding) -> PoseLandmarkResult {
+        let (sin, cos) = roi.rotation.sin_cos();
+        let mut world = [PoseLandmark::default(); BODY_LANDMARK_COUNT];
+        for (i, w) in world.iter_mut().enumerate() {
+            let [x, y, z] = self.world[i];
+            *w = PoseLandmark {
+                x: cos * x - sin * y,
+                y: sin * x + cos * y,
+                z,
+                visibility: self.landmarks[i].visibility,
+                presence: self.landmarks[i].presence,
+            };
+        }
+        let mut lms = self.landmarks;
+        for lm in lms.iter_mut() {
+            let [x, y, z] = project_from_crop(lm.x, lm.y, lm.z, padding, roi);
+            lm.x = x;
+            lm.y = y;
+            lm.z = z;
+        }
+        PoseLandmarkResult { flag: self.flag, landmarks: lms, world }
+    }
+}
+
+/// Decodes the landmark model's outputs in its crop, from an input of `input_size` pixels.
+/// Heatmap refinement uses `kernel` (None = no refinement).
+pub fn decode_in_crop(
     out: &PoseModelOutputs<'_>,
     input_size: u32,
-    roi: &NormRect,
-    padding: &Padding,
     kernel: Option<usize>,
-) -> Result<PoseLandmarkResult, DecodeError> {
+) -> Result<CropLandmarks, DecodeError> {
     check_len(0, out.landmarks, MODEL_LANDMARK_COUNT * 5)?;
     check_len(1, out.flag, 1)?;
     check_len(4, out.world, MODEL_LANDMARK_COUNT * 3)?;
@@ -178,25 +271,23 @@ pub fn decode_pose_landmarks(
     if let Some(k) = kernel {
         refine_from_heatmap(&mut lms, out.heatmap, hm_side, hm_side, k, HEATMAP_MIN_CONFIDENCE);
     }
-    let (sin, cos) = roi.rotation.sin_cos();
-    let mut world = [PoseLandmark::default(); BODY_LANDMARK_COUNT];
+    let mut world = [[0.0f32; 3]; BODY_LANDMARK_COUNT];
     for (i, w) in world.iter_mut().enumerate() {
-        let (x, y, z) = (out.world[i * 3], out.world[i * 3 + 1], out.world[i * 3 + 2]);
-        *w = PoseLandmark {
-            x: cos * x - sin * y,
-            y: sin * x + cos * y,
-            z,
-            visibility: lms[i].visibility,
-            presence: lms[i].presence,
-        };
+        *w = [out.world[i * 3], out.world[i * 3 + 1], out.world[i * 3 + 2]];
     }
-    for lm in lms.iter_mut() {
-        let [x, y, z] = project_from_crop(lm.x, lm.y, lm.z, padding, roi);
-        lm.x = x;
-        lm.y = y;
-        lm.z = z;
-    }
-    Ok(PoseLandmarkResult { flag: out.flag[0], landmarks: lms, world })
+    Ok(CropLandmarks { flag: out.flag[0], landmarks: lms, world })
+}
+
+/// Decodes the landmark model's outputs for the crop of `roi` (made with `padding`) from an
+/// input of `input_size` pixels. Heatmap refinement uses `kernel` (None = no refinement).
+pub fn decode_pose_landmarks(
+    out: &PoseModelOutputs<'_>,
+    input_size: u32,
+    roi: &NormRect,
+    padding: &Padding,
+    kernel: Option<usize>,
+) -> Result<PoseLandmarkResult, DecodeError> {
+    Ok(decode_in_crop(out, input_size, kernel)?.project(roi, padding))
 }
 
 /// The AlignmentPointsRects rect of the aux landmarks (no scaling): the next ROI before x1.25,

@@ -303,6 +303,48 @@ pub fn letterbox(image: ImageView<'_>, spec: &TensorSpec, out: &mut [f32]) -> Re
     crop_to_tensor(image, None, spec, out)
 }
 
+/// When a landmark model also runs on the mirror image of its crop and the two results are
+/// averaged (the flip test-time augmentation of pose estimators): the models' errors are not
+/// mirror-symmetric (on our development images the pose model's errors change with the direction
+/// the body turns), and the mean of the two views cancels that asymmetry at twice the landmark
+/// model's cost. Not in MediaPipe's graphs, so `Off` keeps the equivalence with MediaPipe.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FlipAverage {
+    /// MediaPipe's graph: one run per crop.
+    #[default]
+    Off,
+    /// In static-image mode only (every frame detected afresh; the cost matters less than in
+    /// the live video pipeline).
+    Static,
+    /// In both modes.
+    Always,
+}
+
+impl FlipAverage {
+    /// Whether it applies in a stage running in video (`true`) or static-image mode.
+    pub fn applies(self, video: bool) -> bool {
+        match self {
+            Self::Off => false,
+            Self::Static => !video,
+            Self::Always => true,
+        }
+    }
+}
+
+/// The horizontal mirror image of an NHWC RGB tensor of `spec`'s size (`src` as
+/// [`crop_to_tensor`] writes it) into `dst`: each row's pixels in reverse order.
+pub fn mirror_tensor(src: &[f32], spec: &TensorSpec, dst: &mut Vec<f32>) {
+    let row = spec.width as usize * 3;
+    dst.clear();
+    dst.reserve(src.len());
+    for r in src.chunks_exact(row) {
+        for px in r.chunks_exact(3).rev() {
+            dst.extend_from_slice(px);
+        }
+    }
+}
+
 /// Rotated crop of `roi` (None = the whole image) into `out` (`spec.len()` floats, NHWC RGB).
 /// Returns the keep-aspect-ratio padding.
 pub fn crop_to_tensor(
@@ -654,6 +696,20 @@ pub fn project_from_crop(x: f32, y: f32, z: f32, pad: &Padding, rect: &NormRect)
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn mirror_tensor_reverses_each_row_and_twice_is_identity() {
+        let spec = TensorSpec { width: 3, height: 2, value_min: 0.0, value_max: 1.0, border: BorderMode::Zero };
+        let src: Vec<f32> = (0..spec.len()).map(|i| i as f32).collect();
+        let mut m = Vec::new();
+        mirror_tensor(&src, &spec, &mut m);
+        // Row 0 pixels (0,1,2)(3,4,5)(6,7,8) -> (6,7,8)(3,4,5)(0,1,2); channels keep their order.
+        assert_eq!(&m[..9], &[6.0, 7.0, 8.0, 3.0, 4.0, 5.0, 0.0, 1.0, 2.0]);
+        assert_eq!(&m[9..12], &[15.0, 16.0, 17.0]);
+        let mut back = Vec::new();
+        mirror_tensor(&m, &spec, &mut back);
+        assert_eq!(back, src);
+    }
 
     /// Deterministic pseudo-random RGB image (xorshift), with a stride wider than the row.
     fn test_image(height: u32, stride: usize, seed: u64) -> Vec<u8> {
