@@ -14,6 +14,26 @@ use serde_big_array::BigArray;
 use crate::joints::{Arm, ArmJoint, NicoJoint};
 
 pub const POSE_LANDMARK_COUNT: usize = 33;
+/// Pose landmark pairs (MediaPipe's 33) that swap under a horizontal mirror image: the subject's
+/// left and right (eyes, ears, mouth corners, then shoulders to feet).
+pub const POSE_MIRROR_PAIRS: [(usize, usize); 16] = [
+    (1, 4),
+    (2, 5),
+    (3, 6),
+    (7, 8),
+    (9, 10),
+    (11, 12),
+    (13, 14),
+    (15, 16),
+    (17, 18),
+    (19, 20),
+    (21, 22),
+    (23, 24),
+    (25, 26),
+    (27, 28),
+    (29, 30),
+    (31, 32),
+];
 pub const HAND_LANDMARK_COUNT: usize = 21;
 pub const MAX_HANDS: usize = 2;
 pub const ARM_ANGLE_COUNT: usize = 6;

@@ -7,6 +7,9 @@ use mimic_vision::image_ops::{
 };
 use mimic_vision::ssd::{self, Anchor, DecodeOptions, Detection};
 
+/// Landmark pairs that swap under a horizontal mirror image (the subject's left and right).
+pub use mimic_common::samples::POSE_MIRROR_PAIRS as MIRROR_PAIRS;
+
 /// Landmarks the model outputs: 33 body + 2 auxiliary (ROI) + 4 unused.
 pub const MODEL_LANDMARK_COUNT: usize = 39;
 pub const BODY_LANDMARK_COUNT: usize = 33;
@@ -152,26 +155,6 @@ impl<'a> PoseModelOutputs<'a> {
         Ok(Self { landmarks: &outputs[0], flag: &outputs[1], heatmap: &outputs[3], world: &outputs[4] })
     }
 }
-
-/// Landmark pairs that swap under a horizontal mirror image (the subject's left and right).
-pub const MIRROR_PAIRS: [(usize, usize); 16] = [
-    (1, 4),
-    (2, 5),
-    (3, 6),
-    (7, 8),
-    (9, 10),
-    (11, 12),
-    (13, 14),
-    (15, 16),
-    (17, 18),
-    (19, 20),
-    (21, 22),
-    (23, 24),
-    (25, 26),
-    (27, 28),
-    (29, 30),
-    (31, 32),
-];
 
 /// The landmark model's outputs decoded in its input crop, before projection to the image:
 /// landmarks in tensor-normalised coordinates (heatmap-refined), world landmarks in the crop's

@@ -2,7 +2,9 @@
 //! view, match hands to arms and substitute their wrist/knuckle points, compensate torso yaw,
 //! and hand out each arm's points in the left-arm frame (right arm mirrored in x).
 
-use mimic_common::samples::{Hand, HandLandmarks, Handedness, Landmark, PoseLandmarks, MAX_HANDS};
+use mimic_common::samples::{
+    Hand, HandLandmarks, Handedness, Landmark, PoseLandmarks, MAX_HANDS, POSE_MIRROR_PAIRS as MIRROR_PAIRS,
+};
 use mimic_common::{AngleSource, Arm};
 
 use crate::geom::{is_finite, Vec3, MIN_LENGTH_FRACTION};
@@ -97,25 +99,6 @@ pub enum PrepareError {
     #[error("shoulder landmarks missing or coincide horizontally: torso yaw undefined")]
     DegenerateShoulders,
 }
-
-const MIRROR_PAIRS: [(usize, usize); 16] = [
-    (1, 4),
-    (2, 5),
-    (3, 6),
-    (7, 8),
-    (9, 10),
-    (11, 12),
-    (13, 14),
-    (15, 16),
-    (17, 18),
-    (19, 20),
-    (21, 22),
-    (23, 24),
-    (25, 26),
-    (27, 28),
-    (29, 30),
-    (31, 32),
-];
 
 fn nan3() -> Vec3 {
     Vec3::from_element(f64::NAN)
