@@ -1,0 +1,44 @@
+//! Issue 6's targets that the default pipeline meets, checked end to end: `mimic eval` with our
+//! own inference (the shipped config: hands from the pose, the flip average) on the development
+//! set, read back from its results.json. The joints it does not meet yet (shoulder pitch <= 5,
+//! wrist bend <= 15) are held to "no worse than the paper's method". Needs models/
+//! (scripts/fetch-models.sh) and shared/data/dev beside the repository.
+
+use std::time::Duration;
+
+use mimic_tests::Proc;
+
+/// The paper's method on MediaPipe's own landmarks for this set (the issue's figures; pitch,
+/// roll, elbow, forearm rotation, wrist), each joint's ceiling.
+const PAPER_MAE_DEG: [f64; 5] = [6.6, 44.7, 39.9, 59.9, 30.6];
+/// Issue 6's targets for roll, elbow and forearm rotation, and for the mean.
+const TARGET_ROLL_ELBOW_FOREARM_DEG: [f64; 3] = [20.0, 15.0, 30.0];
+const TARGET_MEAN_DEG: f64 = 17.0;
+
+#[test]
+fn default_pipeline_meets_the_roll_elbow_forearm_and_mean_targets_on_the_dev_set() {
+    let manifest = mimic_common::config::shared_dir().join("data/dev/manifest.jsonl");
+    let out = tempfile::tempdir().unwrap();
+    let mut eval = Proc::spawn(
+        "mimic",
+        &["eval", "--manifest", manifest.to_str().unwrap(), "--out", out.path().to_str().unwrap()],
+        &[],
+    );
+    let status = eval.wait(Duration::from_secs(600));
+    assert!(status.success(), "mimic eval failed: {}", eval.log());
+    let text = std::fs::read_to_string(out.path().join("results.json")).unwrap();
+    let results: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let joints = ["shoulder_pitch", "shoulder_roll", "elbow_bend", "forearm_rotation", "wrist_bend"];
+    let mae: Vec<f64> = joints.iter().map(|j| results["mae_vs_truth_deg"][j].as_f64().expect(j)).collect();
+    let mean = results["mean_mae_vs_truth_deg"].as_f64().unwrap();
+    println!("our inference, improved: {mae:?}, mean {mean}");
+    assert_eq!(results["detected_share"].as_f64(), Some(1.0), "every person is found");
+    assert!(results["hand_used_share"].as_f64().unwrap() > 0.9, "hands from the pose cover the arms");
+    for (j, (got, ceiling)) in joints.iter().zip(mae.iter().zip(PAPER_MAE_DEG)) {
+        assert!(*got < ceiling, "{j}: {got} is not below the paper's {ceiling}");
+    }
+    for (k, target) in TARGET_ROLL_ELBOW_FOREARM_DEG.iter().enumerate() {
+        assert!(mae[k + 1] <= *target, "{}: {} above the target {target}", joints[k + 1], mae[k + 1]);
+    }
+    assert!(mean <= TARGET_MEAN_DEG, "mean {mean} above the target {TARGET_MEAN_DEG}");
+}
