@@ -1074,10 +1074,19 @@ mod tests {
             let (done_tx, done_rx) = std::sync::mpsc::channel();
             // The publisher stays until the reader is done: its samples die with it.
             let (exit_tx, exit_rx) = std::sync::mpsc::channel::<()>();
+            // iceoryx2 connects lazily: the subscriber attaches to a new publisher's queue when it
+            // next looks at its own, and until then a full queue cannot hold the publisher back
+            // (what `SamplePublisher::wake_subscribers` is for). The reader looks once after the
+            // publisher exists, as `mimic replay`'s subscribers do on its wake-up.
+            let (created_tx, created_rx) = std::sync::mpsc::channel::<()>();
+            let (attached_tx, attached_rx) = std::sync::mpsc::channel::<()>();
             let pub_cfg = cfg.clone();
             let publisher_thread = std::thread::spawn(move || {
                 let t = Transport::open(&pub_cfg, "fast").unwrap();
                 let p = t.sample_publisher_with::<ArmAngles>(&pub_cfg.topics.angles, delivery).unwrap();
+                p.wake_subscribers().unwrap();
+                created_tx.send(()).unwrap();
+                attached_rx.recv_timeout(Duration::from_secs(20)).unwrap();
                 for id in 0..20 {
                     let mut a = ArmAngles::default();
                     a.meta.frame_id = id;
@@ -1086,6 +1095,9 @@ mod tests {
                 done_tx.send(()).unwrap();
                 let _ = exit_rx.recv_timeout(Duration::from_secs(20));
             });
+            created_rx.recv_timeout(Duration::from_secs(20)).unwrap();
+            assert!(sub.receive().unwrap().is_none(), "nothing published yet");
+            attached_tx.send(()).unwrap();
             let mut ids = Vec::new();
             let deadline = std::time::Instant::now() + Duration::from_secs(20);
             if delivery == Delivery::DropWhenFull {
