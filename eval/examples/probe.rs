@@ -9,13 +9,13 @@
 //! the COMPARE environment variable (default: the second `--geometry` variant), against BASE
 //! (default: the default method); ALL set lists every arm.
 //! `cargo run -p mimic-eval --release --example probe [-- --per-pose | --depth | --palm | --geometry]`.
-use mimic_eval::{ablation, read_manifest, LandmarkFile};
+use mimic_eval::{ablation, read_manifest, LandmarkFile, ManifestRecord};
 use mimic_reconstruct::ReconstructOptions;
 
 fn main() {
     let shared = mimic_common::config::shared_dir();
     if std::env::args().any(|a| a == "--depth") {
-        use mimic_reconstruct::improved::{DepthMagnitude, DepthSign, LiftParams, PartnerBound};
+        use mimic_reconstruct::improved::{DepthMagnitude, Ingredients, PartnerBound};
         for (magnitude, partner_image_bound, anthropometric_length) in [
             (DepthMagnitude::FusedExact, PartnerBound::Always, false),
             (DepthMagnitude::FusedExact, PartnerBound::Never, false),
@@ -24,16 +24,15 @@ fn main() {
             (DepthMagnitude::WorldSlope, PartnerBound::Always, false),
         ] {
             println!("== {magnitude:?} partner {partner_image_bound:?} anthropometric {anthropometric_length}");
-            depth_report(&LiftParams {
-                sign: DepthSign::World,
-                length_bound: true,
-                magnitude,
-                calibration: None,
-                depth_noise_debias: false,
-                image_length_noise: false,
-                partner_image_bound,
-                anthropometric_length,
-            });
+            depth_report(
+                &Ingredients {
+                    depth_magnitude: magnitude,
+                    partner_image_bound,
+                    anthropometric_length,
+                    ..Default::default()
+                }
+                .lift_params(),
+            );
         }
         return;
     }
@@ -113,15 +112,28 @@ fn main() {
     }
 }
 
+/// The dev set's manifest and MediaPipe's reference landmarks for it.
+fn dev_set() -> (Vec<ManifestRecord>, LandmarkFile) {
+    let shared = mimic_common::config::shared_dir();
+    let manifest = read_manifest(&shared.join("data/dev/manifest.jsonl")).expect("manifest");
+    let lm = LandmarkFile::read(&shared.join("data/dev/mediapipe_reference.jsonl")).expect("landmarks");
+    (manifest, lm)
+}
+
+/// [`dev_set`] and each manifest record as raw JSON, in the same order: the true 3D joints
+/// (`joints_3d_cam_m`), which the evaluation's manifest type does not read.
+fn dev_set_with_joints() -> (Vec<ManifestRecord>, LandmarkFile, Vec<serde_json::Value>) {
+    let (manifest, lm) = dev_set();
+    let path = mimic_common::config::shared_dir().join("data/dev/manifest.jsonl");
+    let text = std::fs::read_to_string(&path).expect("manifest");
+    let joints = text.lines().map(|l| serde_json::from_str(l).expect("manifest JSON")).collect();
+    (manifest, lm, joints)
+}
+
 /// Lifted vs true out-of-plane sine (dz / L) of the upper arm and forearm, per arm of the dev set.
 fn depth_report(params: &mimic_reconstruct::improved::LiftParams) {
     use mimic_eval::Observation;
-    let shared = mimic_common::config::shared_dir();
-    let manifest_path = shared.join("data/dev/manifest.jsonl");
-    let manifest = read_manifest(&manifest_path).unwrap();
-    let lm = LandmarkFile::read(&shared.join("data/dev/mediapipe_reference.jsonl")).unwrap();
-    let text = std::fs::read_to_string(&manifest_path).unwrap();
-    let joints: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let (manifest, lm, joints) = dev_set_with_joints();
     let (mut sum, mut n) = ([0.0f64; 4], 0usize);
     for (rec, js) in manifest.iter().zip(joints.iter()) {
         let Observation::Detected { pose, .. } = lm.observe(rec) else { continue };
@@ -236,9 +248,7 @@ fn no_hand_report() {
 fn hand_report() {
     use mimic_eval::evaluate::{evaluate, Reference, Run};
     use mimic_eval::Observation;
-    let shared = mimic_common::config::shared_dir();
-    let manifest = read_manifest(&shared.join("data/dev/manifest.jsonl")).expect("manifest");
-    let lm = LandmarkFile::read(&shared.join("data/dev/mediapipe_reference.jsonl")).expect("landmarks");
+    let (manifest, lm) = dev_set();
     let opts = ReconstructOptions::default();
     let method = mimic_eval::ReconstructMethod(opts);
     let outcomes = evaluate(&manifest, |r| lm.observe(r), &method, &indicatif::ProgressBar::hidden());
@@ -285,12 +295,7 @@ fn palm_report() {
     use mimic_eval::Observation;
     use mimic_reconstruct::geom::{unsigned_angle, Vec3};
     use mimic_reconstruct::improved::{reconstruct_detailed, Ingredients};
-    let shared = mimic_common::config::shared_dir();
-    let manifest_path = shared.join("data/dev/manifest.jsonl");
-    let manifest = read_manifest(&manifest_path).unwrap();
-    let lm = LandmarkFile::read(&shared.join("data/dev/mediapipe_reference.jsonl")).unwrap();
-    let text = std::fs::read_to_string(&manifest_path).unwrap();
-    let joints: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let (manifest, lm, joints) = dev_set_with_joints();
     let opts = ReconstructOptions::default();
     let mut ing = Ingredients::default();
     if std::env::args().any(|a| a == "--own-scale") {
@@ -525,9 +530,7 @@ fn geometry_variants() -> Vec<(String, mimic_reconstruct::improved::Ingredients)
 /// two `--geometry` variants after the default (`--compare`): image, arm, errors of both.
 fn compare_report() {
     use mimic_eval::evaluate::{evaluate, Reference, Run};
-    let shared = mimic_common::config::shared_dir();
-    let manifest = read_manifest(&shared.join("data/dev/manifest.jsonl")).expect("manifest");
-    let lm = LandmarkFile::read(&shared.join("data/dev/mediapipe_reference.jsonl")).expect("landmarks");
+    let (manifest, lm) = dev_set();
     let v = geometry_variants();
     let name = std::env::var("COMPARE").unwrap_or_default();
     let b = v.iter().find(|(n, _)| *n == name).unwrap_or(&v[1]);
@@ -561,12 +564,7 @@ fn compare_report() {
 fn sign_report() {
     use mimic_eval::Observation;
     use mimic_reconstruct::prepare;
-    let shared = mimic_common::config::shared_dir();
-    let manifest_path = shared.join("data/dev/manifest.jsonl");
-    let manifest = read_manifest(&manifest_path).unwrap();
-    let lm = LandmarkFile::read(&shared.join("data/dev/mediapipe_reference.jsonl")).unwrap();
-    let text = std::fs::read_to_string(&manifest_path).unwrap();
-    let joints: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let (manifest, lm, joints) = dev_set_with_joints();
     let sine = |a: [f64; 3], b: [f64; 3]| {
         let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
         d[2] / (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()

@@ -545,7 +545,7 @@ pub fn refine_landmarks(
     let mut pose_out = *pose;
     let mut perspective = None;
     if ing.lift_depth {
-        let params = lift_params(ing);
+        let params = ing.lift_params();
         let lifted = match ing.focal_px {
             Some(f) => {
                 // Depth uncertainty as for the scaled-orthographic lift (the same limbs and evidence).
@@ -715,7 +715,7 @@ fn pitch_with_partner_bound(
         let (with_bound, ..) = reconstruct_inner(pose, hands, opts, &pitch_ing, prior);
         return Arm::BOTH.map(|arm| with_bound.arm(arm).get_rad(ArmJoint::ShoulderPitch).map(f64::from));
     }
-    let Some(lifted) = lift::lift_upper_arms(pose, &lift_params(&pitch_ing)) else { return [None, None] };
+    let Some(lifted) = lift::lift_upper_arms(pose, &pitch_ing.lift_params()) else { return [None, None] };
     let (w, h) = (pose.image_width as f64, pose.image_height as f64);
     let px = |i: usize| {
         let l = &lifted.landmarks[i];
@@ -729,17 +729,19 @@ fn pitch_with_partner_bound(
     })
 }
 
-/// The lift's parameters under `ing`.
-fn lift_params(ing: &Ingredients) -> LiftParams {
-    LiftParams {
-        sign: ing.depth_sign,
-        length_bound: ing.length_bound,
-        magnitude: ing.depth_magnitude,
-        calibration: ing.calibration,
-        depth_noise_debias: ing.depth_noise_debias,
-        image_length_noise: ing.depth_image_length_noise,
-        partner_image_bound: ing.partner_image_bound,
-        anthropometric_length: ing.anthropometric_length,
+impl Ingredients {
+    /// The depth lift's parameters under these ingredients ([`lift::lift_pose`]).
+    pub fn lift_params(&self) -> LiftParams {
+        LiftParams {
+            sign: self.depth_sign,
+            length_bound: self.length_bound,
+            magnitude: self.depth_magnitude,
+            calibration: self.calibration,
+            depth_noise_debias: self.depth_noise_debias,
+            image_length_noise: self.depth_image_length_noise,
+            partner_image_bound: self.partner_image_bound,
+            anthropometric_length: self.anthropometric_length,
+        }
     }
 }
 

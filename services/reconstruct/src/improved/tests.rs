@@ -771,15 +771,14 @@ fn depth_debias_keeps_in_plane_arms_and_shrinks_their_noise_depth() {
     let e = errors(&reconstruct_with(&pose, Some(&hands), &ReconstructOptions::default(), &ing), &t);
     assert!(e.iter().all(|x| *x < 0.1), "{e:?}");
     // With 2D noise the upper arms' lifted depth is smaller with the correction.
-    let params = |depth_noise_debias| LiftParams {
-        sign: DepthSign::World,
-        length_bound: true,
-        magnitude: DepthMagnitude::Fused,
-        calibration: None,
-        depth_noise_debias,
-        image_length_noise: false,
-        partner_image_bound: lift::PartnerBound::Always,
-        anthropometric_length: false,
+    let params = |depth_noise_debias| {
+        Ingredients {
+            depth_magnitude: DepthMagnitude::Fused,
+            partner_image_bound: lift::PartnerBound::Always,
+            depth_noise_debias,
+            ..exact()
+        }
+        .lift_params()
     };
     let mut rng = Lcg(3);
     let (mut with, mut without) = (0.0, 0.0);
@@ -1081,16 +1080,7 @@ fn anthropometric_lengths_round_trip_and_repair_short_world_arms() {
             }
         }
     }
-    let params = |anthropometric_length| LiftParams {
-        sign: DepthSign::World,
-        length_bound: true,
-        magnitude: DepthMagnitude::FusedExact,
-        calibration: None,
-        depth_noise_debias: false,
-        image_length_noise: false,
-        partner_image_bound: lift::PartnerBound::Never,
-        anthropometric_length,
-    };
+    let params = |anthropometric_length| Ingredients { anthropometric_length, ..exact() }.lift_params();
     // Straight arms horizontal and 45 degrees forward (row 7: both limbs out of the image plane),
     // 2D noise 0 and 4 px.
     let t = ArmTarget::table_row(7).unwrap();
