@@ -40,39 +40,22 @@ fn frame_bench<M: Measurement + 'static>(c: &mut Criterion<M>, clock: &str) {
             })
         });
     }
-    // The exact depth fusion's cost against the linearised one it replaced.
-    let linearised = mimic_reconstruct::improved::Ingredients {
-        depth_magnitude: mimic_reconstruct::improved::DepthMagnitude::Fused,
-        ..Default::default()
-    };
+    // The improved method's costlier ingredients, each against what it replaced: the exact depth
+    // fusion against the linearised one, and the default's second lift (shoulder pitch from the
+    // partner-bound lift) against one lift.
+    use mimic_reconstruct::improved::{reconstruct_with, DepthMagnitude, Ingredients};
     let opts = ReconstructOptions::default();
-    c.bench_function(&format!("{clock}: improved, linearised depth fusion, reconstruct + map, image landmarks"), |b| {
-        b.iter(|| {
-            let angles = mimic_reconstruct::improved::reconstruct_with(
-                black_box(&frame.pose),
-                Some(black_box(&frame.hands)),
-                &opts,
-                &linearised,
-            );
-            black_box(mapper.map(&angles))
-        })
-    });
-    // The second lift of the default (shoulder pitch from the partner-bound lift) against one lift.
-    let single = mimic_reconstruct::improved::Ingredients { pitch_partner_bound: None, ..Default::default() };
-    c.bench_function(
-        &format!("{clock}: improved, pitch from the same lift, reconstruct + map, image landmarks"),
-        |b| {
+    for (label, ing) in [
+        ("linearised depth fusion", Ingredients { depth_magnitude: DepthMagnitude::Fused, ..Default::default() }),
+        ("pitch from the same lift", Ingredients { pitch_partner_bound: None, ..Default::default() }),
+    ] {
+        c.bench_function(&format!("{clock}: improved, {label}, reconstruct + map, image landmarks"), |b| {
             b.iter(|| {
-                let angles = mimic_reconstruct::improved::reconstruct_with(
-                    black_box(&frame.pose),
-                    Some(black_box(&frame.hands)),
-                    &opts,
-                    &single,
-                );
+                let angles = reconstruct_with(black_box(&frame.pose), Some(black_box(&frame.hands)), &opts, &ing);
                 black_box(mapper.map(&angles))
             })
-        },
-    );
+        });
+    }
     let opts = ReconstructOptions::paper();
     c.bench_function(&format!("{clock}: paper reconstruct only, both arms, hands, image landmarks"), |b| {
         b.iter(|| reconstruct(black_box(&frame.pose), Some(black_box(&frame.hands)), &opts))
