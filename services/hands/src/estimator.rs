@@ -137,11 +137,11 @@ pub struct HandEstimator {
 impl HandEstimator {
     /// Loads the configured models (and `hand_recrop` when `from_pose.enabled`).
     /// With `landmark_workers` 2 (or `"auto"` resolving to 2 on this machine), a second session
-    /// of the landmark model on a worker thread.
+    /// of the landmark model on a worker thread, unless the flip average applies.
     pub fn new(cfg: &HandsConfig) -> Result<Self, HandsError> {
         let (palm, landmarks, side) = crate::models::load(cfg)?;
         let mut est = Self::with_models(cfg, palm, landmarks, side);
-        if cfg.landmark_workers.resolve() >= 2 {
+        if cfg.landmark_workers.resolve() >= 2 && !est.flip_average() {
             est = est.with_landmark_worker(crate::models::load_landmark(cfg)?)?;
         }
         Ok(if cfg.from_pose.enabled { est.with_recrop_model(crate::models::load_recrop(cfg)?) } else { est })
@@ -149,16 +149,18 @@ impl HandEstimator {
 
     /// Runs every second ROI of a frame on a worker thread owning `landmark_model`, a second
     /// runner of the same landmark model (it must give the same outputs as the estimator's own:
-    /// results are used in ROI order as if computed on one thread).
+    /// results are used in ROI order as if computed on one thread). Where the flip average
+    /// applies, both passes of a ROI run on this thread and the runner is dropped unused.
     pub fn with_landmark_worker(mut self, landmark_model: ModelRunner) -> Result<Self, HandsError> {
-        self.worker = Some(LandmarkWorker::spawn(landmark_model, self.landmark_input.len())?);
+        if !self.flip_average() {
+            self.worker = Some(LandmarkWorker::spawn(landmark_model, self.landmark_input.len())?);
+        }
         Ok(self)
     }
 
-    /// Threads running the landmark model for a frame: 2 with a live worker, else 1 (the flip
-    /// average runs on the stage's thread).
+    /// Threads running the landmark model for a frame: 2 with a live worker, else 1.
     pub fn landmark_threads(&self) -> usize {
-        1 + (self.worker.is_some() && !self.flip_average()) as usize
+        1 + self.worker.is_some() as usize
     }
 
     /// Whether the landmark model also runs on each crop's mirror image
@@ -277,9 +279,7 @@ impl HandEstimator {
         let mut out = Vec::with_capacity(rois.len());
         let mut rest = rois;
         while !rest.is_empty() {
-            // The flip average runs both of a ROI's passes here (the worker runs one pass).
-            let worker = if self.flip_average() { None } else { self.worker.take() };
-            match (rest, worker) {
+            match (rest, self.worker.take()) {
                 ([a, b, ..], Some(mut worker)) => {
                     let (ra, rb) = self.landmarks_pair(image, a, b, &mut worker);
                     // A worker that stopped is reported once; later frames run on this thread.
