@@ -174,23 +174,24 @@ fn launch_records_every_channel_and_replay_through_reconstruct_is_bit_identical(
         ],
         &[],
     );
-    let mut seen = 0usize;
+    // The reader only copies each frame out of its queue (a memcpy) and compares afterwards:
+    // decoding and comparing 2.7 MB in the loop (a debug build) outlasted the queue under load.
+    let mut seen = Vec::new();
     let deadline = std::time::Instant::now() + Duration::from_secs(60);
-    while seen < FRAMES_IN_SAMPLE as usize && std::time::Instant::now() < deadline {
+    while seen.len() < FRAMES_IN_SAMPLE as usize && std::time::Instant::now() < deadline {
         frames.clear_notifications().unwrap();
         match frames.receive().unwrap() {
-            Some(f) => {
-                let h = *f.user_header();
-                let (w, hgt, px) = rec.images[h.frame_id as usize].to_rgb8().unwrap();
-                assert_eq!((h.width, h.height), (w, hgt));
-                assert!(f.payload() == &px[..], "frame {} pixels differ after replay", h.frame_id);
-                seen += 1;
-            }
+            Some(f) => seen.push((*f.user_header(), f.payload().to_vec())),
             None => std::thread::sleep(Duration::from_millis(2)),
         }
     }
-    assert_eq!(seen, FRAMES_IN_SAMPLE as usize, "{}", replay.log());
+    assert_eq!(seen.len(), FRAMES_IN_SAMPLE as usize, "{}", replay.log());
     assert!(replay.wait(Duration::from_secs(30)).success(), "{}", replay.log());
+    for (h, payload) in &seen {
+        let (w, hgt, px) = rec.images[h.frame_id as usize].to_rgb8().unwrap();
+        assert_eq!((h.width, h.height), (w, hgt));
+        assert!(payload[..] == px[..], "frame {} pixels differ after replay", h.frame_id);
+    }
 
     // The profile reads it.
     let out = std::process::Command::new(mimic_tests::bin_dir().join("mimic"))
