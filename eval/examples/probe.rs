@@ -16,17 +16,22 @@ fn main() {
     let shared = mimic_common::config::shared_dir();
     if std::env::args().any(|a| a == "--depth") {
         use mimic_reconstruct::improved::{DepthMagnitude, Ingredients, PartnerBound};
-        for (magnitude, partner_image_bound, anthropometric_length) in [
-            (DepthMagnitude::FusedExact, PartnerBound::Always, false),
-            (DepthMagnitude::FusedExact, PartnerBound::Never, false),
-            (DepthMagnitude::FusedExact, PartnerBound::Never, true),
-            (DepthMagnitude::Lengths, PartnerBound::Always, false),
-            (DepthMagnitude::WorldSlope, PartnerBound::Always, false),
+        for (magnitude, length_bound, partner_image_bound, anthropometric_length) in [
+            (DepthMagnitude::FusedExact, false, PartnerBound::Never, false),
+            (DepthMagnitude::FusedExact, true, PartnerBound::Always, false),
+            (DepthMagnitude::FusedExact, true, PartnerBound::Never, false),
+            (DepthMagnitude::FusedExact, true, PartnerBound::Never, true),
+            (DepthMagnitude::Lengths, true, PartnerBound::Always, false),
+            (DepthMagnitude::WorldSlope, true, PartnerBound::Always, false),
         ] {
-            println!("== {magnitude:?} partner {partner_image_bound:?} anthropometric {anthropometric_length}");
+            println!(
+                "== {magnitude:?} bounded lengths {length_bound} partner {partner_image_bound:?} anthropometric \
+                 {anthropometric_length}"
+            );
             depth_report(
                 &Ingredients {
                     depth_magnitude: magnitude,
+                    length_bound,
                     partner_image_bound,
                     anthropometric_length,
                     ..Default::default()
@@ -506,8 +511,9 @@ fn geometry_variants() -> Vec<(String, mimic_reconstruct::improved::Ingredients)
         ("own scale - chirality".into(), Ingredients { hand_own_scale: true, hand_chirality: None, ..all }),
         ("exact fusion + image length noise".into(), Ingredients { depth_image_length_noise: true, ..all }),
         (
-            "partner image bound for every angle (previous default)".into(),
+            "bounded lengths, partner image bound for every angle (session 2)".into(),
             Ingredients {
+                length_bound: true,
                 partner_image_bound: mimic_reconstruct::improved::PartnerBound::Always,
                 pitch_partner_bound: None,
                 ..all
@@ -515,8 +521,12 @@ fn geometry_variants() -> Vec<(String, mimic_reconstruct::improved::Ingredients)
         ),
         ("no partner image bound, pitch too".into(), Ingredients { pitch_partner_bound: None, ..all }),
         (
-            "partner image bound from the farther side only".into(),
-            Ingredients { partner_image_bound: mimic_reconstruct::improved::PartnerBound::FartherOnly, ..all },
+            "bounded lengths, partner image bound from the farther side only".into(),
+            Ingredients {
+                length_bound: true,
+                partner_image_bound: mimic_reconstruct::improved::PartnerBound::FartherOnly,
+                ..all
+            },
         ),
         ("anthropometric lengths".into(), Ingredients { anthropometric_length: true, ..all }),
         (

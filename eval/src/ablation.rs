@@ -110,8 +110,8 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
         ("improved (all)".into(), all),
         ("improved - lifted depth".into(), Ingredients { lift_depth: false, ..all }),
         (
-            "improved, own world lengths (no symmetry / projection bound)".into(),
-            Ingredients { length_bound: false, ..all },
+            "improved, bounded lengths (symmetric, at least their projection) for every angle (session 4)".into(),
+            Ingredients { length_bound: true, ..all },
         ),
         (
             "improved, depth fused linearised (previous rounds)".into(),
@@ -122,30 +122,48 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
             Ingredients { depth_image_length_noise: true, ..all },
         ),
         (
-            "improved - pitch from the partner-bound lift (partner's image for no angle)".into(),
+            "improved - pitch's own lift (pitch from the own world lengths too)".into(),
             Ingredients { pitch_partner_bound: None, ..all },
         ),
         (
-            "improved, partner's image bound for every angle (previous default)".into(),
-            Ingredients { partner_image_bound: PartnerBound::Always, pitch_partner_bound: None, ..all },
+            "improved, bounded lengths and the partner's image for every angle (session 2)".into(),
+            Ingredients {
+                length_bound: true,
+                partner_image_bound: PartnerBound::Always,
+                pitch_partner_bound: None,
+                ..all
+            },
         ),
         (
-            "improved, farther partner's image only for all but pitch".into(),
-            Ingredients { partner_image_bound: PartnerBound::FartherOnly, ..all },
+            "improved, bounded lengths, farther partner's image only for all but pitch".into(),
+            Ingredients { length_bound: true, partner_image_bound: PartnerBound::FartherOnly, ..all },
         ),
         (
-            "improved, farther partner's image only for every angle".into(),
-            Ingredients { partner_image_bound: PartnerBound::FartherOnly, pitch_partner_bound: None, ..all },
+            "improved, bounded lengths, farther partner's image only for every angle".into(),
+            Ingredients {
+                length_bound: true,
+                partner_image_bound: PartnerBound::FartherOnly,
+                pitch_partner_bound: None,
+                ..all
+            },
         ),
-        ("improved + anthropometric arm lengths".into(), Ingredients { anthropometric_length: true, ..all }),
         (
-            "improved + anthropometric arm lengths, partner's image for no angle".into(),
-            Ingredients { anthropometric_length: true, pitch_partner_bound: None, ..all },
+            "improved + anthropometric arm lengths (bounded lengths for every angle)".into(),
+            Ingredients { anthropometric_length: true, length_bound: true, ..all },
         ),
         (
-            "improved + anthropometric arm lengths, partner's image for every angle".into(),
+            "improved + anthropometric arm lengths for pitch only".into(),
+            Ingredients { anthropometric_length: true, ..all },
+        ),
+        (
+            "improved + anthropometric arm lengths, bounded, partner's image for no angle".into(),
+            Ingredients { anthropometric_length: true, length_bound: true, pitch_partner_bound: None, ..all },
+        ),
+        (
+            "improved + anthropometric arm lengths, bounded, partner's image for every angle".into(),
             Ingredients {
                 anthropometric_length: true,
+                length_bound: true,
                 partner_image_bound: PartnerBound::Always,
                 pitch_partner_bound: None,
                 ..all
@@ -153,8 +171,8 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
         ),
         ("improved, depth from lengths only".into(), Ingredients { depth_magnitude: DepthMagnitude::Lengths, ..all }),
         (
-            "improved, depth from lengths only, own world lengths".into(),
-            Ingredients { depth_magnitude: DepthMagnitude::Lengths, length_bound: false, ..all },
+            "improved, depth from lengths only, bounded lengths".into(),
+            Ingredients { depth_magnitude: DepthMagnitude::Lengths, length_bound: true, ..all },
         ),
         (
             "improved, depth from world slope only".into(),

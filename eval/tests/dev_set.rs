@@ -64,4 +64,4 @@ fn improved_method_beats_the_paper_on_the_dev_set() {
 }
 
 /// The improved method's MAE vs truth on the dev set with MediaPipe's reference landmarks.
-const IMPROVED_DEV_MAE_DEG: [f64; 5] = [6.460, 19.457, 9.262, 39.449, 18.250];
+const IMPROVED_DEV_MAE_DEG: [f64; 5] = [6.460, 18.782, 7.762, 37.676, 17.205];

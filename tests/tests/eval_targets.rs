@@ -1,7 +1,7 @@
 //! Issue 6's targets that the default pipeline meets, checked end to end: `mimic eval` with our
 //! own inference (the shipped config: hands from the pose, the flip average) on the development
-//! set, read back from its results.json. The joints it does not meet yet (shoulder pitch <= 5,
-//! wrist bend <= 15) are held to "no worse than the paper's method". Needs models/
+//! set, read back from its results.json. The joint it does not meet yet (shoulder pitch <= 5) is
+//! held to "no worse than the paper's method". Needs models/
 //! (scripts/fetch-models.sh) and shared/data/dev beside the repository.
 
 use std::time::Duration;
@@ -11,12 +11,12 @@ use mimic_tests::Proc;
 /// The paper's method on MediaPipe's own landmarks for this set (the issue's figures; pitch,
 /// roll, elbow, forearm rotation, wrist), each joint's ceiling.
 const PAPER_MAE_DEG: [f64; 5] = [6.6, 44.7, 39.9, 59.9, 30.6];
-/// Issue 6's targets for roll, elbow and forearm rotation, and for the mean.
-const TARGET_ROLL_ELBOW_FOREARM_DEG: [f64; 3] = [20.0, 15.0, 30.0];
+/// Issue 6's targets for roll, elbow, forearm rotation and wrist, and for the mean.
+const TARGET_ROLL_TO_WRIST_DEG: [f64; 4] = [20.0, 15.0, 30.0, 15.0];
 const TARGET_MEAN_DEG: f64 = 17.0;
 
 #[test]
-fn default_pipeline_meets_the_roll_elbow_forearm_and_mean_targets_on_the_dev_set() {
+fn default_pipeline_meets_every_target_but_pitch_on_the_dev_set() {
     let manifest = mimic_common::config::shared_dir().join("data/dev/manifest.jsonl");
     let out = tempfile::tempdir().unwrap();
     let mut eval = Proc::spawn(
@@ -37,7 +37,7 @@ fn default_pipeline_meets_the_roll_elbow_forearm_and_mean_targets_on_the_dev_set
     for (j, (got, ceiling)) in joints.iter().zip(mae.iter().zip(PAPER_MAE_DEG)) {
         assert!(*got < ceiling, "{j}: {got} is not below the paper's {ceiling}");
     }
-    for (k, target) in TARGET_ROLL_ELBOW_FOREARM_DEG.iter().enumerate() {
+    for (k, target) in TARGET_ROLL_TO_WRIST_DEG.iter().enumerate() {
         assert!(mae[k + 1] <= *target, "{}: {} above the target {target}", joints[k + 1], mae[k + 1]);
     }
     assert!(mean <= TARGET_MEAN_DEG, "mean {mean} above the target {TARGET_MEAN_DEG}");

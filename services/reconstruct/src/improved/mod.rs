@@ -9,11 +9,16 @@
 //!    their uncertainties: the elevation of the largest joint likelihood of the limb's length and
 //!    the world angle ([`lift::fused_depth_exact`]; the first rounds' inverse-variance fusion of
 //!    the linearised estimates, [`lift::fused_depth`], all but ignored the length near the image
-//!    plane, where sqrt(L^2 - d^2) has an unbounded slope in L). Lengths are the body's own
-//!    proportions from MediaPipe's world landmarks, scaled to pixels by the torso, made symmetric
-//!    and never shorter than their image projection. MediaPipe's depth only gives the sign.
-//!    **Shoulder pitch from the partner-bound lift** ([`Ingredients::pitch_partner_bound`]): the
-//!    partner limb's image length bounds a length only for shoulder pitch. Pitch depends on the
+//!    plane, where sqrt(L^2 - d^2) has an unbounded slope in L). Lengths are each limb's own
+//!    world length (MediaPipe's world landmarks, scaled to pixels by the torso): the exact fusion's
+//!    posterior length already handles a world length shorter than the limb's projection, which
+//!    a bound at the projection would pin to the image plane, and a symmetric mean would carry one
+//!    arm's world error into the other (dev 15.19 -> 14.75 on our inference, 18.58 -> 17.58 on
+//!    MediaPipe's landmarks, dev sequence 13.70 -> 12.81). MediaPipe's depth only gives the sign.
+//!    **Shoulder pitch from the partner-bound lift** ([`Ingredients::pitch_partner_bound`]): for
+//!    shoulder pitch only, the lengths are made symmetric and never shorter than their own or the
+//!    partner limb's image length (MediaPipe's world upper arms are 0.83x the true length, too
+//!    shallow for pitch, which depends on the depth's magnitude alone). Pitch depends on the
 //!    upper arm's depth magnitude alone (neither its sign nor the torso's yaw enter it), and the
 //!    partner's projection bounds the length from below (bilateral symmetry). The other angles are
 //!    measured against the torso frame of the shoulder line, which has no partner, and a far arm of
@@ -182,7 +187,8 @@ pub const UNOBSERVED_WRIST_BEND_RAD: f64 = PI;
 pub struct Ingredients {
     pub lift_depth: bool,
     /// Limb lengths symmetric and never shorter than their image projection
-    /// ([`lift::lift_pose`]); off: each limb's own world length.
+    /// ([`lift::lift_pose`]); off (the default): each limb's own world length. Shoulder pitch's
+    /// own lift ([`Ingredients::pitch_partner_bound`]) always bounds them.
     pub length_bound: bool,
     pub depth_magnitude: DepthMagnitude,
     pub depth_sign: DepthSign,
@@ -240,7 +246,8 @@ pub struct Ingredients {
     pub depth_image_length_noise: bool,
     /// When the length bound includes the partner limb's image length ([`LiftParams::partner_image_bound`]).
     pub partner_image_bound: PartnerBound,
-    /// Shoulder pitch from the lift with this partner bound instead ([`reconstruct_detailed`]);
+    /// Shoulder pitch from its own lift: bounded lengths (symmetric, at least their projection,
+    /// [`Ingredients::length_bound`]) with this partner bound ([`reconstruct_detailed`]);
     /// `None`: from the same lift as the other angles.
     pub pitch_partner_bound: Option<PartnerBound>,
     /// The arm's world lengths fused with the anthropometric lengths for the torso's image height
@@ -283,7 +290,7 @@ impl Default for Ingredients {
     fn default() -> Self {
         Self {
             lift_depth: true,
-            length_bound: true,
+            length_bound: false,
             depth_magnitude: DepthMagnitude::FusedExact,
             depth_sign: DepthSign::World,
             hand_world_depth: true,
@@ -685,7 +692,8 @@ pub fn reconstruct_detailed(
     prior: Option<&anatomy::TemporalPrior>,
 ) -> Detailed {
     let (mut angles, directions, points, yaw, bands) = reconstruct_inner(pose, hands, opts, ing, prior);
-    if let Some(bound) = ing.pitch_partner_bound.filter(|b| *b != ing.partner_image_bound && ing.lift_depth) {
+    let pitch_lift_differs = |b: &PartnerBound| *b != ing.partner_image_bound || !ing.length_bound;
+    if let Some(bound) = ing.pitch_partner_bound.filter(|b| pitch_lift_differs(b) && ing.lift_depth) {
         let pitch = pitch_with_partner_bound(pose, hands, opts, ing, bound, prior);
         for arm in Arm::BOTH {
             if let (Some(p), Some(_)) = (pitch[arm.index()], angles.arm(arm).get_rad(ArmJoint::ShoulderPitch)) {
@@ -696,8 +704,8 @@ pub fn reconstruct_detailed(
     Detailed { angles, directions, points, yaw_compensation_rad: yaw, elbow_band_deg: bands }
 }
 
-/// Each arm's shoulder pitch (radians) from the lift with the partner bound `bound`
-/// ([`Ingredients::pitch_partner_bound`]); `None` where that lift gives none (the caller keeps its
+/// Each arm's shoulder pitch (radians) from the lift with bounded lengths and the partner bound
+/// `bound` ([`Ingredients::pitch_partner_bound`]); `None` where that lift gives none (the caller keeps its
 /// own). Pitch depends only on the upper arm's depth magnitude: not its sign, nor the torso's yaw
 /// (a rotation about the vertical), nor the mirroring of the right arm, so under scaled
 /// orthography it comes straight from the lifted shoulder and elbow (the paper's formula in the
@@ -710,7 +718,7 @@ fn pitch_with_partner_bound(
     bound: PartnerBound,
     prior: Option<&anatomy::TemporalPrior>,
 ) -> [Option<f64>; 2] {
-    let pitch_ing = Ingredients { partner_image_bound: bound, pitch_partner_bound: None, ..*ing };
+    let pitch_ing = Ingredients { partner_image_bound: bound, pitch_partner_bound: None, length_bound: true, ..*ing };
     if ing.focal_px.is_some() {
         let (with_bound, ..) = reconstruct_inner(pose, hands, opts, &pitch_ing, prior);
         return Arm::BOTH.map(|arm| with_bound.arm(arm).get_rad(ArmJoint::ShoulderPitch).map(f64::from));

@@ -1032,12 +1032,21 @@ fn winter_body() -> BodyModel {
 /// The world landmarks' arms shortened by `k` about their shoulders (MediaPipe's world upper arm
 /// is about 0.8 of the true length relative to its torso), image landmarks unchanged.
 fn shorten_world_arms(pose: &mut PoseLandmarks, k: f32) {
-    for (s, chain) in [(11usize, [13usize, 15, 17, 19, 21]), (12, [14, 16, 18, 20, 22])] {
-        let o = pose.world_landmarks_m[s];
-        for i in chain {
-            let l = &mut pose.world_landmarks_m[i];
-            (l.x, l.y, l.z) = (o.x + k * (l.x - o.x), o.y + k * (l.y - o.y), o.z + k * (l.z - o.z));
-        }
+    for arm in Arm::BOTH {
+        shorten_world_arm(pose, arm, k);
+    }
+}
+
+/// One arm's world landmarks scaled by `k` about its shoulder.
+fn shorten_world_arm(pose: &mut PoseLandmarks, arm: Arm, k: f32) {
+    let (s, chain) = match arm {
+        Arm::Left => (11usize, [13usize, 15, 17, 19, 21]),
+        Arm::Right => (12, [14, 16, 18, 20, 22]),
+    };
+    let o = pose.world_landmarks_m[s];
+    for i in chain {
+        let l = &mut pose.world_landmarks_m[i];
+        (l.x, l.y, l.z) = (o.x + k * (l.x - o.x), o.y + k * (l.y - o.y), o.z + k * (l.z - o.z));
     }
 }
 
@@ -1071,7 +1080,8 @@ fn anthropometric_lengths_round_trip_and_repair_short_world_arms() {
         (f.pose, f.hands)
     };
     for bound in [lift::PartnerBound::Always, lift::PartnerBound::Never] {
-        let ing = Ingredients { anthropometric_length: true, partner_image_bound: bound, ..exact() };
+        let ing =
+            Ingredients { anthropometric_length: true, length_bound: true, partner_image_bound: bound, ..exact() };
         for t in targets() {
             for yaw in [0.0, 30.0, 45.0] {
                 let (pose, hands) = frame_of(&t, yaw);
@@ -1080,7 +1090,8 @@ fn anthropometric_lengths_round_trip_and_repair_short_world_arms() {
             }
         }
     }
-    let params = |anthropometric_length| Ingredients { anthropometric_length, ..exact() }.lift_params();
+    let params =
+        |anthropometric_length| Ingredients { anthropometric_length, length_bound: true, ..exact() }.lift_params();
     // Straight arms horizontal and 45 degrees forward (row 7: both limbs out of the image plane),
     // 2D noise 0 and 4 px.
     let t = ArmTarget::table_row(7).unwrap();
@@ -1104,21 +1115,27 @@ fn anthropometric_lengths_round_trip_and_repair_short_world_arms() {
     }
 }
 
-/// Shoulder pitch from the partner-bound lift, every other angle from the lift without it
-/// (the default): on noisy landmarks of a turned body with short world arms (MediaPipe's) and the
-/// right arm in the image plane (its image length bounds the left's), each angle is the one of its
-/// own lift, and without the option (or with the same bound for both) the result is that lift's
-/// alone.
+/// Shoulder pitch from the lift with bounded lengths and the partner bound, every other angle
+/// from the own world lengths (the default): on noisy landmarks of a turned body with short world
+/// arms (MediaPipe's) and the right arm in the image plane (its image length bounds the left's),
+/// each angle is the one of its own lift, and without the option (or with the same lift for both)
+/// the result is that lift's alone.
 #[test]
 fn pitch_takes_the_partner_bound_lift_and_the_other_angles_the_own_one() {
     let split = Ingredients::default();
     assert_eq!(
-        (split.partner_image_bound, split.pitch_partner_bound),
-        (lift::PartnerBound::Never, Some(lift::PartnerBound::Always))
+        (split.length_bound, split.partner_image_bound, split.pitch_partner_bound),
+        (false, lift::PartnerBound::Never, Some(lift::PartnerBound::Always))
     );
     let never = Ingredients { pitch_partner_bound: None, ..split };
-    let always = Ingredients { partner_image_bound: lift::PartnerBound::Always, pitch_partner_bound: None, ..split };
-    let same = Ingredients { pitch_partner_bound: Some(lift::PartnerBound::Never), ..split };
+    let always = Ingredients {
+        length_bound: true,
+        partner_image_bound: lift::PartnerBound::Always,
+        pitch_partner_bound: None,
+        ..split
+    };
+    let bounded = Ingredients { length_bound: true, pitch_partner_bound: None, ..split };
+    let same = Ingredients { length_bound: true, pitch_partner_bound: Some(lift::PartnerBound::Never), ..split };
     let mut rng = Lcg(5);
     let mut pitch_differs = false;
     for mirrored in [false, true] {
@@ -1135,7 +1152,7 @@ fn pitch_takes_the_partner_bound_lift_and_the_other_angles_the_own_one() {
                 }
                 let run = |ing: &Ingredients| reconstruct_with(&pose, Some(&hands), &opts, ing);
                 let (s, n, a) = (run(&split), run(&never), run(&always));
-                assert_eq!(run(&same), n);
+                assert_eq!(run(&same), run(&bounded));
                 for arm in Arm::BOTH {
                     for j in JOINTS {
                         let (got, want) = (s.arm(arm).get_rad(j), n.arm(arm).get_rad(j));
@@ -1252,4 +1269,31 @@ fn generic_viewpoint_keeps_a_straight_looking_arm_straight() {
     assert!(on.iter().all(|e| *e < 0.1), "{on:?}");
     let off = errors(&reconstruct_with(&pose, None, &opts, &Ingredients { generic_view_signs: false, ..base }), &t);
     assert!(off[2] > 30.0 && off[7] > 30.0, "the world's signs alone should bend both elbows: {off:?}");
+}
+
+/// Every angle but shoulder pitch lifts each limb with its own world length (the default): a
+/// left arm whose world limbs alone are short changes the left arm's angles and no right-arm
+/// angle but pitch (whose lift's symmetric lengths couple the arms); with bounded lengths for
+/// every angle the right arm's angles move too.
+#[test]
+fn own_world_lengths_keep_one_arms_length_error_out_of_the_other_arm() {
+    let body = BodyModel::default();
+    let (left, right) = (ArmTarget::table_row(7).unwrap(), ArmTarget::table_row(4).unwrap());
+    let f = synthesize(&left, &right, &body, &Placement { yaw_deg: 30.0, ..Placement::default() }).unwrap();
+    let mut short_left = f.pose;
+    shorten_world_arm(&mut short_left, Arm::Left, 0.8);
+    let opts = ReconstructOptions::default();
+    let bounded = Ingredients { length_bound: true, ..Ingredients::default() };
+    for (ing, right_moves) in [(Ingredients::default(), false), (bounded, true)] {
+        let (a, b) = (
+            reconstruct_with(&f.pose, Some(&f.hands), &opts, &ing),
+            reconstruct_with(&short_left, Some(&f.hands), &opts, &ing),
+        );
+        let moved =
+            |arm: Arm, j: ArmJoint| (a.arm(arm).get_rad(j).unwrap() - b.arm(arm).get_rad(j).unwrap()).abs() > 1e-4;
+        assert!(JOINTS.iter().any(|j| moved(Arm::Left, *j)), "left arm unchanged under {ing:?}");
+        let right_moved: Vec<ArmJoint> =
+            JOINTS.iter().copied().filter(|j| *j != ArmJoint::ShoulderPitch && moved(Arm::Right, *j)).collect();
+        assert_eq!(!right_moved.is_empty(), right_moves, "right arm's {right_moved:?} (bounded {})", ing.length_bound);
+    }
 }
