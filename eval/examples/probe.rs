@@ -7,7 +7,11 @@
 //! ingredients it runs with); `--geometry` runs the hand-geometry variants instead of the ablation's;
 //! `--compare` lists the dev arms whose errors differ between the default and the variant named by
 //! the COMPARE environment variable (default: the second `--geometry` variant), against BASE
-//! (default: the default method); ALL set lists every arm.
+//! (default: the default method); ALL set lists every arm. `--pitch-floor [LANDMARKS.jsonl
+//! [MANIFEST]]`: the shoulder pitch that a landmark file's 2D would give with the true joints'
+//! depth (default: the dev set), under scaled
+//! orthography and under perspective (what the 2D alone allows; default: MediaPipe's reference
+//! landmarks; e.g. `mimic landmarks --mode static --hands-from-pose IMAGES --out L.jsonl` for ours).
 //! `cargo run -p mimic-eval --release --example probe [-- --per-pose | --depth | --palm | --geometry]`.
 use mimic_eval::{ablation, read_manifest, LandmarkFile, ManifestRecord};
 use mimic_reconstruct::ReconstructOptions;
@@ -55,6 +59,11 @@ fn main() {
     }
     if std::env::args().any(|a| a == "--palm") {
         palm_report();
+        return;
+    }
+    if let Some(k) = std::env::args().position(|a| a == "--pitch-floor") {
+        let arg = |i: usize| std::env::args().nth(k + i).map(std::path::PathBuf::from);
+        pitch_floor_report(arg(1), arg(2));
         return;
     }
     if std::env::args().any(|a| a == "--no-hand") {
@@ -133,6 +142,61 @@ fn dev_set_with_joints() -> (Vec<ManifestRecord>, LandmarkFile, Vec<serde_json::
     let text = std::fs::read_to_string(&path).expect("manifest");
     let joints = text.lines().map(|l| serde_json::from_str(l).expect("manifest JSON")).collect();
     (manifest, lm, joints)
+}
+
+/// Shoulder pitch MAE on the dev set from the landmark file's 2D shoulder and elbow with the true
+/// joints' depth difference: under scaled orthography (both points at the shoulder's depth, as the
+/// method assumes) and under perspective (each at its true depth, the manifest's focal length).
+/// The first is the floor of any depth estimate under the method's camera model.
+fn pitch_floor_report(landmarks: Option<std::path::PathBuf>, manifest_path: Option<std::path::PathBuf>) {
+    use mimic_eval::Observation;
+    let (mut manifest, reference, mut joints) = dev_set_with_joints();
+    if let Some(path) = &manifest_path {
+        manifest = read_manifest(path).expect("manifest");
+        let text = std::fs::read_to_string(path).expect("manifest");
+        joints = text.lines().map(|l| serde_json::from_str(l).expect("manifest JSON")).collect();
+    }
+    let lm = match landmarks {
+        Some(path) => LandmarkFile::read(&path).expect("landmark file"),
+        None => reference,
+    };
+    let pitch = |v: [f64; 3]| v[0].hypot(v[2]).atan2(v[1]).to_degrees();
+    let (mut ortho, mut persp, mut n) = (0.0, 0.0, 0usize);
+    for (rec, js) in manifest.iter().zip(joints.iter()) {
+        let Observation::Detected { pose, .. } = lm.observe(rec) else { continue };
+        let k = &js["camera"]["K"];
+        let (f, cx, cy) = (k[0][0].as_f64().unwrap(), k[0][2].as_f64().unwrap(), k[1][2].as_f64().unwrap());
+        let (w, h) = (pose.image_width as f64, pose.image_height as f64);
+        let j = &js["joints_3d_cam_m"];
+        let t = |name: &str| -> [f64; 3] { std::array::from_fn(|i| j[name][i].as_f64().unwrap()) };
+        for (side, s, e) in [("left", 11usize, 13usize), ("right", 12, 14)] {
+            let Some(truth) = js["truth_deg"][side]["shoulder_pitch"].as_f64() else { continue };
+            let (ts, te) = (t(&format!("{side}_shoulder")), t(&format!("{side}_elbow")));
+            let (z0, dz) = (ts[2], te[2] - ts[2]);
+            let px = |i: usize| [pose.landmarks[i].x as f64 * w, pose.landmarks[i].y as f64 * h];
+            let (a, b) = (px(s), px(e));
+            let o = [(b[0] - a[0]) * z0 / f, (b[1] - a[1]) * z0 / f, dz];
+            let p = [
+                ((b[0] - cx) * (z0 + dz) - (a[0] - cx) * z0) / f,
+                ((b[1] - cy) * (z0 + dz) - (a[1] - cy) * z0) / f,
+                dz,
+            ];
+            ortho += (pitch(o) - truth).abs();
+            persp += (pitch(p) - truth).abs();
+            n += 1;
+        }
+    }
+    if n == 0 {
+        eprintln!("no dev record matched the landmark file (its `source` must be the manifest's `image`)");
+        return;
+    }
+    let n = n as f64;
+    println!(
+        "{} arms: shoulder pitch from the landmarks' 2D with the true depth, scaled orthographic {:.2}, perspective {:.2}",
+        n,
+        ortho / n,
+        persp / n
+    );
 }
 
 /// Lifted vs true out-of-plane sine (dz / L) of the upper arm and forearm, per arm of the dev set.
