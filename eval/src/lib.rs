@@ -41,19 +41,39 @@ pub enum EvalError {
 pub struct LandmarkFile {
     path: String,
     by_source: HashMap<String, LandmarkRecord>,
+    /// The sources that name a file on disk (as given, or beside the landmark file), by that
+    /// file's canonical path: `mimic landmarks` writes its inputs as given on its command line,
+    /// e.g. absolute paths, which the manifest's relative `image` does not match as text.
+    by_file: HashMap<PathBuf, String>,
 }
 
 impl LandmarkFile {
     pub fn read(path: &Path) -> Result<Self, EvalError> {
         let p = path.display().to_string();
+        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         let mut by_source = HashMap::new();
+        let mut by_file = HashMap::new();
         for rec in read_records(path)? {
             let source = rec.source.clone();
+            if let Some(file) = [PathBuf::from(&source), dir.join(&source)].iter().find_map(|f| f.canonicalize().ok()) {
+                by_file.entry(file).or_insert_with(|| source.clone());
+            }
             if by_source.insert(source.clone(), rec).is_some() {
                 return Err(EvalError::DuplicateLandmarks { path: p, source_name: source });
             }
         }
-        Ok(Self { path: p, by_source })
+        Ok(Self { path: p, by_source, by_file })
+    }
+
+    /// [`LandmarkFile::observe`], and where no record's `source` is the manifest's `image`, the
+    /// record whose source names the same file as `image_path` (the image on disk).
+    pub fn observe_at(&self, rec: &ManifestRecord, image_path: &Path) -> Observation {
+        if !self.by_source.contains_key(&rec.image) {
+            if let Some(source) = image_path.canonicalize().ok().and_then(|f| self.by_file.get(&f)) {
+                return self.observe_source(source);
+            }
+        }
+        self.observe(rec)
     }
 
     pub fn path(&self) -> &str {
@@ -63,8 +83,16 @@ impl LandmarkFile {
     /// The observation for one manifest record: a miss (with its reason) when the record is
     /// absent, failed, or holds no person.
     pub fn observe(&self, rec: &ManifestRecord) -> Observation {
-        let Some(lm) = self.by_source.get(&rec.image) else {
-            return Observation::Miss { reason: "no landmark record for this image".into() };
+        self.observe_source(&rec.image)
+    }
+
+    fn observe_source(&self, source: &str) -> Observation {
+        let Some(lm) = self.by_source.get(source) else {
+            return Observation::Miss {
+                reason: "no landmark record for this image (a record's `source` must be the manifest's `image` \
+                         or name the same file)"
+                    .into(),
+            };
         };
         if let Some(err) = &lm.error {
             return Observation::Miss { reason: format!("landmark record has an error: {err}") };

@@ -198,3 +198,34 @@ fn malformed_manifest_is_rejected_naming_line_and_field() {
         mimic_eval::run(&job, |_, _| mimic_eval::Observation::Miss { reason: "x".into() }).err().unwrap().to_string();
     assert!(err.contains("m.jsonl:2") && err.contains("truth_deg.left.forearm_rotation"), "{err}");
 }
+
+/// `mimic landmarks` writes its inputs as given, e.g. absolute paths; such a record still joins
+/// the manifest's relative `image` when it names the same file (`observe_at`), and a plain text
+/// match does not.
+#[test]
+fn records_naming_the_image_file_by_another_path_join_the_manifest() {
+    let data = tempfile::tempdir().unwrap();
+    std::fs::create_dir(data.path().join("images")).unwrap();
+    std::fs::write(data.path().join("images/a.jpg"), b"").unwrap();
+    let arm = arm_json(1.0, 2.0, 3.0, 4.0, 5.0);
+    std::fs::write(
+        data.path().join("manifest.jsonl"),
+        manifest_line("images/a.jpg", 1, 0, "b1", arm.clone(), arm, None),
+    )
+    .unwrap();
+    let elsewhere = tempfile::tempdir().unwrap();
+    let absolute = data.path().join("images/a.jpg").canonicalize().unwrap();
+    let lm_path = elsewhere.path().join("lm.jsonl");
+    std::fs::write(&lm_path, landmark_line(absolute.to_str().unwrap(), Some(0.0), 0)).unwrap();
+    let lm = LandmarkFile::read(&lm_path).unwrap();
+    let manifest = mimic_eval::read_manifest(&data.path().join("manifest.jsonl")).unwrap();
+    let image = data.path().join(&manifest[0].image);
+    assert!(matches!(lm.observe_at(&manifest[0], &image), mimic_eval::Observation::Detected { .. }));
+    assert!(matches!(lm.observe(&manifest[0]), mimic_eval::Observation::Miss { .. }));
+    // A different file on disk does not match.
+    std::fs::write(data.path().join("images/b.jpg"), b"").unwrap();
+    assert!(matches!(
+        lm.observe_at(&manifest[0], &data.path().join("images/b.jpg")),
+        mimic_eval::Observation::Miss { .. }
+    ));
+}

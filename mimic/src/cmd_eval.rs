@@ -89,7 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &args.manifest,
         &manifest,
         |rec, image| match (&landmarks, inference.as_mut()) {
-            (Some(lm), _) => lm.observe(rec),
+            (Some(lm), _) => lm.observe_at(rec, image),
             (None, Some(inf)) => inf.observe(image),
             (None, None) => Observation::Miss { reason: "no landmark source".into() },
         },
