@@ -160,10 +160,15 @@ fn pitch_floor_report(landmarks: Option<std::path::PathBuf>, manifest_path: Opti
         Some(path) => LandmarkFile::read(&path).expect("landmark file"),
         None => reference,
     };
+    let base = manifest_path
+        .unwrap_or_else(|| mimic_common::config::shared_dir().join("data/dev/manifest.jsonl"))
+        .parent()
+        .map(std::path::Path::to_path_buf)
+        .unwrap_or_default();
     let pitch = |v: [f64; 3]| v[0].hypot(v[2]).atan2(v[1]).to_degrees();
     let (mut ortho, mut persp, mut n) = (0.0, 0.0, 0usize);
     for (rec, js) in manifest.iter().zip(joints.iter()) {
-        let Observation::Detected { pose, .. } = lm.observe(rec) else { continue };
+        let Observation::Detected { pose, .. } = lm.observe_at(rec, &base.join(&rec.image)) else { continue };
         let k = &js["camera"]["K"];
         let (f, cx, cy) = (k[0][0].as_f64().unwrap(), k[0][2].as_f64().unwrap(), k[1][2].as_f64().unwrap());
         let (w, h) = (pose.image_width as f64, pose.image_height as f64);
@@ -187,7 +192,7 @@ fn pitch_floor_report(landmarks: Option<std::path::PathBuf>, manifest_path: Opti
         }
     }
     if n == 0 {
-        eprintln!("no dev record matched the landmark file (its `source` must be the manifest's `image`)");
+        eprintln!("no manifest record matched the landmark file");
         return;
     }
     let n = n as f64;
