@@ -137,11 +137,17 @@ fn dev_set() -> (Vec<ManifestRecord>, LandmarkFile) {
 /// [`dev_set`] and each manifest record as raw JSON, in the same order: the true 3D joints
 /// (`joints_3d_cam_m`), which the evaluation's manifest type does not read.
 fn dev_set_with_joints() -> (Vec<ManifestRecord>, LandmarkFile, Vec<serde_json::Value>) {
-    let (manifest, lm) = dev_set();
-    let path = mimic_common::config::shared_dir().join("data/dev/manifest.jsonl");
-    let text = std::fs::read_to_string(&path).expect("manifest");
-    let joints = text.lines().map(|l| serde_json::from_str(l).expect("manifest JSON")).collect();
+    let (_, lm) = dev_set();
+    let (manifest, joints) = manifest_with_joints(&mimic_common::config::shared_dir().join("data/dev/manifest.jsonl"));
     (manifest, lm, joints)
+}
+
+/// A manifest's records, and each as raw JSON in the same order ([`dev_set_with_joints`]).
+fn manifest_with_joints(path: &std::path::Path) -> (Vec<ManifestRecord>, Vec<serde_json::Value>) {
+    let manifest = read_manifest(path).expect("manifest");
+    let text = std::fs::read_to_string(path).expect("manifest");
+    let joints = text.lines().map(|l| serde_json::from_str(l).expect("manifest JSON")).collect();
+    (manifest, joints)
 }
 
 /// Shoulder pitch MAE on the dev set from the landmark file's 2D shoulder and elbow with the true
@@ -150,22 +156,13 @@ fn dev_set_with_joints() -> (Vec<ManifestRecord>, LandmarkFile, Vec<serde_json::
 /// The first is the floor of any depth estimate under the method's camera model.
 fn pitch_floor_report(landmarks: Option<std::path::PathBuf>, manifest_path: Option<std::path::PathBuf>) {
     use mimic_eval::Observation;
-    let (mut manifest, reference, mut joints) = dev_set_with_joints();
-    if let Some(path) = &manifest_path {
-        manifest = read_manifest(path).expect("manifest");
-        let text = std::fs::read_to_string(path).expect("manifest");
-        joints = text.lines().map(|l| serde_json::from_str(l).expect("manifest JSON")).collect();
-    }
-    let lm = match landmarks {
-        Some(path) => LandmarkFile::read(&path).expect("landmark file"),
-        None => reference,
-    };
-    let base = manifest_path
-        .unwrap_or_else(|| mimic_common::config::shared_dir().join("data/dev/manifest.jsonl"))
-        .parent()
-        .map(std::path::Path::to_path_buf)
-        .unwrap_or_default();
-    let pitch = |v: [f64; 3]| v[0].hypot(v[2]).atan2(v[1]).to_degrees();
+    let shared = mimic_common::config::shared_dir();
+    let manifest_path = manifest_path.unwrap_or_else(|| shared.join("data/dev/manifest.jsonl"));
+    let (manifest, joints) = manifest_with_joints(&manifest_path);
+    let lm = LandmarkFile::read(&landmarks.unwrap_or_else(|| shared.join("data/dev/mediapipe_reference.jsonl")))
+        .expect("landmark file");
+    let base = manifest_path.parent().map(std::path::Path::to_path_buf).unwrap_or_default();
+    let pitch = |v: [f64; 3]| mimic_reconstruct::paper::shoulder_pitch(&v.into()).map(f64::to_degrees);
     let (mut ortho, mut persp, mut n) = (0.0, 0.0, 0usize);
     for (rec, js) in manifest.iter().zip(joints.iter()) {
         let Observation::Detected { pose, .. } = lm.observe_at(rec, &base.join(&rec.image)) else { continue };
@@ -186,8 +183,9 @@ fn pitch_floor_report(landmarks: Option<std::path::PathBuf>, manifest_path: Opti
                 ((b[1] - cy) * (z0 + dz) - (a[1] - cy) * z0) / f,
                 dz,
             ];
-            ortho += (pitch(o) - truth).abs();
-            persp += (pitch(p) - truth).abs();
+            let (Some(o), Some(p)) = (pitch(o), pitch(p)) else { continue };
+            ortho += (o - truth).abs();
+            persp += (p - truth).abs();
             n += 1;
         }
     }
