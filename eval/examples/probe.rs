@@ -85,8 +85,14 @@ fn main() {
     for (name, m, l) in sets {
         let manifest = read_manifest(&shared.join(m)).expect("manifest");
         let lm = LandmarkFile::read(&shared.join(l)).expect("landmarks");
-        let mut rows =
-            ablation::run(&manifest, |r| lm.observe(r), &ReconstructOptions::default(), &variants, &Default::default());
+        let mut rows = ablation::run(
+            &manifest,
+            |r| lm.observe(r),
+            &ReconstructOptions::default(),
+            &variants,
+            &Default::default(),
+            false,
+        );
         if name.starts_with("dev-sequence") {
             // Consecutive frames (30 fps): the temporal sign consistency applies.
             use mimic_reconstruct::improved::Ingredients;
@@ -105,7 +111,13 @@ fn main() {
                     Ingredients { anatomical_signs: false, ..Default::default() },
                 ),
             ] {
-                let m = mimic_eval::filtered::SignTrackedMethod::new(ReconstructOptions::default(), ing, 30.0);
+                let variant = ablation::ImprovedVariant {
+                    opts: ReconstructOptions::default(),
+                    ingredients: ing,
+                    calibration_by_body: Default::default(),
+                    manifest_focal: false,
+                };
+                let m = mimic_eval::filtered::SignTrackedMethod::new(variant, 30.0);
                 let out = mimic_eval::evaluate(&manifest, |r| lm.observe(r), &m, &indicatif::ProgressBar::hidden());
                 rows.push((label.to_string(), mimic_eval::summary::Summary::new(label, "", "", &out)));
             }
@@ -279,6 +291,7 @@ fn no_hand_report() {
             opts: ReconstructOptions::default(),
             ingredients: ungated,
             calibration_by_body: Default::default(),
+            manifest_focal: false,
         };
         let outcomes = evaluate(&manifest, |r| lm.observe(r), &method, &indicatif::ProgressBar::hidden());
         println!("== {name}: arms without a hand (pose arm: true / predicted forearm rot., wrist; |err|)");
@@ -616,6 +629,7 @@ fn compare_report() {
             opts: ReconstructOptions::default(),
             ingredients: ing,
             calibration_by_body: Default::default(),
+            manifest_focal: false,
         };
         evaluate(&manifest, |r| lm.observe(r), &m, &indicatif::ProgressBar::hidden())
     };

@@ -13,12 +13,25 @@ use crate::manifest::ManifestRecord;
 use crate::metrics::JOINTS;
 use crate::summary::Summary;
 
-/// The improved method with chosen ingredients, as a [`Reconstructor`]; with per-body limb
-/// calibrations when given (bodies without one use the world-landmark lengths).
+/// The improved method with chosen ingredients, as a [`Reconstructor`]; with per-body T-pose
+/// calibrations when given (bodies without one stay uncalibrated) and, with `manifest_focal`, each
+/// record's camera focal length where the ingredients name none.
 pub struct ImprovedVariant {
     pub opts: ReconstructOptions,
     pub ingredients: Ingredients,
     pub calibration_by_body: HashMap<String, BodyCalibration>,
+    pub manifest_focal: bool,
+}
+
+impl ImprovedVariant {
+    /// The ingredients for one record: its body's calibration and its camera's focal length.
+    pub fn ingredients_for(&self, record: &ManifestRecord) -> Ingredients {
+        Ingredients {
+            calibration: self.calibration_by_body.get(&record.body).copied().or(self.ingredients.calibration),
+            focal_px: self.ingredients.focal_px.or(if self.manifest_focal { record.focal_px } else { None }),
+            ..self.ingredients
+        }
+    }
 }
 
 impl Reconstructor for ImprovedVariant {
@@ -36,15 +49,36 @@ impl Reconstructor for ImprovedVariant {
         pose: &mimic_common::PoseLandmarks,
         hands: &mimic_common::HandLandmarks,
     ) -> mimic_common::ArmAngles {
-        let ing = Ingredients {
-            calibration: self.calibration_by_body.get(&record.body).copied().or(self.ingredients.calibration),
-            ..self.ingredients
-        };
-        improved::reconstruct_with(pose, Some(hands), &self.opts, &ing)
+        improved::reconstruct_with(pose, Some(hands), &self.opts, &self.ingredients_for(record))
     }
 }
 
-/// Per-body limb calibration from each body's calibration frame: the detected record with pose
+/// Per-body calibration from each body's T-poses, found by the image alone: the mean of
+/// [`BodyCalibration::from_t_pose`] over the body's detected records that pass
+/// [`BodyCalibration::is_t_pose`] (arms straight out sideways, facing the camera). Bodies without
+/// such a record stay uncalibrated. Returns the calibrations and the images used.
+pub fn t_pose_calibrations(
+    manifest: &[ManifestRecord],
+    observations: &HashMap<String, Observation>,
+) -> (HashMap<String, BodyCalibration>, Vec<String>) {
+    let mut by_body: HashMap<String, Vec<BodyCalibration>> = HashMap::new();
+    let mut used = Vec::new();
+    for rec in manifest {
+        let Some(Observation::Detected { pose, .. }) = observations.get(&rec.image) else { continue };
+        if !BodyCalibration::is_t_pose(pose) {
+            continue;
+        }
+        if let Some(c) = BodyCalibration::from_t_pose(pose) {
+            by_body.entry(rec.body.clone()).or_default().push(c);
+            used.push(rec.image.clone());
+        }
+    }
+    used.sort();
+    let out = by_body.into_iter().filter_map(|(b, cals)| BodyCalibration::mean(&cals).map(|c| (b, c))).collect();
+    (out, used)
+}
+
+/// Per-body calibration from each body's calibration frame: the detected record with pose
 /// label `pose_label` nearest to a frontal view (the person facing the camera in a T-pose, arms in
 /// the image plane). Returns the calibrations and the images used.
 pub fn calibrations(
@@ -77,7 +111,8 @@ pub fn calibrations(
 }
 
 /// The variants of the ablation: the paper, each ingredient added alone to it, the full method,
-/// each ingredient removed from it; and, when a focal length is given, perspective lifting.
+/// each ingredient removed from it; and, when a focal length is given, perspective lifting of every
+/// angle.
 pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
     let none = Ingredients::none();
     let all = Ingredients::default();
@@ -228,32 +263,54 @@ pub fn variants(focal_px: Option<f64>) -> Vec<(String, Ingredients)> {
         ("improved + roll noise-bias correction".into(), Ingredients { roll_noise_debias: true, ..all }),
     ];
     if let Some(f) = focal_px {
-        v.push((format!("improved + perspective lifting (f = {f} px)"), Ingredients { focal_px: Some(f), ..all }));
+        v.push((
+            format!("improved + perspective lifting of every angle (f = {f} px)"),
+            Ingredients { focal_px: Some(f), perspective_all_angles: true, ..all },
+        ));
     }
     v
 }
 
-/// Runs every variant (each also with the per-body calibrations, when some are given, as
-/// extra rows marked "+ T-pose calibration"); returns (name, summary) in order.
+/// Runs every variant uncalibrated, and each improved variant also with the per-body calibrations
+/// when some are given (rows marked "+ T-pose calibration"; with `manifest_focal` these take each
+/// record's camera focal length, which only a calibrated or all-perspective variant uses, and the
+/// full method is also run calibrated without it and calibrated with the calibration's lengths);
+/// returns (name, summary) in order.
 pub fn run(
     manifest: &[ManifestRecord],
     mut observe: impl FnMut(&ManifestRecord) -> Observation,
     opts: &ReconstructOptions,
     variants: &[(String, Ingredients)],
     calibration_by_body: &HashMap<String, BodyCalibration>,
+    manifest_focal: bool,
 ) -> Vec<(String, Summary)> {
     // Observe once: inference (or the landmark file) is the same for every variant.
     let observations: Vec<Observation> = manifest.iter().map(&mut observe).collect();
-    let mut jobs: Vec<(String, Ingredients, HashMap<String, BodyCalibration>)> =
-        variants.iter().map(|(n, i)| (n.clone(), *i, HashMap::new())).collect();
+    let mut jobs: Vec<(String, Ingredients, HashMap<String, BodyCalibration>, bool)> =
+        variants.iter().map(|(n, i)| (n.clone(), *i, HashMap::new(), manifest_focal)).collect();
     if !calibration_by_body.is_empty() {
         for (n, i) in variants.iter().filter(|(n, _)| n.starts_with("improved")) {
-            jobs.push((format!("{n} + T-pose calibration"), *i, calibration_by_body.clone()));
+            jobs.push((format!("{n} + T-pose calibration"), *i, calibration_by_body.clone(), manifest_focal));
         }
+        let all = Ingredients::default();
+        if manifest_focal {
+            jobs.push((
+                "improved (all) + T-pose calibration, scaled orthographic (no focal length)".into(),
+                all,
+                calibration_by_body.clone(),
+                false,
+            ));
+        }
+        jobs.push((
+            "improved (all) + T-pose calibration with its limb lengths".into(),
+            Ingredients { calibrated_lengths: true, ..all },
+            calibration_by_body.clone(),
+            manifest_focal,
+        ));
     }
     jobs.into_iter()
-        .map(|(name, ing, cal)| {
-            let method = ImprovedVariant { opts: *opts, ingredients: ing, calibration_by_body: cal };
+        .map(|(name, ing, cal, manifest_focal)| {
+            let method = ImprovedVariant { opts: *opts, ingredients: ing, calibration_by_body: cal, manifest_focal };
             let mut i = 0;
             let outcomes = evaluate(
                 manifest,

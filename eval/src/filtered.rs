@@ -171,23 +171,18 @@ impl Reconstructor for FilteredMethod<'_> {
 /// The improved method over a sequence with temporal depth-sign consistency
 /// ([`mimic_reconstruct::improved::anatomy::SignTracker`]): frame `k` is manifest line `k + 1` at
 /// `k x frame_period`, as for [`FilteredMethod`]; the two runs of each record (with hands, hands
-/// withheld) have their own trackers.
+/// withheld) have their own trackers. Each record's ingredients are the variant's for it (its
+/// body's calibration, its camera's focal length).
 pub struct SignTrackedMethod {
-    opts: mimic_reconstruct::ReconstructOptions,
-    ingredients: mimic_reconstruct::improved::Ingredients,
+    variant: crate::ablation::ImprovedVariant,
     frame_period_ns: u64,
     state: RefCell<(SignTracker, SignTracker, Option<usize>)>,
 }
 
 impl SignTrackedMethod {
-    pub fn new(
-        opts: mimic_reconstruct::ReconstructOptions,
-        ingredients: mimic_reconstruct::improved::Ingredients,
-        fps: f64,
-    ) -> Self {
+    pub fn new(variant: crate::ablation::ImprovedVariant, fps: f64) -> Self {
         Self {
-            opts,
-            ingredients,
+            variant,
             frame_period_ns: (1e9 / fps).round() as u64,
             state: RefCell::new((SignTracker::new(), SignTracker::new(), None)),
         }
@@ -197,7 +192,8 @@ impl SignTrackedMethod {
 impl Reconstructor for SignTrackedMethod {
     fn reconstruct(&self, pose: &PoseLandmarks, hands: &HandLandmarks) -> ArmAngles {
         // No record, no time axis: a single frame.
-        mimic_reconstruct::improved::reconstruct_with(pose, Some(hands), &self.opts, &self.ingredients)
+        let v = &self.variant;
+        mimic_reconstruct::improved::reconstruct_with(pose, Some(hands), &v.opts, &v.ingredients)
     }
 
     fn reconstruct_record(&self, record: &ManifestRecord, pose: &PoseLandmarks, hands: &HandLandmarks) -> ArmAngles {
@@ -206,7 +202,7 @@ impl Reconstructor for SignTrackedMethod {
         let first_call = s.2 != Some(record.line);
         s.2 = Some(record.line);
         let tracker = if first_call { &mut s.0 } else { &mut s.1 };
-        tracker.reconstruct(pose, Some(hands), &self.opts, &self.ingredients, t_ns)
+        tracker.reconstruct(pose, Some(hands), &self.variant.opts, &self.variant.ingredients_for(record), t_ns)
     }
 }
 
@@ -340,6 +336,7 @@ mod tests {
                 view_deg: None,
                 truth_deg: [[None; 5]; 2],
                 table_deg: None,
+                focal_px: None,
             };
             m.reconstruct_record(&rec, &PoseLandmarks::default(), &HandLandmarks::default());
             m.reconstruct_record(&rec, &PoseLandmarks::default(), &HandLandmarks::default());

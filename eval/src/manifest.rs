@@ -31,6 +31,8 @@ pub struct ManifestRecord {
     pub truth_deg: [ArmReference; 2],
     /// The paper's table angles, when the dataset has them.
     pub table_deg: Option<[ArmReference; 2]>,
+    /// The camera's horizontal focal length in pixels (`camera.K[0][0]`), when the record has it.
+    pub focal_px: Option<f64>,
 }
 
 impl ManifestRecord {
@@ -119,6 +121,13 @@ pub fn parse_record(text: &str, path: &str, line: usize) -> Result<ManifestRecor
         None | Some(Value::Null) => None,
         Some(v) => Some(arm_angles(v, "table_deg", path, line)?),
     };
+    let focal_px = match obj.get("camera").and_then(|c| c.get("K")) {
+        None | Some(Value::Null) => None,
+        Some(k) => match k.get(0).and_then(|row| row.get(0)).and_then(Value::as_f64) {
+            Some(f) if f.is_finite() && f > 0.0 => Some(f),
+            _ => return Err(invalid(path, line, "camera.K", "expected a 3x3 matrix with a positive K[0][0]")),
+        },
+    };
     Ok(ManifestRecord {
         line,
         image,
@@ -127,6 +136,7 @@ pub fn parse_record(text: &str, path: &str, line: usize) -> Result<ManifestRecor
         view_deg,
         truth_deg,
         table_deg,
+        focal_px,
     })
 }
 
@@ -175,6 +185,7 @@ mod tests {
         assert!(recs.iter().all(|r| r.table_deg.is_some() && r.view_deg.is_some()));
         assert_eq!(recs[0].pose, "1");
         assert_eq!(recs[0].image, "images/f168_p01_v00.jpg");
+        assert!(recs.iter().all(|r| r.focal_px.is_some_and(|f| (f - 710.792).abs() < 1e-3)));
     }
 
     #[test]
@@ -185,6 +196,7 @@ mod tests {
         assert_eq!(r.truth_deg[1][0], Some(90.5));
         assert_eq!(r.truth_deg[1][3], None);
         assert!(r.table_deg.is_none());
+        assert!(r.focal_px.is_none());
     }
 
     #[test]
@@ -201,6 +213,7 @@ mod tests {
             (GOOD.replace(", \"wrist_bend\": 180}}}", "}}}"), "truth_deg.right.wrist_bend"),
             (GOOD.replace("\"view_deg\": 30", "\"view_deg\": \"front\""), "view_deg"),
             (GOOD.replace("truth_deg", "truth"), "truth_deg"),
+            (GOOD.replace("\"view_deg\": 30", "\"view_deg\": 30, \"camera\": {\"K\": [[-5, 0, 1]]}"), "camera.K"),
         ];
         for (bad, field) in cases {
             let text = format!("{GOOD}\n\n{}\n", bad.replace("a.jpg", "b.jpg"));

@@ -46,6 +46,7 @@ fn improved_method_beats_the_paper_on_the_dev_set() {
         &ReconstructOptions::default(),
         &variants,
         &Default::default(),
+        false,
     );
     let (paper, ours) = (&rows[0].1.overall.vs_truth, &rows[1].1.overall.vs_truth);
     // The ingredient-free variant is the paper's method.
@@ -65,3 +66,42 @@ fn improved_method_beats_the_paper_on_the_dev_set() {
 
 /// The improved method's MAE vs truth on the dev set with MediaPipe's reference landmarks.
 const IMPROVED_DEV_MAE_DEG: [f64; 5] = [6.460, 18.782, 7.762, 37.676, 17.205];
+
+/// The same, calibrated as `mimic eval` does by default: each body on its records that look
+/// like a frontal T-pose (found without the pose labels), shoulder pitch of the calibrated
+/// bodies under perspective with the manifest's focal length.
+#[test]
+fn calibrated_improved_method_on_the_dev_set() {
+    use mimic_eval::{evaluate, Observation};
+    use std::collections::HashMap;
+    let dev = mimic_common::config::shared_dir().join("data/dev");
+    let lm = LandmarkFile::read(&dev.join("mediapipe_reference.jsonl")).unwrap();
+    let manifest = mimic_eval::read_manifest(&dev.join("manifest.jsonl")).unwrap();
+    let observations: HashMap<String, Observation> =
+        manifest.iter().map(|r| (r.image.clone(), lm.observe(r))).collect();
+    let (cal, used) = mimic_eval::ablation::t_pose_calibrations(&manifest, &observations);
+    // Frontal straight arms out sideways: the T-pose, and the three poses whose straight arms point
+    // 45 degrees forward, which perspective spreads as wide at this camera distance.
+    let candidates: Vec<String> =
+        ["f168", "m183"].iter().flat_map(|b| [1, 6, 7, 8].map(|p| format!("images/{b}_p{p:02}_v00.jpg"))).collect();
+    assert!(used.iter().all(|u| candidates.contains(u)), "{used:?}");
+    assert!(used.contains(&candidates[0]) && used.contains(&candidates[4]), "both T-poses: {used:?}");
+    assert!(cal.values().all(|c| (0.0..0.08).contains(&c.shoulder_drop_per_torso)), "{cal:?}");
+    let method = mimic_eval::ablation::ImprovedVariant {
+        opts: ReconstructOptions::default(),
+        ingredients: Default::default(),
+        calibration_by_body: cal,
+        manifest_focal: true,
+    };
+    let outcomes = evaluate(&manifest, |r| observations[&r.image].clone(), &method, &indicatif::ProgressBar::hidden());
+    let s = mimic_eval::Summary::new("", "", "", &outcomes);
+    let got: Vec<f64> = (0..5).map(|k| s.overall.vs_truth.mae_deg(k).unwrap()).collect();
+    eprintln!("calibrated improved on the dev set: {got:.3?}");
+    for (k, want) in CALIBRATED_DEV_MAE_DEG.iter().enumerate() {
+        assert!((got[k] - want).abs() < 0.05, "joint {k}: {:.3} vs pinned {want}", got[k]);
+        assert!(got[k] <= IMPROVED_DEV_MAE_DEG[k], "joint {k}: calibrated {:.3} worse than uncalibrated", got[k]);
+    }
+}
+
+/// [`calibrated_improved_method_on_the_dev_set`]'s MAE vs truth.
+const CALIBRATED_DEV_MAE_DEG: [f64; 5] = [5.38, 18.26, 7.22, 37.21, 17.05];

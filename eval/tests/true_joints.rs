@@ -136,8 +136,14 @@ fn perspective_lifting_recovers_true_angles_from_perfect_landmarks() {
     let focal = read_joints().values().next().unwrap().focal_px;
     // The geometric ingredients only (the elbow's noise-bias correction shrinks exact bends by
     // up to their assumed uncertainty, which perfect landmarks do not have).
-    let perspective = mae(Ingredients { focal_px: Some(focal), elbow_noise_debias: false, ..Ingredients::default() });
-    let perspective_debiased = mae(Ingredients { focal_px: Some(focal), ..Ingredients::default() });
+    let perspective = mae(Ingredients {
+        focal_px: Some(focal),
+        perspective_all_angles: true,
+        elbow_noise_debias: false,
+        ..Ingredients::default()
+    });
+    let perspective_debiased =
+        mae(Ingredients { focal_px: Some(focal), perspective_all_angles: true, ..Ingredients::default() });
     let orthographic = mae(Ingredients::default());
     let paper = mae(Ingredients::none());
     eprintln!("perfect landmarks, MAE vs truth: paper {paper:.2?}, improved {orthographic:.2?}, improved + perspective {perspective:.2?} (with the elbow's bias correction {perspective_debiased:.2?})");
@@ -153,4 +159,30 @@ fn perspective_lifting_recovers_true_angles_from_perfect_landmarks() {
     let mean = |a: &[f64; 5]| a.iter().sum::<f64>() / 5.0;
     assert!(mean(&orthographic) < 0.7 * mean(&paper), "{orthographic:?} vs {paper:?}");
     assert!(paper[3] > 2.0 * orthographic[3]);
+}
+
+#[test]
+fn calibrated_pitch_is_exact_under_perspective_on_perfect_landmarks() {
+    // Perfect landmarks sit on the joints: the frontal T-pose measures no shoulder offset, and
+    // with it the focal length makes shoulder pitch's own lift perspective.
+    let joints = read_joints();
+    let Observation::Detected { pose, .. } = observation(&joints["images/f168_p01_v00.jpg"]) else { panic!() };
+    assert!(improved::BodyCalibration::is_t_pose(&pose));
+    let c = improved::BodyCalibration::from_t_pose(&pose).unwrap();
+    assert!(c.shoulder_drop_per_torso.abs() < 1e-3, "{c:?}");
+    let focal = joints.values().next().unwrap().focal_px;
+    let calibrated = mae(Ingredients { calibration: Some(c), focal_px: Some(focal), ..Ingredients::default() });
+    let uncalibrated = mae(Ingredients { focal_px: Some(focal), ..Ingredients::default() });
+    let orthographic = mae(Ingredients::default());
+    eprintln!(
+        "perfect landmarks, pitch MAE: calibrated + focal {:.2}, focal alone {:.2}, orthographic {:.2}",
+        calibrated[0], uncalibrated[0], orthographic[0]
+    );
+    assert!(calibrated[0] < 0.5, "{calibrated:?}");
+    // Uncalibrated, the focal length is not used: the scaled-orthographic pitch.
+    assert!((uncalibrated[0] - orthographic[0]).abs() < 1e-9 && orthographic[0] > 1.0, "{uncalibrated:?}");
+    // The other angles stay scaled-orthographic.
+    for k in 1..5 {
+        assert!((calibrated[k] - orthographic[k]).abs() < 0.05, "{calibrated:?} vs {orthographic:?}");
+    }
 }

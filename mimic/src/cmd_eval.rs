@@ -35,15 +35,33 @@ pub struct Args {
     /// TrueType font for the figures' text.
     #[arg(long, default_value = mimic_eval::plots::DEFAULT_FONT)]
     pub font: PathBuf,
-    /// Camera focal length in pixels: perspective depth lifting for `--method improved`
-    /// (default: scaled orthographic, no calibration needed).
+    /// Camera focal length in pixels for `--method improved` (default: each record's
+    /// `camera.K[0][0]`, when the manifest has it): shoulder pitch of calibrated bodies is lifted
+    /// under perspective.
     #[arg(long)]
     pub focal_px: Option<f64>,
-    /// Calibrate each body's limb proportions on its record with this pose label nearest to a
-    /// frontal view (a T-pose facing the camera; `1` on the development set) for `--method
-    /// improved` and the ablation.
+    /// Ignore the manifest's camera intrinsics (scaled orthographic unless `--focal-px`).
+    #[arg(long)]
+    pub no_manifest_focal: bool,
+    /// With a focal length: every angle from the perspective lift, calibrated or not (without it
+    /// only calibrated bodies' shoulder pitch).
+    #[arg(long)]
+    pub perspective_all_angles: bool,
+    /// Calibrate each body on its record with this pose label nearest to a frontal view (a T-pose
+    /// facing the camera; `1` on the development set) instead of the default: every record of
+    /// the body that looks like a frontal T-pose (`BodyCalibration::is_t_pose`), found without labels.
     #[arg(long)]
     pub calibrate_pose: Option<String>,
+    /// Calibrate every body of the manifest on this one record (its `image`), e.g. a sequence's
+    /// first frame, whatever it looks like.
+    #[arg(long, conflicts_with = "calibrate_pose")]
+    pub calibrate_image: Option<String>,
+    /// No T-pose calibration (every body as an uncalibrated stranger).
+    #[arg(long, conflicts_with_all = ["calibrate_pose", "calibrate_image"])]
+    pub no_calibration: bool,
+    /// The calibration also replaces the world landmarks' limb lengths by the T-pose's.
+    #[arg(long)]
+    pub calibrated_lengths: bool,
     /// Filter the angles over time (one-euro, `[filter]` of config/reconstruct.toml, enabled
     /// whatever the file says): the manifest's records in order are consecutive video frames.
     /// Writes the filter's measured lag to filter.json.
@@ -60,7 +78,7 @@ pub struct Args {
     pub fps: f64,
     /// `--method improved` over a video: the manifest's records in order are consecutive frames
     /// (at `--fps`), and each frame's depth-sign choice also weighs the previous frame's limb
-    /// directions (temporal depth-sign consistency). Not with `--calibrate-pose`.
+    /// directions (temporal depth-sign consistency).
     #[arg(long)]
     pub track_signs: bool,
     /// Also run the improved method's ingredient ablation (writes ablation.md / ablation.json).
@@ -95,35 +113,77 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         !args.quiet,
     );
-    let (calibration_by_body, calibration_images) = match &args.calibrate_pose {
-        Some(label) => mimic_eval::ablation::calibrations(&manifest, &observations, label),
-        None => (HashMap::new(), Vec::new()),
-    };
-    if args.calibrate_pose.is_some() {
-        if calibration_images.is_empty() {
+    let (calibration_by_body, calibration_images) = if args.no_calibration {
+        (HashMap::new(), Vec::new())
+    } else if let Some(label) = &args.calibrate_pose {
+        let c = mimic_eval::ablation::calibrations(&manifest, &observations, label);
+        if c.1.is_empty() {
             bail!("--calibrate-pose: no detected record with that pose label");
         }
-        println!("calibrated {} bodies on {}", calibration_by_body.len(), calibration_images.join(", "));
+        c
+    } else if let Some(image) = &args.calibrate_image {
+        let Some(Observation::Detected { pose, .. }) = observations.get(image) else {
+            bail!("--calibrate-image: {image:?} is not a detected record of the manifest");
+        };
+        let Some(c) = mimic_reconstruct::improved::BodyCalibration::from_t_pose(pose) else {
+            bail!("--calibrate-image: {image:?} gives no calibration (its arms' landmarks are incomplete)");
+        };
+        let bodies = manifest.iter().map(|r| (r.body.clone(), c)).collect();
+        (bodies, vec![image.clone()])
+    } else {
+        mimic_eval::ablation::t_pose_calibrations(&manifest, &observations)
+    };
+    if method == Method::Improved && !args.no_calibration {
+        let bodies: std::collections::BTreeSet<&str> = manifest.iter().map(|r| r.body.as_str()).collect();
+        println!(
+            "T-pose calibration: {} of {} bodies{}",
+            calibration_by_body.len(),
+            bodies.len(),
+            if calibration_images.is_empty() {
+                String::new()
+            } else {
+                format!(" on {}", calibration_images.join(", "))
+            }
+        );
     }
+    let focal_px = args.focal_px;
+    if let Some(f) = focal_px.filter(|f| !(f.is_finite() && *f > 0.0)) {
+        bail!("--focal-px must be a positive number of pixels, got {f}");
+    }
+    let manifest_focal = !args.no_manifest_focal && focal_px.is_none();
     let improved = mimic_eval::ablation::ImprovedVariant {
         opts,
-        ingredients: mimic_reconstruct::improved::Ingredients { focal_px: args.focal_px, ..Default::default() },
+        ingredients: mimic_reconstruct::improved::Ingredients {
+            focal_px,
+            perspective_all_angles: args.perspective_all_angles,
+            calibrated_lengths: args.calibrated_lengths,
+            ..Default::default()
+        },
         calibration_by_body: calibration_by_body.clone(),
+        manifest_focal,
     };
     let paper_like = ReconstructMethod(opts);
-    if args.track_signs && (method != Method::Improved || !calibration_by_body.is_empty()) {
-        bail!("--track-signs applies to --method improved without --calibrate-pose");
+    if args.track_signs && method != Method::Improved {
+        bail!("--track-signs applies to --method improved");
     }
     if !(args.fps.is_finite() && args.fps > 0.0) {
         bail!("--fps must be positive");
     }
-    let tracked = mimic_eval::filtered::SignTrackedMethod::new(opts, improved.ingredients, args.fps);
+    let tracked = mimic_eval::filtered::SignTrackedMethod::new(
+        mimic_eval::ablation::ImprovedVariant {
+            opts,
+            ingredients: improved.ingredients,
+            calibration_by_body: calibration_by_body.clone(),
+            manifest_focal,
+        },
+        args.fps,
+    );
     let reconstructor: &dyn mimic_eval::Reconstructor = match method {
         Method::Improved if args.track_signs => &tracked,
         Method::Improved => &improved,
         _ => {
-            if args.focal_px.is_some() {
-                bail!("--focal-px only applies to --method improved");
+            if args.focal_px.is_some() || args.perspective_all_angles || args.calibrated_lengths {
+                bail!("--focal-px, --perspective-all-angles and --calibrated-lengths only apply to --method improved");
             }
             &paper_like
         }
@@ -151,14 +211,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if landmark_source == LandmarkSource::World {
         method_name.push_str(" (world landmarks)");
     }
-    if let (Method::Improved, Some(f)) = (method, args.focal_px) {
-        method_name.push_str(&format!(" (perspective, f = {f} px)"));
+    if method == Method::Improved {
+        let focal = match (focal_px, manifest_focal && manifest.iter().any(|r| r.focal_px.is_some())) {
+            (Some(f), _) => Some(format!("f = {f} px")),
+            (None, true) => Some("f from the manifest's camera".to_string()),
+            (None, false) => None,
+        };
+        match (focal, args.perspective_all_angles) {
+            (Some(f), true) => method_name.push_str(&format!(" (perspective, every angle, {f})")),
+            (Some(f), false) => method_name.push_str(&format!(" (perspective shoulder pitch when calibrated, {f})")),
+            (None, _) => {}
+        }
     }
     if args.no_hands {
         method_name.push_str(" (no hands)");
     }
     if method == Method::Improved && !calibration_by_body.is_empty() {
-        method_name.push_str(&format!(" (T-pose calibration: {})", calibration_images.join(", ")));
+        method_name.push_str(&format!(
+            " (T-pose calibration{}: {})",
+            if args.calibrated_lengths { " with its limb lengths" } else { "" },
+            calibration_images.join(", ")
+        ));
     }
     let landmarks_label = match &args.landmarks {
         Some(p) => format!("`{}`", p.display()),
@@ -202,13 +275,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     println!("wrote {} and {}", out.results_json.display(), out.report_md.display());
     if args.ablation {
-        let variants = mimic_eval::ablation::variants(args.focal_px);
+        // An explicit focal length is every variant's camera (only calibrated ones use it).
+        let variants: Vec<_> = mimic_eval::ablation::variants(focal_px)
+            .into_iter()
+            .map(|(n, i)| (n, mimic_reconstruct::improved::Ingredients { focal_px: i.focal_px.or(focal_px), ..i }))
+            .collect();
         let rows = mimic_eval::ablation::run(
             &manifest,
             |rec| observations.get(&rec.image).cloned().unwrap_or(Observation::Miss { reason: "not observed".into() }),
             &opts,
             &variants,
             &calibration_by_body,
+            manifest_focal,
         );
         let table = mimic_eval::ablation::markdown(&rows);
         let path = args.out.join("ablation.md");

@@ -18,9 +18,31 @@ pub struct ReconstructConfig {
     pub hand_matching: HandMatching,
     /// Fraction of the larger image side.
     pub hand_match_radius: f64,
+    /// The camera's focal length in pixels; 0 (or absent) = unknown (scaled orthographic).
+    #[serde(default)]
+    pub focal_px: f64,
     /// Temporal filtering of the angles (video); off when absent.
     #[serde(default)]
     pub filter: crate::filter::FilterConfig,
+    /// The per-person T-pose calibration of a stream; the defaults when absent.
+    #[serde(default)]
+    pub calibration: CalibrationConfig,
+}
+
+/// `[calibration]`: how a stream calibrates on the person's T-pose ([`crate::StreamReconstructor`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationConfig {
+    /// T-pose frames averaged into the calibration; 0 = never calibrate.
+    pub t_pose_frames: u32,
+    /// A person absent this long is forgotten (calibration starts again).
+    pub forget_after_s: f64,
+}
+
+impl Default for CalibrationConfig {
+    fn default() -> Self {
+        Self { t_pose_frames: 10, forget_after_s: 3.0 }
+    }
 }
 
 impl Default for ReconstructConfig {
@@ -33,7 +55,9 @@ impl Default for ReconstructConfig {
             use_hands: o.use_hands,
             hand_matching: o.hand_matching,
             hand_match_radius: o.hand_match_radius,
+            focal_px: 0.0,
             filter: crate::filter::FilterConfig::default(),
+            calibration: CalibrationConfig::default(),
         }
     }
 }
@@ -44,6 +68,18 @@ impl Validate for ReconstructConfig {
             return Err(FieldError::new(
                 "hand_match_radius",
                 format!("must be a fraction of the larger image side in (0, 1], got {}", self.hand_match_radius),
+            ));
+        }
+        if !(self.focal_px.is_finite() && self.focal_px >= 0.0) {
+            return Err(FieldError::new(
+                "focal_px",
+                format!("must be the focal length in pixels, or 0 when unknown, got {}", self.focal_px),
+            ));
+        }
+        if !(self.calibration.forget_after_s.is_finite() && self.calibration.forget_after_s > 0.0) {
+            return Err(FieldError::new(
+                "calibration.forget_after_s",
+                format!("must be a positive number of seconds, got {}", self.calibration.forget_after_s),
             ));
         }
         self.filter.validate()
@@ -103,6 +139,12 @@ mod tests {
         let bad = format!("{}\nbogus_field = 1\n", repo_text());
         let err = parse_toml::<ReconstructConfig>(&bad, p).unwrap_err().to_string();
         assert!(err.contains("bogus_field"), "{err}");
+        let bad = repo_text().replace("focal_px = 0.0", "focal_px = -700.0");
+        let err = parse_toml::<ReconstructConfig>(&bad, p).unwrap_err().to_string();
+        assert!(err.contains("focal_px"), "{err}");
+        let bad = repo_text().replace("forget_after_s = 3.0", "forget_after_s = 0.0");
+        let err = parse_toml::<ReconstructConfig>(&bad, p).unwrap_err().to_string();
+        assert!(err.contains("calibration.forget_after_s"), "{err}");
         let bad = repo_text().replace("use_hands = true", "");
         let err = parse_toml::<ReconstructConfig>(&bad, p).unwrap_err().to_string();
         assert!(err.contains("use_hands"), "{err}");

@@ -166,16 +166,69 @@ pub fn reconstruct(pose: &PoseLandmarks, hands: Option<&HandLandmarks>, opts: &R
 /// [`reconstruct`] over a video stream, frame after frame: the improved method's depth-sign
 /// choice also weighs the previous frame's limb directions (temporal depth-sign consistency,
 /// [`improved::anatomy::SignTracker`], timed by each pose's `meta.capture_ns`; a gap over
-/// [`improved::anatomy::TEMPORAL_PRIOR_MAX_GAP_S`] starts afresh). The paper's method is
-/// stateless. For consecutive frames of one camera only.
-#[derive(Debug, Clone, Default)]
+/// [`improved::anatomy::TEMPORAL_PRIOR_MAX_GAP_S`] starts afresh), and the person's T-pose
+/// calibration is taken from the stream ([`improved::TPoseCalibrator`]) and applied from then on,
+/// with the camera's focal length when known ([`improved::Ingredients::focal_px`]). The paper's
+/// method is stateless. For consecutive frames of one camera only.
+#[derive(Debug, Clone)]
 pub struct StreamReconstructor {
     tracker: improved::anatomy::SignTracker,
+    calibrator: improved::TPoseCalibrator,
+    focal_px: Option<f64>,
+}
+
+impl Default for StreamReconstructor {
+    fn default() -> Self {
+        Self::with_calibration(&config::CalibrationConfig::default(), None)
+    }
 }
 
 impl StreamReconstructor {
+    /// The default calibration settings, focal length unknown.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// As `config/reconstruct.toml` says ([`config::ReconstructConfig::focal_px`], `[calibration]`).
+    pub fn from_config(cfg: &config::ReconstructConfig) -> Self {
+        Self::with_calibration(&cfg.calibration, (cfg.focal_px > 0.0).then_some(cfg.focal_px))
+    }
+
+    pub fn with_calibration(cal: &config::CalibrationConfig, focal_px: Option<f64>) -> Self {
+        Self {
+            tracker: improved::anatomy::SignTracker::new(),
+            calibrator: improved::TPoseCalibrator::new(
+                cal.t_pose_frames as usize,
+                (cal.forget_after_s * 1e9).round() as u64,
+            ),
+            focal_px,
+        }
+    }
+
+    /// The person's calibration, once the stream has shown their T-pose.
+    pub fn calibration(&self) -> Option<improved::BodyCalibration> {
+        self.calibrator.calibration()
+    }
+
+    /// The frame's angles, and what the frame did to the calibration (improved method only).
+    pub fn reconstruct_with_events(
+        &mut self,
+        pose: &PoseLandmarks,
+        hands: Option<&HandLandmarks>,
+        opts: &ReconstructOptions,
+    ) -> (ArmAngles, Option<improved::CalibrationEvent>) {
+        match opts.method {
+            Method::Improved => {
+                let event = self.calibrator.observe(pose, pose.meta.capture_ns);
+                let ing = improved::Ingredients {
+                    calibration: self.calibrator.calibration(),
+                    focal_px: self.focal_px,
+                    ..improved::Ingredients::default()
+                };
+                (self.tracker.reconstruct(pose, hands, opts, &ing, pose.meta.capture_ns), event)
+            }
+            Method::Paper => (reconstruct(pose, hands, opts), None),
+        }
     }
 
     pub fn reconstruct(
@@ -184,11 +237,6 @@ impl StreamReconstructor {
         hands: Option<&HandLandmarks>,
         opts: &ReconstructOptions,
     ) -> ArmAngles {
-        match opts.method {
-            Method::Improved => {
-                self.tracker.reconstruct(pose, hands, opts, &improved::Ingredients::default(), pose.meta.capture_ns)
-            }
-            Method::Paper => reconstruct(pose, hands, opts),
-        }
+        self.reconstruct_with_events(pose, hands, opts).0
     }
 }

@@ -12,6 +12,7 @@ use mimic_common::config::NicoConfig;
 use mimic_common::service::PipelineArgs;
 use mimic_common::transport::{EndOfStreamWatch, Stage, Transport, Waiter, Wake};
 use mimic_common::{ArmAngles, HandLandmarks, MotorGoals, PoseLandmarks};
+use mimic_reconstruct::improved::CalibrationEvent;
 use mimic_reconstruct::{GoalMapper, ReconstructConfig};
 
 #[derive(Parser)]
@@ -164,9 +165,9 @@ fn run(args: Args) -> Result<()> {
     let mut joiner = Joiner::new(wait, cfg.reconstruct.max_pending_frames);
     // Frames leave the joiner in order: the improved method's temporal depth-sign consistency
     // (timed by capture stamps, so a replay with shifted stamps reconstructs identically).
-    let mut stream = mimic_reconstruct::StreamReconstructor::new();
+    let mut stream = mimic_reconstruct::StreamReconstructor::from_config(&reconstruct_cfg);
     eos.send_ready()?;
-    tracing::info!(domain = %cfg.ipc.domain, hands_wait_ms = wait.as_millis() as u64, method = options.method.name(), "reconstruct ready");
+    tracing::info!(domain = %cfg.ipc.domain, hands_wait_ms = wait.as_millis() as u64, method = options.method.name(), focal_px = reconstruct_cfg.focal_px, t_pose_frames = reconstruct_cfg.calibration.t_pose_frames, "reconstruct ready");
 
     let mut frames_done = 0u64;
     loop {
@@ -195,7 +196,18 @@ fn run(args: Args) -> Result<()> {
             eos.on_idle()?;
         }
         for j in ready {
-            let mut angles = stream.reconstruct(&j.pose, j.hands.as_ref(), &options);
+            let (mut angles, event) = stream.reconstruct_with_events(&j.pose, j.hands.as_ref(), &options);
+            match event {
+                Some(CalibrationEvent::Calibrated(c)) => tracing::info!(
+                    frame = j.pose.meta.frame_id,
+                    shoulder_drop_per_torso = c.shoulder_drop_per_torso,
+                    "calibrated on the person's T-pose"
+                ),
+                Some(CalibrationEvent::Forgotten) => {
+                    tracing::info!(frame = j.pose.meta.frame_id, "person gone: calibration cleared")
+                }
+                None => {}
+            }
             angles.meta = j.pose.meta;
             let mut angles = filter.apply(&angles);
             angles.meta.received_ns = j.received_ns;

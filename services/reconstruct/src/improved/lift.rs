@@ -27,16 +27,34 @@ pub const ARM_CHAIN: [(usize, usize); 11] = [
     (16, 22),
 ];
 
-/// Limb lengths of one person as ratios to their torso's image height (shoulder midpoint to hip
-/// midpoint), measured once on a frame where they face the camera with the arms in the image
-/// plane (a T-pose): the torso's image height barely changes with body yaw, so the ratios carry
-/// over to every view and distance.
+/// One person's body as measured once on a frame where they face the camera with the arms
+/// straight out sideways in the image plane (a T-pose), as ratios to their torso's image height
+/// (shoulder midpoint to hip midpoint): the torso's image height barely changes with body yaw,
+/// so the ratios carry over to every view and distance.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BodyCalibration {
     pub upper_arm_per_torso: f64,
     pub forearm_per_torso: f64,
     pub shoulder_width_per_torso: f64,
+    /// How far the pose model's shoulder landmarks sit above the shoulder joint centres, along the
+    /// torso: a straight arm's joint centres lie on one line (in any camera, lines project to
+    /// lines), so in the T-pose the shoulder landmark's distance from its arm's elbow -> wrist
+    /// line is that offset (both arms averaged; positive: the landmark toward the head). MediaPipe
+    /// marks the top of the shoulder, not the joint the arm turns about; the offset depends on the
+    /// person's build (1-5% of the torso on the dev set's two bodies, eval/RESULTS.md).
+    pub shoulder_drop_per_torso: f64,
 }
+
+/// [`BodyCalibration::is_t_pose`]: smallest image angle at each elbow (a straight arm).
+pub const T_POSE_MIN_ELBOW_DEG: f64 = 165.0;
+/// [`BodyCalibration::is_t_pose`]: largest angle between each forearm's image line and the
+/// perpendicular to the torso (arms out sideways).
+pub const T_POSE_MAX_TILT_DEG: f64 = 15.0;
+/// [`BodyCalibration::is_t_pose`]: largest yaw of the world landmarks' shoulder line (the person
+/// faces the camera; MediaPipe's world yaw reads 18-24 degrees at a true 30-45, 0-1 facing it).
+pub const T_POSE_MAX_WORLD_YAW_DEG: f64 = 10.0;
+/// [`BodyCalibration::is_t_pose`]: smallest visibility of the shoulders, elbows and wrists.
+pub const T_POSE_MIN_VISIBILITY: f32 = 0.5;
 
 /// Image height of the torso in pixels (shoulder midpoint to hip midpoint).
 pub fn torso_px(pose: &PoseLandmarks) -> Option<f64> {
@@ -51,25 +69,137 @@ pub fn torso_px(pose: &PoseLandmarks) -> Option<f64> {
     (t > 0.0).then_some(t)
 }
 
+/// Image pixels of a pose landmark.
+fn image_px(pose: &PoseLandmarks, i: usize) -> [f64; 2] {
+    let l = &pose.landmarks[i];
+    [l.x as f64 * pose.image_width as f64, l.y as f64 * pose.image_height as f64]
+}
+
+/// The torso's unit "up" direction in the image (hip midpoint -> shoulder midpoint) and its length
+/// in pixels.
+fn torso_up_px(pose: &PoseLandmarks) -> Option<([f64; 2], f64)> {
+    let t = torso_px(pose)?;
+    let mid = |a: usize, b: usize| {
+        let (p, q) = (image_px(pose, a), image_px(pose, b));
+        [(p[0] + q[0]) * 0.5, (p[1] + q[1]) * 0.5]
+    };
+    let (s, hp) = (mid(11, 12), mid(23, 24));
+    Some(([(s[0] - hp[0]) / t, (s[1] - hp[1]) / t], t))
+}
+
+/// Each arm as (shoulder, elbow, wrist) pose indices.
+const ARMS: [[usize; 3]; 2] = [[11, 13, 15], [12, 14, 16]];
+
 impl BodyCalibration {
-    /// From a frame with the arms in the image plane: both sides' image lengths, averaged.
+    /// From a T-pose ([`BodyCalibration::is_t_pose`]): both sides' image lengths, averaged, and
+    /// the shoulder landmarks' offset from the straight arms' lines.
     pub fn from_t_pose(pose: &PoseLandmarks) -> Option<Self> {
-        let (w, h) = (pose.image_width as f64, pose.image_height as f64);
         let lm = &pose.landmarks;
         let torso = torso_px(pose)?;
         let d = |a: usize, b: usize| {
-            (finite(&lm[a]) && finite(&lm[b]))
-                .then(|| (((lm[b].x - lm[a].x) as f64) * w).hypot(((lm[b].y - lm[a].y) as f64) * h))
+            (finite(&lm[a]) && finite(&lm[b])).then(|| {
+                let (p, q) = (image_px(pose, a), image_px(pose, b));
+                (q[0] - p[0]).hypot(q[1] - p[1])
+            })
         };
+        let (up, _) = torso_up_px(pose)?;
+        let mut drop = 0.0;
+        for [s, e, w] in ARMS {
+            if !(finite(&lm[s]) && finite(&lm[e]) && finite(&lm[w])) {
+                return None;
+            }
+            let (ps, pe, pw) = (image_px(pose, s), image_px(pose, e), image_px(pose, w));
+            let f = [pw[0] - pe[0], pw[1] - pe[1]];
+            let len = f[0].hypot(f[1]);
+            if len.is_nan() || len <= 0.0 {
+                return None;
+            }
+            // Unit normal of the forearm's line, turned toward the head.
+            let mut n = [-f[1] / len, f[0] / len];
+            if n[0] * up[0] + n[1] * up[1] < 0.0 {
+                n = [-n[0], -n[1]];
+            }
+            drop += ((ps[0] - pe[0]) * n[0] + (ps[1] - pe[1]) * n[1]) / torso / 2.0;
+        }
         let c = Self {
             upper_arm_per_torso: (d(11, 13)? + d(12, 14)?) / 2.0 / torso,
             forearm_per_torso: (d(13, 15)? + d(14, 16)?) / 2.0 / torso,
             shoulder_width_per_torso: d(11, 12)? / torso,
+            shoulder_drop_per_torso: drop,
         };
-        [c.upper_arm_per_torso, c.forearm_per_torso, c.shoulder_width_per_torso]
+        ([c.upper_arm_per_torso, c.forearm_per_torso, c.shoulder_width_per_torso]
             .iter()
             .all(|r| r.is_finite() && *r > 0.0)
-            .then_some(c)
+            && c.shoulder_drop_per_torso.is_finite())
+        .then_some(c)
+    }
+
+    /// Whether the frame shows a T-pose facing the camera, the frame [`BodyCalibration::from_t_pose`]
+    /// needs: both arms straight ([`T_POSE_MIN_ELBOW_DEG`]) and out sideways, away from the body and
+    /// perpendicular to the torso ([`T_POSE_MAX_TILT_DEG`]), in the image; the world landmarks'
+    /// shoulder line facing the camera ([`T_POSE_MAX_WORLD_YAW_DEG`]); the arms clearly visible.
+    /// (The image alone cannot tell a T-pose from straight arms 45 degrees forward at a short
+    /// camera distance, whose hands perspective spreads as far: those calibrate slightly worse.)
+    pub fn is_t_pose(pose: &PoseLandmarks) -> bool {
+        let lm = &pose.landmarks;
+        let wl = &pose.world_landmarks_m;
+        let Some((up, _)) = torso_up_px(pose) else { return false };
+        if !ARMS.iter().flatten().all(|&i| finite(&lm[i]) && lm[i].visibility >= T_POSE_MIN_VISIBILITY) {
+            return false;
+        }
+        if !(finite(&wl[11]) && finite(&wl[12])) {
+            return false;
+        }
+        let world_yaw = ((wl[11].z - wl[12].z) as f64).abs().atan2(((wl[11].x - wl[12].x) as f64).abs());
+        if world_yaw > T_POSE_MAX_WORLD_YAW_DEG.to_radians() {
+            return false;
+        }
+        let (l_sh, r_sh) = (image_px(pose, 11), image_px(pose, 12));
+        ARMS.iter().all(|&[s, e, w]| {
+            let (ps, pe, pw) = (image_px(pose, s), image_px(pose, e), image_px(pose, w));
+            let other = if s == 11 { r_sh } else { l_sh };
+            // Outward along the shoulder line, from the other shoulder to this one.
+            let out = [ps[0] - other[0], ps[1] - other[1]];
+            let (a, f) = ([ps[0] - pe[0], ps[1] - pe[1]], [pw[0] - pe[0], pw[1] - pe[1]]);
+            let (la, lf) = (a[0].hypot(a[1]), f[0].hypot(f[1]));
+            if !(la > 0.0 && lf > 0.0) {
+                return false;
+            }
+            let elbow = ((a[0] * f[0] + a[1] * f[1]) / (la * lf)).clamp(-1.0, 1.0).acos();
+            let tilt = ((f[0] * up[0] + f[1] * up[1]) / lf).abs().clamp(0.0, 1.0).asin();
+            let outward = -(a[0] * out[0] + a[1] * out[1]) > 0.0 && f[0] * out[0] + f[1] * out[1] > 0.0;
+            elbow >= T_POSE_MIN_ELBOW_DEG.to_radians() && tilt <= T_POSE_MAX_TILT_DEG.to_radians() && outward
+        })
+    }
+
+    /// The pose with its two shoulder landmarks moved onto the shoulder joint centres: down the
+    /// torso by [`BodyCalibration::shoulder_drop_per_torso`] of its image height (image landmarks
+    /// only; the world landmarks give lengths and depth evidence, not positions).
+    pub fn place_shoulders(&self, pose: &PoseLandmarks) -> PoseLandmarks {
+        let mut out = *pose;
+        let Some((up, torso)) = torso_up_px(pose) else { return out };
+        let (w, h) = (pose.image_width as f64, pose.image_height as f64);
+        let shift = self.shoulder_drop_per_torso * torso;
+        for i in [11, 12] {
+            let l = &mut out.landmarks[i];
+            l.x = (l.x as f64 - shift * up[0] / w) as f32;
+            l.y = (l.y as f64 - shift * up[1] / h) as f32;
+        }
+        out
+    }
+
+    /// The mean of several calibrations (e.g. the frames of a held T-pose); `None` for none.
+    pub fn mean(cals: &[Self]) -> Option<Self> {
+        let n = cals.len() as f64;
+        (n > 0.0).then(|| {
+            let m = |f: fn(&Self) -> f64| cals.iter().map(f).sum::<f64>() / n;
+            Self {
+                upper_arm_per_torso: m(|c| c.upper_arm_per_torso),
+                forearm_per_torso: m(|c| c.forearm_per_torso),
+                shoulder_width_per_torso: m(|c| c.shoulder_width_per_torso),
+                shoulder_drop_per_torso: m(|c| c.shoulder_drop_per_torso),
+            }
+        })
     }
 
     /// The calibrated length (pixels) of a limb of the arm chain, if it is one of the calibrated.
@@ -81,6 +211,64 @@ impl BodyCalibration {
             _ => return None,
         };
         Some(r * torso_px)
+    }
+}
+
+/// The T-pose calibration of a video stream: the mean of [`BodyCalibration::from_t_pose`] over
+/// the first `frames_needed` frames that pass [`BodyCalibration::is_t_pose`] (not necessarily
+/// consecutive), then fixed. A person absent for `forget_after_ns` (someone else may come) clears
+/// it and calibration starts again.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TPoseCalibrator {
+    frames_needed: usize,
+    forget_after_ns: u64,
+    collected: Vec<BodyCalibration>,
+    calibration: Option<BodyCalibration>,
+    last_seen_ns: Option<u64>,
+}
+
+/// What a frame did to a [`TPoseCalibrator`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CalibrationEvent {
+    /// The frame completed the calibration.
+    Calibrated(BodyCalibration),
+    /// The person had been absent long enough: the calibration was cleared.
+    Forgotten,
+}
+
+impl TPoseCalibrator {
+    /// `frames_needed` 0 never calibrates.
+    pub fn new(frames_needed: usize, forget_after_ns: u64) -> Self {
+        Self { frames_needed, forget_after_ns, collected: Vec::new(), calibration: None, last_seen_ns: None }
+    }
+
+    /// Feeds the frame captured at `t_ns`.
+    pub fn observe(&mut self, pose: &PoseLandmarks, t_ns: u64) -> Option<CalibrationEvent> {
+        if !pose.is_present() {
+            let gone = self.last_seen_ns.is_some_and(|t| t_ns.saturating_sub(t) >= self.forget_after_ns);
+            if gone && (self.calibration.is_some() || !self.collected.is_empty()) {
+                self.collected.clear();
+                self.calibration = None;
+                self.last_seen_ns = None;
+                return Some(CalibrationEvent::Forgotten);
+            }
+            return None;
+        }
+        self.last_seen_ns = Some(t_ns);
+        if self.calibration.is_some() || self.frames_needed == 0 || !BodyCalibration::is_t_pose(pose) {
+            return None;
+        }
+        self.collected.push(BodyCalibration::from_t_pose(pose)?);
+        if self.collected.len() < self.frames_needed {
+            return None;
+        }
+        self.calibration = BodyCalibration::mean(&self.collected);
+        self.collected.clear();
+        self.calibration.map(CalibrationEvent::Calibrated)
+    }
+
+    pub fn calibration(&self) -> Option<BodyCalibration> {
+        self.calibration
     }
 }
 

@@ -123,7 +123,10 @@ use crate::paper::{self, PaperArmAngles};
 use crate::prepare::{self, ArmPoints};
 use crate::{LandmarkSource, ReconstructOptions};
 
-pub use lift::{BodyCalibration, DepthMagnitude, DepthSign, HandLiftScale, LiftParams, PalmarCue, PartnerBound};
+pub use lift::{
+    BodyCalibration, CalibrationEvent, DepthMagnitude, DepthSign, HandLiftScale, LiftParams, PalmarCue, PartnerBound,
+    TPoseCalibrator,
+};
 
 /// Sine of the band behind the frontal plane within which an arm still counts as in front:
 /// the spurious relative depth sqrt(2 * 0.05) that a 5% limb-length error gives (see the module
@@ -211,12 +214,22 @@ pub struct Ingredients {
     /// propagated from the lift's depth uncertainty and MediaPipe's 2D error
     /// ([`elbow_sigma_deg`]); never narrower than `straight_blend_deg`.
     pub elbow_uncertainty_band: bool,
-    /// The person's limb proportions from a T-pose ([`BodyCalibration`]); `None`: from the
-    /// world landmarks.
+    /// The person's T-pose calibration ([`BodyCalibration`]): the shoulder landmarks moved onto
+    /// the shoulder joint centres ([`BodyCalibration::place_shoulders`]) and, with
+    /// `calibrated_lengths`, the limb proportions; `None`: uncalibrated.
     pub calibration: Option<BodyCalibration>,
-    /// Camera focal length in pixels: perspective lifting ([`lift::lift_pose_perspective`]);
-    /// `None`: scaled orthographic.
+    /// The calibration's limb proportions replace the world landmarks' lengths (off: the
+    /// proportions of a single frame's image are noisier than the world lengths, eval/RESULTS.md).
+    pub calibrated_lengths: bool,
+    /// Camera focal length in pixels (its intrinsics). With a `calibration`, shoulder pitch's own
+    /// lift is perspective ([`lift::lift_pose_perspective`]); uncalibrated it is not, because
+    /// perspective is exact for joint centres and the uncalibrated shoulder landmark is not one
+    /// (dev set 6.09 -> 5.67 but dev sequence 5.06 -> 5.93 without the calibration). `None`:
+    /// scaled orthographic.
     pub focal_px: Option<f64>,
+    /// With `focal_px`: every angle from the perspective lift, calibrated or not (exact on perfect
+    /// landmarks; on MediaPipe's it loses the anatomical sign choice, which is scaled-orthographic).
+    pub perspective_all_angles: bool,
     /// Arms without a matched hand: the palm's two depth solutions (the pose's knuckles as given
     /// and mirrored in depth about the wrist, the same 2D) both evaluated and their forearm
     /// rotations and wrist bends averaged ([`combine_mirror_solutions`]).
@@ -301,7 +314,9 @@ impl Default for Ingredients {
             knuckle_line: false,
             elbow_uncertainty_band: true,
             calibration: None,
+            calibrated_lengths: false,
             focal_px: None,
+            perspective_all_angles: false,
             pose_palm_mirror_average: false,
             elbow_noise_debias: true,
             hand_own_scale: false,
@@ -341,7 +356,9 @@ impl Ingredients {
             knuckle_line: false,
             elbow_uncertainty_band: false,
             calibration: None,
+            calibrated_lengths: false,
             focal_px: None,
+            perspective_all_angles: false,
             pose_palm_mirror_average: false,
             elbow_noise_debias: false,
             hand_own_scale: false,
@@ -553,7 +570,7 @@ pub fn refine_landmarks(
     let mut perspective = None;
     if ing.lift_depth {
         let params = ing.lift_params();
-        let lifted = match ing.focal_px {
+        let lifted = match ing.full_perspective_focal_px() {
             Some(f) => {
                 // Depth uncertainty as for the scaled-orthographic lift (the same limbs and evidence).
                 if let Some((_, sig)) = lift::lift_pose_with_sigma(pose, &params) {
@@ -587,7 +604,7 @@ pub fn refine_landmarks(
                 }
             }
         }
-        if let (Some(p), Some(f)) = (&perspective, ing.focal_px) {
+        if let (Some(p), Some(f)) = (&perspective, ing.full_perspective_focal_px()) {
             // Perspective: each matched hand moved to the torso's depth with the hand model's depth.
             let slots = prepare::match_hands(pose, &h, &opts);
             for arm in Arm::BOTH {
@@ -691,6 +708,14 @@ pub fn reconstruct_detailed(
     ing: &Ingredients,
     prior: Option<&anatomy::TemporalPrior>,
 ) -> Detailed {
+    let placed;
+    let pose = match &ing.calibration {
+        Some(c) => {
+            placed = c.place_shoulders(pose);
+            &placed
+        }
+        None => pose,
+    };
     let (mut angles, directions, points, yaw, bands) = reconstruct_inner(pose, hands, opts, ing, prior);
     let pitch_lift_differs = |b: &PartnerBound| *b != ing.partner_image_bound || !ing.length_bound;
     if let Some(bound) = ing.pitch_partner_bound.filter(|b| pitch_lift_differs(b) && ing.lift_depth) {
@@ -709,7 +734,7 @@ pub fn reconstruct_detailed(
 /// own). Pitch depends only on the upper arm's depth magnitude: not its sign, nor the torso's yaw
 /// (a rotation about the vertical), nor the mirroring of the right arm, so under scaled
 /// orthography it comes straight from the lifted shoulder and elbow (the paper's formula in the
-/// image frame, y down); with a focal length the whole method runs again.
+/// image frame, y down); under perspective ([`Ingredients::focal_px`]) the whole method runs again.
 fn pitch_with_partner_bound(
     pose: &PoseLandmarks,
     hands: Option<&HandLandmarks>,
@@ -719,7 +744,8 @@ fn pitch_with_partner_bound(
     prior: Option<&anatomy::TemporalPrior>,
 ) -> [Option<f64>; 2] {
     let pitch_ing = Ingredients { partner_image_bound: bound, pitch_partner_bound: None, length_bound: true, ..*ing };
-    if ing.focal_px.is_some() {
+    if ing.focal_px.is_some() && (ing.calibration.is_some() || ing.perspective_all_angles) {
+        let pitch_ing = Ingredients { perspective_all_angles: true, ..pitch_ing };
         let (with_bound, ..) = reconstruct_inner(pose, hands, opts, &pitch_ing, prior);
         return Arm::BOTH.map(|arm| with_bound.arm(arm).get_rad(ArmJoint::ShoulderPitch).map(f64::from));
     }
@@ -738,13 +764,18 @@ fn pitch_with_partner_bound(
 }
 
 impl Ingredients {
+    /// The focal length when every angle is lifted under perspective.
+    fn full_perspective_focal_px(&self) -> Option<f64> {
+        self.focal_px.filter(|_| self.perspective_all_angles)
+    }
+
     /// The depth lift's parameters under these ingredients ([`lift::lift_pose`]).
     pub fn lift_params(&self) -> LiftParams {
         LiftParams {
             sign: self.depth_sign,
             length_bound: self.length_bound,
             magnitude: self.depth_magnitude,
-            calibration: self.calibration,
+            calibration: if self.calibrated_lengths { self.calibration } else { None },
             depth_noise_debias: self.depth_noise_debias,
             image_length_noise: self.depth_image_length_noise,
             partner_image_bound: self.partner_image_bound,
@@ -785,7 +816,7 @@ fn reconstruct_inner(
     // anatomical choice.
     let flipped_bodies: Vec<(anatomy::SignFlip, prepare::PreparedBody)> = if ing.anatomical_signs
         && ing.lift_depth
-        && ing.focal_px.is_none()
+        && ing.full_perspective_focal_px().is_none()
         && opts_r.landmark_source == LandmarkSource::Image
     {
         anatomy::SignFlip::ALTERNATIVES

@@ -385,7 +385,12 @@ fn t_pose_calibration_measures_the_body_and_lifts_exactly() {
     let _ = hands;
     // The calibration carries over to other poses and views: exact round trip without the world
     // landmarks' lengths (they are scrambled here).
-    let ing = Ingredients { calibration: Some(c), depth_magnitude: DepthMagnitude::Lengths, ..exact() };
+    let ing = Ingredients {
+        calibration: Some(c),
+        calibrated_lengths: true,
+        depth_magnitude: DepthMagnitude::Lengths,
+        ..exact()
+    };
     for t in targets() {
         for yaw in [0.0, 30.0, 45.0] {
             let (mut pose, hands) = frame(&t, yaw, false);
@@ -820,7 +825,8 @@ fn debias_about_a_centre_by_hand() {
 fn anatomical_signs_repair_weak_wrong_world_signs() {
     let tp = ArmTarget::table_row(1).unwrap();
     let cal = BodyCalibration::from_t_pose(&frame(&tp, 0.0, false).0);
-    let base = Ingredients { depth_magnitude: DepthMagnitude::Lengths, calibration: cal, ..exact() };
+    let base =
+        Ingredients { depth_magnitude: DepthMagnitude::Lengths, calibration: cal, calibrated_lengths: true, ..exact() };
     let opts = ReconstructOptions::default();
     let cases = [
         (ArmTarget::new(30.0, 100.0, 60.0, 60.0, 180.0), anatomy::SignFlip { upper_arm: false, forearm: true }),
@@ -943,7 +949,8 @@ fn sign_tracker_keeps_the_previous_frames_side_against_weak_evidence() {
     let t = ArmTarget::new(90.0, 150.0, 180.0, 180.0, 180.0);
     let tp = ArmTarget::table_row(1).unwrap();
     let cal = BodyCalibration::from_t_pose(&frame(&tp, 0.0, false).0);
-    let ing = Ingredients { depth_magnitude: DepthMagnitude::Lengths, calibration: cal, ..exact() };
+    let ing =
+        Ingredients { depth_magnitude: DepthMagnitude::Lengths, calibration: cal, calibrated_lengths: true, ..exact() };
     let opts = ReconstructOptions::default();
     let (good, hands) = frame(&t, 0.0, false);
     let mut bad = good;
@@ -1253,7 +1260,8 @@ fn generic_viewpoint_keeps_a_straight_looking_arm_straight() {
     let t = ArmTarget::new(90.0, 150.0, 180.0, 180.0, 180.0);
     let tp = ArmTarget::table_row(1).unwrap();
     let cal = BodyCalibration::from_t_pose(&frame(&tp, 0.0, false).0);
-    let base = Ingredients { depth_magnitude: DepthMagnitude::Lengths, calibration: cal, ..exact() };
+    let base =
+        Ingredients { depth_magnitude: DepthMagnitude::Lengths, calibration: cal, calibrated_lengths: true, ..exact() };
     let opts = ReconstructOptions::default();
     let (mut pose, _) = frame(&t, 0.0, false);
     for raw in Arm::BOTH {
@@ -1296,4 +1304,155 @@ fn own_world_lengths_keep_one_arms_length_error_out_of_the_other_arm() {
             JOINTS.iter().copied().filter(|j| *j != ArmJoint::ShoulderPitch && moved(Arm::Right, *j)).collect();
         assert_eq!(!right_moved.is_empty(), right_moves, "right arm's {right_moved:?} (bounded {})", ing.length_bound);
     }
+}
+
+/// Both shoulder landmarks raised along the torso by `fraction` of the torso's unbiased image
+/// height: the pose model marking the top of the shoulder instead of the joint centre.
+fn raise_shoulders(pose: &mut PoseLandmarks, fraction: f64) {
+    let (w, h) = (pose.image_width as f64, pose.image_height as f64);
+    let lm = &pose.landmarks;
+    let mid = |a: usize, b: usize| [(lm[a].x + lm[b].x) as f64 * 0.5 * w, (lm[a].y + lm[b].y) as f64 * 0.5 * h];
+    let (s, hp) = (mid(11, 12), mid(23, 24));
+    let up = [s[0] - hp[0], s[1] - hp[1]];
+    for i in [11, 12] {
+        pose.landmarks[i].x += (fraction * up[0] / w) as f32;
+        pose.landmarks[i].y += (fraction * up[1] / h) as f32;
+    }
+}
+
+#[test]
+fn t_pose_calibration_puts_raised_shoulder_landmarks_back_on_the_joints() {
+    const RAISE: f64 = 0.04;
+    let (mut t_pose, _) = frame(&ArmTarget::table_row(1).unwrap(), 0.0, false);
+    raise_shoulders(&mut t_pose, RAISE);
+    assert!(BodyCalibration::is_t_pose(&t_pose));
+    let c = BodyCalibration::from_t_pose(&t_pose).unwrap();
+    // Measured on the raised torso, which is (1 + RAISE) times the true one.
+    assert!((c.shoulder_drop_per_torso - RAISE / (1.0 + RAISE)).abs() < 1e-4, "{c:?}");
+    let calibrated = Ingredients { calibration: Some(c), ..exact() };
+    let mut worst_uncalibrated = 0.0f64;
+    for t in targets() {
+        for yaw in [0.0, 30.0, 45.0] {
+            for mirrored in [false, true] {
+                let (mut pose, hands) = frame(&t, yaw, mirrored);
+                raise_shoulders(&mut pose, RAISE);
+                let opts = ReconstructOptions { image_mirrored: mirrored, ..ReconstructOptions::default() };
+                let e = errors(&reconstruct_with(&pose, Some(&hands), &opts, &calibrated), &t);
+                assert!(e.iter().all(|x| *x < 0.1), "{t:?} yaw {yaw} mirrored {mirrored}: {e:?}");
+                let e = errors(&reconstruct_with(&pose, Some(&hands), &opts, &exact()), &t);
+                worst_uncalibrated = e.iter().fold(worst_uncalibrated, |m, x| m.max(*x));
+            }
+        }
+    }
+    // Uncalibrated, the raised shoulders tilt the upper arms.
+    assert!(worst_uncalibrated > 2.0, "{worst_uncalibrated}");
+    // A calibration without offset changes nothing.
+    let (pose, hands) = frame(&ArmTarget::table_row(3).unwrap(), 30.0, false);
+    let zero = BodyCalibration { shoulder_drop_per_torso: 0.0, ..c };
+    assert_eq!(
+        reconstruct_with(
+            &pose,
+            Some(&hands),
+            &ReconstructOptions::default(),
+            &Ingredients { calibration: Some(zero), ..exact() }
+        ),
+        reconstruct_with(&pose, Some(&hands), &ReconstructOptions::default(), &exact())
+    );
+}
+
+#[test]
+fn t_pose_detector_wants_straight_arms_out_sideways_facing_the_camera() {
+    let t_pose = ArmTarget::table_row(1).unwrap();
+    assert!(BodyCalibration::is_t_pose(&frame(&t_pose, 0.0, false).0));
+    assert!(BodyCalibration::is_t_pose(&frame(&t_pose, 0.0, true).0));
+    // Turned away from the camera: the world shoulder line shows it.
+    assert!(!BodyCalibration::is_t_pose(&frame(&t_pose, 30.0, false).0));
+    // Bent, lowered or raised arms.
+    for row in [2, 3, 4, 11] {
+        let t = ArmTarget::table_row(row).unwrap();
+        assert!(!BodyCalibration::is_t_pose(&frame(&t, 0.0, false).0), "row {row}");
+    }
+    assert!(!BodyCalibration::is_t_pose(&frame(&ArmTarget::new(150.0, 120.0, 180.0, 180.0, 180.0), 0.0, false).0));
+    // An arm the model cannot see.
+    let (mut pose, _) = frame(&t_pose, 0.0, false);
+    pose.landmarks[15].visibility = 0.2;
+    assert!(!BodyCalibration::is_t_pose(&pose));
+    // Straight horizontal arms pointing across the body (each arm's elbow and wrist reflected
+    // about its own shoulder in the image): not outward.
+    let (mut pose, _) = frame(&t_pose, 0.0, false);
+    for (i, shoulder) in [(13, 11), (15, 11), (14, 12), (16, 12)] {
+        pose.landmarks[i].x = 2.0 * pose.landmarks[shoulder].x - pose.landmarks[i].x;
+    }
+    assert!(!BodyCalibration::is_t_pose(&pose));
+    // Mean of calibrations.
+    let c = BodyCalibration::from_t_pose(&frame(&t_pose, 0.0, false).0).unwrap();
+    let c2 = BodyCalibration { shoulder_drop_per_torso: c.shoulder_drop_per_torso + 0.02, ..c };
+    let m = BodyCalibration::mean(&[c, c2]).unwrap();
+    assert!((m.shoulder_drop_per_torso - c.shoulder_drop_per_torso - 0.01).abs() < 1e-12);
+    assert!(BodyCalibration::mean(&[]).is_none());
+}
+
+/// A stream calibrates on the person's first T-pose frames, reconstructs exactly from then on
+/// despite raised shoulder landmarks, forgets the person after an absence, and never calibrates
+/// with `t_pose_frames = 0`.
+#[test]
+fn stream_calibrates_on_the_t_pose_and_forgets_an_absent_person() {
+    const RAISE: f64 = 0.04;
+    const FRAME_NS: u64 = 33_333_333;
+    let opts = ReconstructOptions::default();
+    let cfg = crate::config::CalibrationConfig { t_pose_frames: 3, forget_after_s: 1.0 };
+    let mut stream = crate::StreamReconstructor::with_calibration(&cfg, None);
+    let mut never = crate::StreamReconstructor::with_calibration(
+        &crate::config::CalibrationConfig { t_pose_frames: 0, ..cfg.clone() },
+        None,
+    );
+    let mut t_ns = 0u64;
+    let feed = |stream: &mut crate::StreamReconstructor, t: &ArmTarget, t_ns: u64| {
+        let (mut pose, hands) = frame(t, 0.0, false);
+        raise_shoulders(&mut pose, RAISE);
+        pose.meta.capture_ns = t_ns;
+        stream.reconstruct_with_events(&pose, Some(&hands), &opts)
+    };
+    let t_pose = ArmTarget::table_row(1).unwrap();
+    let goal_post = ArmTarget::table_row(3).unwrap();
+    // A goal post before the T-pose: uncalibrated, the raised shoulders show.
+    let (a, event) = feed(&mut stream, &goal_post, t_ns);
+    assert!(event.is_none() && stream.calibration().is_none());
+    let before = errors(&a, &goal_post);
+    for k in 0..3 {
+        t_ns += FRAME_NS;
+        let (_, event) = feed(&mut stream, &t_pose, t_ns);
+        feed(&mut never, &t_pose, t_ns);
+        match (k, event) {
+            (2, Some(CalibrationEvent::Calibrated(c))) => {
+                assert!((c.shoulder_drop_per_torso - RAISE / (1.0 + RAISE)).abs() < 1e-4, "{c:?}")
+            }
+            (0 | 1, None) => {}
+            other => panic!("T-pose frame {k}: {other:?}"),
+        }
+    }
+    assert!(never.calibration().is_none());
+    t_ns += FRAME_NS;
+    let (a, _) = feed(&mut stream, &goal_post, t_ns);
+    // As the true shoulders give (the shipped ingredients: the elbow's noise-bias correction
+    // shrinks the bend of noise-free input a little, calibrated or not).
+    let (truth_pose, hands) = frame(&goal_post, 0.0, false);
+    let want = errors(&reconstruct(&truth_pose, Some(&hands), &opts), &goal_post);
+    let after = errors(&a, &goal_post);
+    assert!(after.iter().zip(&want).all(|(a, w)| (a - w).abs() < 0.01), "{after:?} vs {want:?}");
+    assert!(before.iter().zip(&want).any(|(b, w)| (b - w).abs() > 1.0), "{before:?} vs {want:?}");
+    // Nobody for less than forget_after_s keeps the calibration; longer clears it.
+    let absent = PoseLandmarks {
+        meta: SampleMeta { capture_ns: t_ns + 500_000_000, ..Default::default() },
+        ..Default::default()
+    };
+    assert!(!absent.is_present());
+    assert!(stream.reconstruct_with_events(&absent, None, &opts).1.is_none());
+    assert!(stream.calibration().is_some());
+    let absent = PoseLandmarks {
+        meta: SampleMeta { capture_ns: t_ns + 1_000_000_000, ..Default::default() },
+        ..Default::default()
+    };
+    assert_eq!(stream.reconstruct_with_events(&absent, None, &opts).1, Some(CalibrationEvent::Forgotten));
+    assert!(stream.calibration().is_none());
 }
