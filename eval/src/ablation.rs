@@ -55,26 +55,37 @@ impl Reconstructor for ImprovedVariant {
 
 /// Per-body calibration from each body's T-poses, found by the image alone: the mean of
 /// [`BodyCalibration::from_t_pose`] over the body's detected records that pass
-/// [`BodyCalibration::is_t_pose`] (arms straight out sideways, facing the camera). Bodies without
-/// such a record stay uncalibrated. Returns the calibrations and the images used.
+/// [`BodyCalibration::is_t_pose`] (arms straight out sideways, facing the camera); for a body seen
+/// only turned, over its T-pose records nearest to facing the camera (world yaw within the most
+/// frontal one's). Bodies without a T-pose stay uncalibrated. Returns the calibrations and the
+/// images used.
 pub fn t_pose_calibrations(
     manifest: &[ManifestRecord],
     observations: &HashMap<String, Observation>,
 ) -> (HashMap<String, BodyCalibration>, Vec<String>) {
-    let mut by_body: HashMap<String, Vec<BodyCalibration>> = HashMap::new();
-    let mut used = Vec::new();
+    // Every body's T-pose records at any yaw: (world yaw, image, calibration).
+    let mut by_body: HashMap<String, Vec<(f64, String, BodyCalibration)>> = HashMap::new();
     for rec in manifest {
         let Some(Observation::Detected { pose, .. }) = observations.get(&rec.image) else { continue };
-        if !BodyCalibration::is_t_pose(pose) {
-            continue;
-        }
+        let Some(yaw) = BodyCalibration::t_pose_world_yaw_rad(pose) else { continue };
         if let Some(c) = BodyCalibration::from_t_pose(pose) {
-            by_body.entry(rec.body.clone()).or_default().push(c);
-            used.push(rec.image.clone());
+            by_body.entry(rec.body.clone()).or_default().push((yaw, rec.image.clone(), c));
+        }
+    }
+    let mut out = HashMap::new();
+    let mut used = Vec::new();
+    for (body, cands) in by_body {
+        // The frontal ones; a body seen only turned, its most frontal ones (the far shoulder of a
+        // turned body is partly hidden, so a turned T-pose measures it worse).
+        let nearest = cands.iter().map(|c| c.0).fold(f64::INFINITY, f64::min);
+        let limit = nearest.max(improved::lift::T_POSE_MAX_WORLD_YAW_DEG.to_radians());
+        let chosen: Vec<_> = cands.into_iter().filter(|c| c.0 <= limit).collect();
+        if let Some(c) = BodyCalibration::mean(&chosen.iter().map(|c| c.2).collect::<Vec<_>>()) {
+            out.insert(body, c);
+            used.extend(chosen.into_iter().map(|c| c.1));
         }
     }
     used.sort();
-    let out = by_body.into_iter().filter_map(|(b, cals)| BodyCalibration::mean(&cals).map(|c| (b, c))).collect();
     (out, used)
 }
 

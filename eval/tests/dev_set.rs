@@ -105,3 +105,39 @@ fn calibrated_improved_method_on_the_dev_set() {
 
 /// [`calibrated_improved_method_on_the_dev_set`]'s MAE vs truth.
 const CALIBRATED_DEV_MAE_DEG: [f64; 5] = [5.38, 18.26, 7.22, 37.21, 17.05];
+
+/// The dev sequence shows its body only turned (view 30): the calibration falls back to the
+/// frames nearest to facing the camera among those whose arms look like a T-pose, and every
+/// joint improves on MediaPipe's static landmarks.
+#[test]
+fn a_body_seen_only_turned_calibrates_on_its_most_frontal_t_pose_frames() {
+    use mimic_eval::{evaluate, Observation};
+    use std::collections::HashMap;
+    let seq = mimic_common::config::shared_dir().join("data/dev-sequence");
+    let lm = LandmarkFile::read(&seq.join("mediapipe_reference_static.jsonl")).unwrap();
+    let manifest = mimic_eval::read_manifest(&seq.join("manifest.jsonl")).unwrap();
+    let observations: HashMap<String, Observation> = manifest.iter().map(|r| (r.image.clone(), lm.observe(r))).collect();
+    let (cal, used) = mimic_eval::ablation::t_pose_calibrations(&manifest, &observations);
+    assert_eq!(cal.len(), 1, "{used:?}");
+    assert!(!used.is_empty() && used.len() < 5, "{used:?}");
+    let run = |cal: HashMap<String, mimic_reconstruct::improved::BodyCalibration>| {
+        let method = mimic_eval::ablation::ImprovedVariant {
+            opts: ReconstructOptions::default(),
+            ingredients: Default::default(),
+            calibration_by_body: cal,
+            manifest_focal: true,
+        };
+        let outcomes =
+            evaluate(&manifest, |r| observations[&r.image].clone(), &method, &indicatif::ProgressBar::hidden());
+        let s = mimic_eval::Summary::new("", "", "", &outcomes);
+        let v: Vec<f64> = (0..5).map(|k| s.overall.vs_truth.mae_deg(k).unwrap()).collect();
+        v
+    };
+    let (uncalibrated, calibrated) = (run(HashMap::new()), run(cal));
+    eprintln!("dev sequence, MediaPipe's static landmarks: {uncalibrated:.2?} -> {calibrated:.2?} ({used:?})");
+    for k in 0..5 {
+        assert!(calibrated[k] < uncalibrated[k], "joint {k}: {calibrated:?} vs {uncalibrated:?}");
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / 5.0;
+    assert!(mean(&calibrated) < mean(&uncalibrated) - 1.0, "{calibrated:?} vs {uncalibrated:?}");
+}

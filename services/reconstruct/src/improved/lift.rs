@@ -141,19 +141,22 @@ impl BodyCalibration {
     /// (The image alone cannot tell a T-pose from straight arms 45 degrees forward at a short
     /// camera distance, whose hands perspective spreads as far: those calibrate slightly worse.)
     pub fn is_t_pose(pose: &PoseLandmarks) -> bool {
+        Self::t_pose_world_yaw_rad(pose).is_some_and(|y| y <= T_POSE_MAX_WORLD_YAW_DEG.to_radians())
+    }
+
+    /// The world landmarks' shoulder-line yaw (radians, 0 = facing the camera) of a frame whose
+    /// arms pass [`BodyCalibration::is_t_pose`]'s image tests, at any yaw; `None` otherwise.
+    pub fn t_pose_world_yaw_rad(pose: &PoseLandmarks) -> Option<f64> {
         let lm = &pose.landmarks;
         let wl = &pose.world_landmarks_m;
-        let Some((up, _)) = torso_up_px(pose) else { return false };
+        let (up, _) = torso_up_px(pose)?;
         if !ARMS.iter().flatten().all(|&i| finite(&lm[i]) && lm[i].visibility >= T_POSE_MIN_VISIBILITY) {
-            return false;
+            return None;
         }
         if !(finite(&wl[11]) && finite(&wl[12])) {
-            return false;
+            return None;
         }
         let world_yaw = ((wl[11].z - wl[12].z) as f64).abs().atan2(((wl[11].x - wl[12].x) as f64).abs());
-        if world_yaw > T_POSE_MAX_WORLD_YAW_DEG.to_radians() {
-            return false;
-        }
         let (l_sh, r_sh) = (image_px(pose, 11), image_px(pose, 12));
         ARMS.iter().all(|&[s, e, w]| {
             let (ps, pe, pw) = (image_px(pose, s), image_px(pose, e), image_px(pose, w));
@@ -170,6 +173,7 @@ impl BodyCalibration {
             let outward = -(a[0] * out[0] + a[1] * out[1]) > 0.0 && f[0] * out[0] + f[1] * out[1] > 0.0;
             elbow >= T_POSE_MIN_ELBOW_DEG.to_radians() && tilt <= T_POSE_MAX_TILT_DEG.to_radians() && outward
         })
+        .then_some(world_yaw)
     }
 
     /// The pose with its two shoulder landmarks moved onto the shoulder joint centres: down the
