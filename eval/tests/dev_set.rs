@@ -1,8 +1,10 @@
 //! The paper's method on MediaPipe's own landmarks for the development set: the figures the
 //! accuracy issue quotes (pitch 6.6, roll 44.7, elbow 39.9, forearm 59.9, wrist 30.6 vs truth).
 
-use mimic_eval::{EvalJob, LandmarkFile, ReconstructMethod};
+use mimic_eval::{evaluate, EvalJob, LandmarkFile, Observation, ReconstructMethod};
+use mimic_reconstruct::improved::BodyCalibration;
 use mimic_reconstruct::ReconstructOptions;
+use std::collections::HashMap;
 
 #[test]
 fn paper_method_on_mediapipe_reference_reproduces_the_issue_figures() {
@@ -67,35 +69,60 @@ fn improved_method_beats_the_paper_on_the_dev_set() {
 /// The improved method's MAE vs truth on the dev set with MediaPipe's reference landmarks.
 const IMPROVED_DEV_MAE_DEG: [f64; 5] = [6.460, 18.782, 7.762, 37.676, 17.205];
 
+/// A set's manifest and landmark file, observed once, and its per-body T-pose calibrations as
+/// `mimic eval` finds them by default (with the images used).
+struct Calibrated {
+    manifest: Vec<mimic_eval::ManifestRecord>,
+    observations: HashMap<String, Observation>,
+    calibrations: HashMap<String, BodyCalibration>,
+    used: Vec<String>,
+}
+
+fn calibrated(set: &str, landmarks: &str) -> Calibrated {
+    let dir = mimic_common::config::shared_dir().join(set);
+    let lm = LandmarkFile::read(&dir.join(landmarks)).unwrap();
+    let manifest = mimic_eval::read_manifest(&dir.join("manifest.jsonl")).unwrap();
+    let observations: HashMap<String, Observation> =
+        manifest.iter().map(|r| (r.image.clone(), lm.observe(r))).collect();
+    let (calibrations, used) = mimic_eval::ablation::t_pose_calibrations(&manifest, &observations);
+    Calibrated { manifest, observations, calibrations, used }
+}
+
+impl Calibrated {
+    /// The default improved method's MAE vs truth with these calibrations (or none), the
+    /// manifest's focal length for calibrated pitch.
+    fn mae_deg(&self, calibrated: bool) -> Vec<f64> {
+        let method = mimic_eval::ablation::ImprovedVariant {
+            opts: ReconstructOptions::default(),
+            ingredients: Default::default(),
+            calibration_by_body: if calibrated { self.calibrations.clone() } else { HashMap::new() },
+            manifest_focal: true,
+        };
+        let outcomes = evaluate(
+            &self.manifest,
+            |r| self.observations[&r.image].clone(),
+            &method,
+            &indicatif::ProgressBar::hidden(),
+        );
+        let s = mimic_eval::Summary::new("", "", "", &outcomes);
+        (0..5).map(|k| s.overall.vs_truth.mae_deg(k).unwrap()).collect()
+    }
+}
+
 /// The same, calibrated as `mimic eval` does by default: each body on its records that look
 /// like a frontal T-pose (found without the pose labels), shoulder pitch of the calibrated
 /// bodies under perspective with the manifest's focal length.
 #[test]
 fn calibrated_improved_method_on_the_dev_set() {
-    use mimic_eval::{evaluate, Observation};
-    use std::collections::HashMap;
-    let dev = mimic_common::config::shared_dir().join("data/dev");
-    let lm = LandmarkFile::read(&dev.join("mediapipe_reference.jsonl")).unwrap();
-    let manifest = mimic_eval::read_manifest(&dev.join("manifest.jsonl")).unwrap();
-    let observations: HashMap<String, Observation> =
-        manifest.iter().map(|r| (r.image.clone(), lm.observe(r))).collect();
-    let (cal, used) = mimic_eval::ablation::t_pose_calibrations(&manifest, &observations);
+    let c = calibrated("data/dev", "mediapipe_reference.jsonl");
     // Frontal straight arms out sideways: the T-pose, and the three poses whose straight arms point
     // 45 degrees forward, which perspective spreads as wide at this camera distance.
     let candidates: Vec<String> =
         ["f168", "m183"].iter().flat_map(|b| [1, 6, 7, 8].map(|p| format!("images/{b}_p{p:02}_v00.jpg"))).collect();
-    assert!(used.iter().all(|u| candidates.contains(u)), "{used:?}");
-    assert!(used.contains(&candidates[0]) && used.contains(&candidates[4]), "both T-poses: {used:?}");
-    assert!(cal.values().all(|c| (0.0..0.08).contains(&c.shoulder_drop_per_torso)), "{cal:?}");
-    let method = mimic_eval::ablation::ImprovedVariant {
-        opts: ReconstructOptions::default(),
-        ingredients: Default::default(),
-        calibration_by_body: cal,
-        manifest_focal: true,
-    };
-    let outcomes = evaluate(&manifest, |r| observations[&r.image].clone(), &method, &indicatif::ProgressBar::hidden());
-    let s = mimic_eval::Summary::new("", "", "", &outcomes);
-    let got: Vec<f64> = (0..5).map(|k| s.overall.vs_truth.mae_deg(k).unwrap()).collect();
+    assert!(c.used.iter().all(|u| candidates.contains(u)), "{:?}", c.used);
+    assert!(c.used.contains(&candidates[0]) && c.used.contains(&candidates[4]), "both T-poses: {:?}", c.used);
+    assert!(c.calibrations.values().all(|c| (0.0..0.08).contains(&c.shoulder_drop_per_torso)), "{:?}", c.calibrations);
+    let got = c.mae_deg(true);
     eprintln!("calibrated improved on the dev set: {got:.3?}");
     for (k, want) in CALIBRATED_DEV_MAE_DEG.iter().enumerate() {
         assert!((got[k] - want).abs() < 0.05, "joint {k}: {:.3} vs pinned {want}", got[k]);
@@ -111,30 +138,11 @@ const CALIBRATED_DEV_MAE_DEG: [f64; 5] = [5.38, 18.26, 7.22, 37.21, 17.05];
 /// joint improves on MediaPipe's static landmarks.
 #[test]
 fn a_body_seen_only_turned_calibrates_on_its_most_frontal_t_pose_frames() {
-    use mimic_eval::{evaluate, Observation};
-    use std::collections::HashMap;
-    let seq = mimic_common::config::shared_dir().join("data/dev-sequence");
-    let lm = LandmarkFile::read(&seq.join("mediapipe_reference_static.jsonl")).unwrap();
-    let manifest = mimic_eval::read_manifest(&seq.join("manifest.jsonl")).unwrap();
-    let observations: HashMap<String, Observation> = manifest.iter().map(|r| (r.image.clone(), lm.observe(r))).collect();
-    let (cal, used) = mimic_eval::ablation::t_pose_calibrations(&manifest, &observations);
-    assert_eq!(cal.len(), 1, "{used:?}");
-    assert!(!used.is_empty() && used.len() < 5, "{used:?}");
-    let run = |cal: HashMap<String, mimic_reconstruct::improved::BodyCalibration>| {
-        let method = mimic_eval::ablation::ImprovedVariant {
-            opts: ReconstructOptions::default(),
-            ingredients: Default::default(),
-            calibration_by_body: cal,
-            manifest_focal: true,
-        };
-        let outcomes =
-            evaluate(&manifest, |r| observations[&r.image].clone(), &method, &indicatif::ProgressBar::hidden());
-        let s = mimic_eval::Summary::new("", "", "", &outcomes);
-        let v: Vec<f64> = (0..5).map(|k| s.overall.vs_truth.mae_deg(k).unwrap()).collect();
-        v
-    };
-    let (uncalibrated, calibrated) = (run(HashMap::new()), run(cal));
-    eprintln!("dev sequence, MediaPipe's static landmarks: {uncalibrated:.2?} -> {calibrated:.2?} ({used:?})");
+    let c = calibrated("data/dev-sequence", "mediapipe_reference_static.jsonl");
+    assert_eq!(c.calibrations.len(), 1, "{:?}", c.used);
+    assert!(!c.used.is_empty() && c.used.len() < 5, "{:?}", c.used);
+    let (uncalibrated, calibrated) = (c.mae_deg(false), c.mae_deg(true));
+    eprintln!("dev sequence, MediaPipe's static landmarks: {uncalibrated:.2?} -> {calibrated:.2?} ({:?})", c.used);
     for k in 0..5 {
         assert!(calibrated[k] < uncalibrated[k], "joint {k}: {calibrated:?} vs {uncalibrated:?}");
     }

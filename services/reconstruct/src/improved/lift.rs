@@ -158,22 +158,23 @@ impl BodyCalibration {
         }
         let world_yaw = ((wl[11].z - wl[12].z) as f64).abs().atan2(((wl[11].x - wl[12].x) as f64).abs());
         let (l_sh, r_sh) = (image_px(pose, 11), image_px(pose, 12));
-        ARMS.iter().all(|&[s, e, w]| {
-            let (ps, pe, pw) = (image_px(pose, s), image_px(pose, e), image_px(pose, w));
-            let other = if s == 11 { r_sh } else { l_sh };
-            // Outward along the shoulder line, from the other shoulder to this one.
-            let out = [ps[0] - other[0], ps[1] - other[1]];
-            let (a, f) = ([ps[0] - pe[0], ps[1] - pe[1]], [pw[0] - pe[0], pw[1] - pe[1]]);
-            let (la, lf) = (a[0].hypot(a[1]), f[0].hypot(f[1]));
-            if !(la > 0.0 && lf > 0.0) {
-                return false;
-            }
-            let elbow = ((a[0] * f[0] + a[1] * f[1]) / (la * lf)).clamp(-1.0, 1.0).acos();
-            let tilt = ((f[0] * up[0] + f[1] * up[1]) / lf).abs().clamp(0.0, 1.0).asin();
-            let outward = -(a[0] * out[0] + a[1] * out[1]) > 0.0 && f[0] * out[0] + f[1] * out[1] > 0.0;
-            elbow >= T_POSE_MIN_ELBOW_DEG.to_radians() && tilt <= T_POSE_MAX_TILT_DEG.to_radians() && outward
-        })
-        .then_some(world_yaw)
+        ARMS.iter()
+            .all(|&[s, e, w]| {
+                let (ps, pe, pw) = (image_px(pose, s), image_px(pose, e), image_px(pose, w));
+                let other = if s == 11 { r_sh } else { l_sh };
+                // Outward along the shoulder line, from the other shoulder to this one.
+                let out = [ps[0] - other[0], ps[1] - other[1]];
+                let (a, f) = ([ps[0] - pe[0], ps[1] - pe[1]], [pw[0] - pe[0], pw[1] - pe[1]]);
+                let (la, lf) = (a[0].hypot(a[1]), f[0].hypot(f[1]));
+                if !(la > 0.0 && lf > 0.0) {
+                    return false;
+                }
+                let elbow = ((a[0] * f[0] + a[1] * f[1]) / (la * lf)).clamp(-1.0, 1.0).acos();
+                let tilt = ((f[0] * up[0] + f[1] * up[1]) / lf).abs().clamp(0.0, 1.0).asin();
+                let outward = -(a[0] * out[0] + a[1] * out[1]) > 0.0 && f[0] * out[0] + f[1] * out[1] > 0.0;
+                elbow >= T_POSE_MIN_ELBOW_DEG.to_radians() && tilt <= T_POSE_MAX_TILT_DEG.to_radians() && outward
+            })
+            .then_some(world_yaw)
     }
 
     /// The pose with its two shoulder landmarks moved onto the shoulder joint centres: down the
