@@ -467,3 +467,92 @@ fn write_session(path: &Path, poses: u64) {
     }
     w.finish(BTreeMap::new()).unwrap();
 }
+
+/// The reconstruct service calibrates on the person's T-pose: a landmark stream that starts with
+/// ten frames of MediaPipe's landmarks for a frontal T-pose (the dev set's f168 pose 1) and goes on
+/// with a goal-post pose. The service logs the calibration, and the goal-post frames' angles are
+/// the library's calibrated ones (the stream reconstructor on the same records).
+#[test]
+fn reconstruct_service_calibrates_on_a_t_pose() {
+    let _one_at_a_time = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let reference = mimic_common::config::shared_dir().join("data/dev/mediapipe_reference.jsonl");
+    let records: Vec<serde_json::Value> =
+        std::fs::read_to_string(&reference).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let by_image = |name: &str| records.iter().find(|r| r["source"].as_str().unwrap().ends_with(name)).unwrap().clone();
+    let (t_pose, goal_post) = (by_image("f168_p01_v00.jpg"), by_image("f168_p03_v00.jpg"));
+    let source = dir.path().join("t_pose_then_goal_post.jsonl");
+    let mut text = String::new();
+    for k in 0..14u64 {
+        let mut r = if k < 10 { t_pose.clone() } else { goal_post.clone() };
+        r["frame"] = k.into();
+        r["timestamp_us"] = (33_333 * (k + 1)).into();
+        text.push_str(&r.to_string());
+        text.push('\n');
+    }
+    std::fs::write(&source, text).unwrap();
+    let domain = unique_domain("calib");
+    let config = pipeline_config(dir.path(), &domain, |_| {});
+    let rec_path = dir.path().join("calib.mcap");
+    let mut launch = Proc::spawn(
+        "mimic",
+        &[
+            "launch",
+            "--config",
+            config.to_str().unwrap(),
+            "--source",
+            source.to_str().unwrap(),
+            "--record",
+            rec_path.to_str().unwrap(),
+            "--rate-fps",
+            "30",
+        ],
+        &[],
+    );
+    let status = launch.wait(Duration::from_secs(120));
+    assert!(status.success(), "launch failed: {}", launch.log());
+    let log = launch.log();
+    let line = log.lines().find(|l| l.contains("calibrated on the person's T-pose")).unwrap_or_else(|| panic!("{log}"));
+    assert!(line.contains("frame") && line.contains("shoulder_drop_per_torso"), "{line}");
+
+    // The recorded angles of the goal-post frames equal the library's on the recorded poses.
+    let rec = Recording::open(&rec_path).unwrap();
+    let poses: Vec<_> = rec
+        .of_kind(TopicKind::Pose)
+        .filter_map(|s| if let AnySample::Pose(p) = s.sample { Some(p) } else { None })
+        .collect();
+    let hands: BTreeMap<u64, _> = rec
+        .of_kind(TopicKind::Hands)
+        .filter_map(|s| if let AnySample::Hands(h) = s.sample { Some((h.meta.frame_id, h)) } else { None })
+        .collect();
+    let angles: BTreeMap<u64, _> = rec
+        .of_kind(TopicKind::Angles)
+        .filter_map(|s| if let AnySample::Angles(a) = s.sample { Some((a.meta.frame_id, a)) } else { None })
+        .collect();
+    assert_eq!(poses.len(), 14);
+    let cfg = mimic_reconstruct::ReconstructConfig::load_default().unwrap();
+    let mut stream = mimic_reconstruct::StreamReconstructor::from_config(&cfg);
+    let mut uncalibrated = mimic_reconstruct::StreamReconstructor::with_calibration(
+        &mimic_reconstruct::config::CalibrationConfig { t_pose_frames: 0, ..cfg.calibration.clone() },
+        None,
+    );
+    let opts = cfg.options();
+    let mut differs = false;
+    for p in &poses {
+        let got = &angles[&p.meta.frame_id];
+        // The service's hands for this frame, unless they came after its wait (then none).
+        let joined =
+            mimic_common::Arm::BOTH.iter().any(|a| got.arm(*a).source() == mimic_common::AngleSource::HandSubstituted);
+        let h = if joined { hands.get(&p.meta.frame_id) } else { None };
+        let want = stream.reconstruct(p, h, &opts);
+        let plain = uncalibrated.reconstruct(p, h, &opts);
+        for arm in mimic_common::Arm::BOTH {
+            for j in mimic_common::ArmJoint::EVALUATED {
+                assert_eq!(got.arm(arm).get_rad(j), want.arm(arm).get_rad(j), "frame {} {arm} {j}", p.meta.frame_id);
+                differs |= p.meta.frame_id >= 10 && got.arm(arm).get_rad(j) != plain.arm(arm).get_rad(j);
+            }
+        }
+    }
+    assert!(stream.calibration().is_some());
+    assert!(differs, "the calibration changed no goal-post angle");
+}
