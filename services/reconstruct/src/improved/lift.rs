@@ -45,6 +45,11 @@ pub struct BodyCalibration {
     pub shoulder_drop_per_torso: f64,
 }
 
+/// Largest shoulder offset [`BodyCalibration::from_t_pose`] accepts, either way, per torso image
+/// height: several times what MediaPipe shows (1-5%); beyond it the frame is not a clean T-pose
+/// (a shrug, a misplaced landmark) and would misplace every later frame's shoulders.
+pub const MAX_SHOULDER_DROP_PER_TORSO: f64 = 0.15;
+
 /// [`BodyCalibration::is_t_pose`]: smallest image angle at each elbow (a straight arm).
 pub const T_POSE_MIN_ELBOW_DEG: f64 = 165.0;
 /// [`BodyCalibration::is_t_pose`]: largest angle between each forearm's image line and the
@@ -92,7 +97,8 @@ const ARMS: [[usize; 3]; 2] = [[11, 13, 15], [12, 14, 16]];
 
 impl BodyCalibration {
     /// From a T-pose ([`BodyCalibration::is_t_pose`]): both sides' image lengths, averaged, and
-    /// the shoulder landmarks' offset from the straight arms' lines.
+    /// the shoulder landmarks' offset from the straight arms' lines; `None` for incomplete arms or
+    /// an offset beyond [`MAX_SHOULDER_DROP_PER_TORSO`].
     pub fn from_t_pose(pose: &PoseLandmarks) -> Option<Self> {
         let lm = &pose.landmarks;
         let torso = torso_px(pose)?;
@@ -130,8 +136,8 @@ impl BodyCalibration {
         ([c.upper_arm_per_torso, c.forearm_per_torso, c.shoulder_width_per_torso]
             .iter()
             .all(|r| r.is_finite() && *r > 0.0)
-            && c.shoulder_drop_per_torso.is_finite())
-        .then_some(c)
+            && c.shoulder_drop_per_torso.abs() <= MAX_SHOULDER_DROP_PER_TORSO)
+            .then_some(c)
     }
 
     /// Whether the frame shows a T-pose facing the camera, the frame [`BodyCalibration::from_t_pose`]

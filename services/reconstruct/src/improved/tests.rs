@@ -1346,6 +1346,10 @@ fn t_pose_calibration_puts_raised_shoulder_landmarks_back_on_the_joints() {
     }
     // Uncalibrated, the raised shoulders tilt the upper arms.
     assert!(worst_uncalibrated > 2.0, "{worst_uncalibrated}");
+    // A shoulder far off its arms' lines is no clean T-pose: no calibration from it.
+    let (mut shrug, _) = frame(&ArmTarget::table_row(1).unwrap(), 0.0, false);
+    raise_shoulders(&mut shrug, 0.2);
+    assert!(BodyCalibration::from_t_pose(&shrug).is_none());
     // A calibration without offset changes nothing.
     let (pose, hands) = frame(&ArmTarget::table_row(3).unwrap(), 30.0, false);
     let zero = BodyCalibration { shoulder_drop_per_torso: 0.0, ..c };
