@@ -57,15 +57,16 @@ impl Reconstructor for ImprovedVariant {
 /// [`BodyCalibration::from_t_pose`] over the body's detected records that pass
 /// [`BodyCalibration::is_t_pose`] (arms straight out sideways, facing the camera); for a body seen
 /// only turned, over its T-pose records nearest to facing the camera (world yaw within the most
-/// frontal one's). Bodies without a T-pose stay uncalibrated. Returns the calibrations and the
-/// images used.
+/// frontal one's). Bodies without a T-pose, and records without a body label, stay uncalibrated.
+/// Returns the calibrations and the images used.
 pub fn t_pose_calibrations(
     manifest: &[ManifestRecord],
     observations: &HashMap<String, Observation>,
 ) -> (HashMap<String, BodyCalibration>, Vec<String>) {
     // Every body's T-pose records at any yaw: (world yaw, image, calibration).
     let mut by_body: HashMap<String, Vec<(f64, String, BodyCalibration)>> = HashMap::new();
-    for rec in manifest {
+    // A calibration is one person's: records without a body label name nobody.
+    for rec in manifest.iter().filter(|r| r.body != crate::manifest::UNKNOWN) {
         let Some(Observation::Detected { pose, .. }) = observations.get(&rec.image) else { continue };
         let Some(yaw) = BodyCalibration::t_pose_world_yaw_rad(pose) else { continue };
         if let Some(c) = BodyCalibration::from_t_pose(pose) {

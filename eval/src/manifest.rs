@@ -15,6 +15,9 @@ use crate::EvalError;
 /// dataset does not know the angle (JSON `null`).
 pub type ArmReference = [Option<f64>; 5];
 
+/// The label of an absent `body`, `pose` or `view_deg`.
+pub const UNKNOWN: &str = "unknown";
+
 /// One image of the dataset.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ManifestRecord {
@@ -41,7 +44,7 @@ impl ManifestRecord {
         match self.view_deg {
             Some(v) if v.fract() == 0.0 => format!("{}", v as i64),
             Some(v) => format!("{v}"),
-            None => "unknown".to_string(),
+            None => UNKNOWN.to_string(),
         }
     }
 }
@@ -52,7 +55,7 @@ fn invalid(path: &str, line: usize, field: &str, reason: impl Into<String>) -> E
 
 fn label_field(obj: &serde_json::Map<String, Value>, key: &str, path: &str, line: usize) -> Result<String, EvalError> {
     match obj.get(key) {
-        None | Some(Value::Null) => Ok("unknown".to_string()),
+        None | Some(Value::Null) => Ok(UNKNOWN.to_string()),
         Some(Value::String(s)) if !s.is_empty() => Ok(s.clone()),
         Some(Value::Number(n)) => Ok(n.to_string()),
         Some(other) => Err(invalid(path, line, key, format!("expected a string or a number, found {other}"))),

@@ -149,3 +149,14 @@ fn a_body_seen_only_turned_calibrates_on_its_most_frontal_t_pose_frames() {
     let mean = |v: &[f64]| v.iter().sum::<f64>() / 5.0;
     assert!(mean(&calibrated) < mean(&uncalibrated) - 1.0, "{calibrated:?} vs {uncalibrated:?}");
 }
+
+/// Records without a body label name nobody: no calibration is made for them.
+#[test]
+fn records_without_a_body_are_not_calibrated() {
+    let mut c = calibrated("data/dev", "mediapipe_reference.jsonl");
+    for r in c.manifest.iter_mut() {
+        r.body = mimic_eval::manifest::UNKNOWN.to_string();
+    }
+    let (cal, used) = mimic_eval::ablation::t_pose_calibrations(&c.manifest, &c.observations);
+    assert!(cal.is_empty() && used.is_empty(), "{used:?}");
+}
