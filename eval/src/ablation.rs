@@ -16,6 +16,7 @@ use crate::summary::Summary;
 /// The improved method with chosen ingredients, as a [`Reconstructor`]; with per-body T-pose
 /// calibrations when given (bodies without one stay uncalibrated) and, with `manifest_focal`, each
 /// record's camera focal length where the ingredients name none.
+#[derive(Debug, Clone)]
 pub struct ImprovedVariant {
     pub opts: ReconstructOptions,
     pub ingredients: Ingredients,

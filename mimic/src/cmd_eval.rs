@@ -169,15 +169,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !(args.fps.is_finite() && args.fps > 0.0) {
         bail!("--fps must be positive");
     }
-    let tracked = mimic_eval::filtered::SignTrackedMethod::new(
-        mimic_eval::ablation::ImprovedVariant {
-            opts,
-            ingredients: improved.ingredients,
-            calibration_by_body: calibration_by_body.clone(),
-            manifest_focal,
-        },
-        args.fps,
-    );
+    let tracked = mimic_eval::filtered::SignTrackedMethod::new(improved.clone(), args.fps);
     let reconstructor: &dyn mimic_eval::Reconstructor = match method {
         Method::Improved if args.track_signs => &tracked,
         Method::Improved => &improved,

@@ -22,6 +22,27 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 }
 const FRAMES_IN_SAMPLE: u64 = 49;
 
+/// `mimic launch` of the whole pipeline on a finite `source` at 30 fps, recording to `record`
+/// (`extra` flags appended), run until it stops by itself; it must succeed.
+fn launch_to_end(config: &Path, source: &Path, record: &Path, extra: &[&str]) -> Proc {
+    let mut args = vec![
+        "launch",
+        "--config",
+        config.to_str().unwrap(),
+        "--source",
+        source.to_str().unwrap(),
+        "--record",
+        record.to_str().unwrap(),
+        "--rate-fps",
+        "30",
+    ];
+    args.extend_from_slice(extra);
+    let mut launch = Proc::spawn("mimic", &args, &[]);
+    let status = launch.wait(Duration::from_secs(120));
+    assert!(status.success(), "launch failed: {}", launch.log());
+    launch
+}
+
 fn ids(rec: &Recording, kind: TopicKind) -> Vec<u64> {
     rec.of_kind(kind).map(|s| s.sample.meta().frame_id).collect()
 }
@@ -33,24 +54,7 @@ fn launch_records_every_channel_and_replay_through_reconstruct_is_bit_identical(
     let domain = unique_domain("e2e");
     let config = pipeline_config(dir.path(), &domain, |_| {});
     let first = dir.path().join("first.mcap");
-    let mut launch = Proc::spawn(
-        "mimic",
-        &[
-            "launch",
-            "--config",
-            config.to_str().unwrap(),
-            "--source",
-            LANDMARKS,
-            "--record",
-            first.to_str().unwrap(),
-            "--raw-images",
-            "--rate-fps",
-            "30",
-        ],
-        &[],
-    );
-    let status = launch.wait(Duration::from_secs(120));
-    assert!(status.success(), "launch failed: {}", launch.log());
+    launch_to_end(&config, Path::new(LANDMARKS), &first, &["--raw-images"]);
 
     // The mcap crate reads the file and its summary.
     let bytes = std::fs::read(&first).unwrap();
@@ -494,24 +498,7 @@ fn reconstruct_service_calibrates_on_a_t_pose() {
     let domain = unique_domain("calib");
     let config = pipeline_config(dir.path(), &domain, |_| {});
     let rec_path = dir.path().join("calib.mcap");
-    let mut launch = Proc::spawn(
-        "mimic",
-        &[
-            "launch",
-            "--config",
-            config.to_str().unwrap(),
-            "--source",
-            source.to_str().unwrap(),
-            "--record",
-            rec_path.to_str().unwrap(),
-            "--rate-fps",
-            "30",
-        ],
-        &[],
-    );
-    let status = launch.wait(Duration::from_secs(120));
-    assert!(status.success(), "launch failed: {}", launch.log());
-    let log = launch.log();
+    let log = launch_to_end(&config, &source, &rec_path, &[]).log();
     let line = log.lines().find(|l| l.contains("calibrated on the person's T-pose")).unwrap_or_else(|| panic!("{log}"));
     assert!(line.contains("frame") && line.contains("shoulder_drop_per_torso"), "{line}");
 

@@ -63,15 +63,7 @@ pub const T_POSE_MIN_VISIBILITY: f32 = 0.5;
 
 /// Image height of the torso in pixels (shoulder midpoint to hip midpoint).
 pub fn torso_px(pose: &PoseLandmarks) -> Option<f64> {
-    let (w, h) = (pose.image_width as f64, pose.image_height as f64);
-    let lm = &pose.landmarks;
-    if !TORSO.iter().all(|&i| finite(&lm[i])) {
-        return None;
-    }
-    let mid = |a: usize, b: usize| [(lm[a].x + lm[b].x) as f64 * 0.5 * w, (lm[a].y + lm[b].y) as f64 * 0.5 * h];
-    let (s, hp) = (mid(11, 12), mid(23, 24));
-    let t = (s[0] - hp[0]).hypot(s[1] - hp[1]);
-    (t > 0.0).then_some(t)
+    torso_up_px(pose).map(|(_, t)| t)
 }
 
 /// Image pixels of a pose landmark.
@@ -81,15 +73,17 @@ fn image_px(pose: &PoseLandmarks, i: usize) -> [f64; 2] {
 }
 
 /// The torso's unit "up" direction in the image (hip midpoint -> shoulder midpoint) and its length
-/// in pixels.
+/// in pixels ([`torso_px`]).
 fn torso_up_px(pose: &PoseLandmarks) -> Option<([f64; 2], f64)> {
-    let t = torso_px(pose)?;
-    let mid = |a: usize, b: usize| {
-        let (p, q) = (image_px(pose, a), image_px(pose, b));
-        [(p[0] + q[0]) * 0.5, (p[1] + q[1]) * 0.5]
-    };
+    let (w, h) = (pose.image_width as f64, pose.image_height as f64);
+    let lm = &pose.landmarks;
+    if !TORSO.iter().all(|&i| finite(&lm[i])) {
+        return None;
+    }
+    let mid = |a: usize, b: usize| [(lm[a].x + lm[b].x) as f64 * 0.5 * w, (lm[a].y + lm[b].y) as f64 * 0.5 * h];
     let (s, hp) = (mid(11, 12), mid(23, 24));
-    Some(([(s[0] - hp[0]) / t, (s[1] - hp[1]) / t], t))
+    let t = (s[0] - hp[0]).hypot(s[1] - hp[1]);
+    (t > 0.0).then_some(([(s[0] - hp[0]) / t, (s[1] - hp[1]) / t], t))
 }
 
 /// Each arm as (shoulder, elbow, wrist) pose indices.
@@ -101,14 +95,13 @@ impl BodyCalibration {
     /// an offset beyond [`MAX_SHOULDER_DROP_PER_TORSO`].
     pub fn from_t_pose(pose: &PoseLandmarks) -> Option<Self> {
         let lm = &pose.landmarks;
-        let torso = torso_px(pose)?;
+        let (up, torso) = torso_up_px(pose)?;
         let d = |a: usize, b: usize| {
             (finite(&lm[a]) && finite(&lm[b])).then(|| {
                 let (p, q) = (image_px(pose, a), image_px(pose, b));
                 (q[0] - p[0]).hypot(q[1] - p[1])
             })
         };
-        let (up, _) = torso_up_px(pose)?;
         let mut drop = 0.0;
         for [s, e, w] in ARMS {
             if !(finite(&lm[s]) && finite(&lm[e]) && finite(&lm[w])) {
