@@ -126,7 +126,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             bail!("--calibrate-image: {image:?} is not a detected record of the manifest");
         };
         let Some(c) = mimic_reconstruct::improved::BodyCalibration::from_t_pose(pose) else {
-            bail!("--calibrate-image: {image:?} gives no calibration (its arms' landmarks are incomplete)");
+            bail!(
+                "--calibrate-image: {image:?} gives no calibration (its arms' landmarks are incomplete, or its \
+                 shoulder offset exceeds {} of the torso)",
+                mimic_reconstruct::improved::lift::MAX_SHOULDER_DROP_PER_TORSO
+            );
         };
         let bodies = manifest.iter().map(|r| (r.body.clone(), c)).collect();
         (bodies, vec![image.clone()])
