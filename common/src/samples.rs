@@ -168,16 +168,37 @@ pub struct FrameHeader {
     pub pixel_format: u32,
     /// 1 for the last frame of a finite source (file, folder, replay): downstream may drain and stop.
     pub end_of_stream: u8,
-    pub _reserved: [u8; 7],
+    pub _reserved: [u8; 3],
+    /// Bytes of the source's own JPEG of this frame (an image file, an MJPEG camera's buffer),
+    /// carried after the pixels so that the recorder stores it as it is instead of encoding the
+    /// pixels again (no second lossy generation, no encoder on the CPU); 0 = none. Recordings
+    /// made before the field existed read 0 here (it was reserved, zero).
+    pub source_jpeg_len: u32,
 }
 
 impl FrameHeader {
     pub fn pixel_format(&self) -> Option<PixelFormat> {
         PixelFormat::from_u32(self.pixel_format)
     }
-    /// Payload length this header describes.
-    pub fn payload_len(&self) -> usize {
+    /// Bytes of pixels at the start of the payload.
+    pub fn pixels_len(&self) -> usize {
         self.stride as usize * self.height as usize
+    }
+    /// Payload length this header describes: the pixels, then the source JPEG if any.
+    pub fn payload_len(&self) -> usize {
+        self.pixels_len() + self.source_jpeg_len as usize
+    }
+    /// The pixels of `payload` (None if it is shorter than the header says).
+    pub fn pixels<'a>(&self, payload: &'a [u8]) -> Option<&'a [u8]> {
+        payload.get(..self.pixels_len())
+    }
+    /// The source JPEG carried in `payload` after the pixels (None when there is none, or the
+    /// payload is shorter than the header says).
+    pub fn source_jpeg<'a>(&self, payload: &'a [u8]) -> Option<&'a [u8]> {
+        if self.source_jpeg_len == 0 {
+            return None;
+        }
+        payload.get(self.pixels_len()..self.payload_len())
     }
     pub fn meta(&self) -> SampleMeta {
         SampleMeta {
@@ -560,5 +581,20 @@ mod tests {
         assert_eq!(hands.present_hands().count(), 1);
         hands.hand_count = 200; // garbage count never reads past the array
         assert_eq!(hands.present_hands().count(), 2);
+    }
+
+    #[test]
+    fn frame_payload_holds_pixels_then_the_source_jpeg() {
+        let mut h = FrameHeader { width: 2, height: 2, stride: 6, ..FrameHeader::default() };
+        let payload: Vec<u8> = (0..30).collect();
+        assert_eq!((h.pixels_len(), h.payload_len()), (12, 12));
+        assert_eq!(h.pixels(&payload), Some(&payload[..12]));
+        assert_eq!(h.source_jpeg(&payload), None);
+        h.source_jpeg_len = 5;
+        assert_eq!(h.payload_len(), 17);
+        assert_eq!(h.source_jpeg(&payload), Some(&payload[12..17]));
+        // A payload shorter than the header says has neither.
+        assert_eq!(h.source_jpeg(&payload[..16]), None);
+        assert_eq!(h.pixels(&payload[..11]), None);
     }
 }

@@ -703,8 +703,9 @@ pub struct FramePublisher {
 }
 
 impl FramePublisher {
-    /// Loans a slot of `header.payload_len()` bytes, lets `fill` write the pixels straight into
-    /// shared memory, then stamps `published_ns` and sends. A `fill` error abandons the loan
+    /// Loans a slot of `header.payload_len()` bytes, lets `fill` write the pixels (and the
+    /// source JPEG after them, if the header has one) straight into shared memory, then stamps
+    /// `published_ns` and sends. A `fill` error abandons the loan
     /// (nothing is sent). Returns the header as sent.
     pub fn publish_with<E>(
         &self,
@@ -737,17 +738,18 @@ impl FramePublisher {
         Ok(Ok(header))
     }
 
-    /// Publishes a frame copied from `pixels` (for sources that already hold the bytes).
-    pub fn publish_copy(&self, header: FrameHeader, pixels: &[u8]) -> Result<FrameHeader> {
-        if pixels.len() != header.payload_len() {
+    /// Publishes a frame copied from `payload` (for sources that already hold the bytes): the
+    /// pixels, then the source JPEG when the header has one.
+    pub fn publish_copy(&self, header: FrameHeader, payload: &[u8]) -> Result<FrameHeader> {
+        if payload.len() != header.payload_len() {
             return Err(TransportError::Invalid(format!(
-                "frame header says {} bytes, pixels have {}",
+                "frame header says {} bytes, the payload has {}",
                 header.payload_len(),
-                pixels.len()
+                payload.len()
             )));
         }
         self.publish_with(header, |dst| {
-            dst.copy_from_slice(pixels);
+            dst.copy_from_slice(payload);
             Ok::<(), std::convert::Infallible>(())
         })
         .map(|r| match r {
@@ -867,7 +869,8 @@ pub fn serve_frames<T: MetaSample, E: std::fmt::Display>(
         let received_ns = crate::clock::monotonic_ns();
         stats.skipped += skipped;
         let header = *frame.user_header();
-        let len = header.payload_len().min(frame.payload().len());
+        // The pixels only: a source JPEG after them is for the recorder.
+        let len = header.pixels_len().min(frame.payload().len());
         match process(&header, &frame.payload()[..len]) {
             Ok(mut sample) => {
                 drop(frame); // the slot goes back before we publish

@@ -180,15 +180,7 @@ fn launch_records_every_channel_and_replay_through_reconstruct_is_bit_identical(
     );
     // The reader only copies each frame out of its queue (a memcpy) and compares afterwards:
     // decoding and comparing 2.7 MB in the loop (a debug build) outlasted the queue under load.
-    let mut seen = Vec::new();
-    let deadline = std::time::Instant::now() + Duration::from_secs(60);
-    while seen.len() < FRAMES_IN_SAMPLE as usize && std::time::Instant::now() < deadline {
-        frames.clear_notifications().unwrap();
-        match frames.receive().unwrap() {
-            Some(f) => seen.push((*f.user_header(), f.payload().to_vec())),
-            None => std::thread::sleep(Duration::from_millis(2)),
-        }
-    }
+    let seen = take_frames(&frames, FRAMES_IN_SAMPLE as usize);
     assert_eq!(seen.len(), FRAMES_IN_SAMPLE as usize, "{}", replay.log());
     assert!(replay.wait(Duration::from_secs(30)).success(), "{}", replay.log());
     for (h, payload) in &seen {
@@ -206,6 +198,125 @@ fn launch_records_every_channel_and_replay_through_reconstruct_is_bit_identical(
     assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
     assert!(text.contains("end to end (capture -> goal)") && text.contains("reconstruct (angles)"), "{text}");
     assert!(first.with_extension("latency.svg").is_file());
+}
+
+/// Frames as a polling probe takes them off the frame topic: header and whole payload.
+fn take_frames(
+    frames: &mimic_common::transport::FrameSubscriber,
+    count: usize,
+) -> Vec<(mimic_common::FrameHeader, Vec<u8>)> {
+    let mut seen = Vec::new();
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while seen.len() < count && std::time::Instant::now() < deadline {
+        frames.clear_notifications().unwrap();
+        match frames.receive().unwrap() {
+            Some(f) => seen.push((*f.user_header(), f.payload().to_vec())),
+            None => std::thread::sleep(Duration::from_millis(2)),
+        }
+    }
+    seen
+}
+
+/// JPEG files are recorded byte for byte (capture sends each file's JPEG with its pixels, the
+/// recorder stores it without encoding), a PNG beside them is encoded; replaying the recording
+/// sends exactly the pixels capture decoded, and the same JPEG with them.
+#[test]
+fn jpeg_sources_are_recorded_as_they_are_and_replay_exactly() {
+    let _one_at_a_time = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let images = dir.path().join("images");
+    std::fs::create_dir(&images).unwrap();
+    let mut files = Vec::new();
+    for k in 0..3 {
+        let path = images.join(format!("a{k}.jpg"));
+        std::fs::copy(repo_root().join(format!("samples/gesture/frame_00{k}.jpg")), &path).unwrap();
+        files.push(std::fs::read(&path).unwrap());
+    }
+    let png = image::open(repo_root().join("samples/gesture/frame_003.jpg")).unwrap().to_rgb8();
+    png.save(images.join("b.png")).unwrap();
+
+    let domain = unique_domain("jpeg");
+    let config = pipeline_config(dir.path(), &domain, |_| {});
+    let cfg = PipelineConfig::load_with_overrides(Some(&config), None).unwrap();
+    let probe = Transport::open(&cfg, "probe").unwrap();
+    let live = probe.frame_subscriber(4).unwrap();
+    let rec_path = dir.path().join("jpeg.mcap");
+    let mut launch = Proc::spawn(
+        "mimic",
+        &[
+            "launch",
+            "--config",
+            config.to_str().unwrap(),
+            "--only",
+            "capture,recorder",
+            "--source",
+            images.to_str().unwrap(),
+            "--record",
+            rec_path.to_str().unwrap(),
+            "--rate-fps",
+            "10",
+        ],
+        &[],
+    );
+    let captured = take_frames(&live, 4);
+    assert!(launch.wait(Duration::from_secs(60)).success(), "launch failed: {}", launch.log());
+    assert_eq!(captured.len(), 4, "{}", launch.log());
+
+    let rec = Recording::open(&rec_path).unwrap();
+    let headers = rec.frames();
+    assert_eq!(headers.len(), 4);
+    for (k, h) in headers.iter().enumerate() {
+        let image = rec.image_of(h.capture_ns).unwrap();
+        let mimic_recorder::reader::RecordedImage::Jpeg(bytes) = image else { panic!("frame {k}: {image:?}") };
+        match files.get(k) {
+            Some(file) => {
+                assert_eq!(h.source_jpeg_len as usize, file.len(), "frame {k}");
+                assert!(bytes == file, "frame {k}: the recorded JPEG is not the file's");
+            }
+            None => {
+                assert_eq!(h.source_jpeg_len, 0, "a PNG has no source JPEG");
+                let (_, _, px) = image.to_rgb8().unwrap();
+                let far = px.iter().zip(png.as_raw()).filter(|(a, b)| a.abs_diff(**b) > 24).count();
+                assert!(far < px.len() / 100, "the encoded PNG frame: {far} bytes far off");
+            }
+        }
+        // What capture sent: its pixels, then the file's JPEG.
+        let (ch, payload) = &captured[k];
+        assert_eq!(ch.frame_id, h.frame_id);
+        assert_eq!(ch.source_jpeg(payload).map(<[u8]>::to_vec), files.get(k).cloned(), "frame {k}");
+    }
+
+    let domain2 = unique_domain("jpegreplay");
+    let config2 = pipeline_config(dir.path(), &domain2, |_| {});
+    let cfg2 = PipelineConfig::load_with_overrides(Some(&config2), None).unwrap();
+    let probe2 = Transport::open(&cfg2, "probe").unwrap();
+    let replayed_sub = probe2.frame_subscriber(4).unwrap();
+    let mut replay = Proc::spawn(
+        "mimic",
+        &[
+            "replay",
+            rec_path.to_str().unwrap(),
+            "--topics",
+            "frames",
+            "--speed",
+            "0.5",
+            "--wait-subscribers",
+            "1",
+            "--config",
+            config2.to_str().unwrap(),
+        ],
+        &[],
+    );
+    let replayed = take_frames(&replayed_sub, 4);
+    assert!(replay.wait(Duration::from_secs(30)).success(), "{}", replay.log());
+    assert_eq!(replayed.len(), 4, "{}", replay.log());
+    for ((live_h, live_payload), (h, payload)) in captured.iter().zip(&replayed) {
+        assert_eq!(h.frame_id, live_h.frame_id);
+        if live_h.source_jpeg_len > 0 {
+            assert!(h.pixels(payload) == live_h.pixels(live_payload), "frame {}: replayed pixels differ", h.frame_id);
+            assert_eq!(h.source_jpeg(payload), live_h.source_jpeg(live_payload), "frame {}", h.frame_id);
+        }
+    }
 }
 
 /// Waits for Ready events from every (stage, pid) on the control topic.

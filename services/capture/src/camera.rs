@@ -1,9 +1,10 @@
 //! Camera input through nokhwa (cargo feature `camera`): the device's frames decoded to RGB8
-//! straight into the frame slot.
+//! straight into the frame slot; an MJPEG frame's own JPEG also goes out with it, for the
+//! recorder to store as it is.
 
 use nokhwa::pixel_format::RgbFormat;
 use nokhwa::utils::{CameraFormat, CameraIndex, FrameFormat, RequestedFormat, RequestedFormatType, Resolution};
-use nokhwa::Camera;
+use nokhwa::{Buffer, Camera};
 
 use crate::{CameraSettings, CaptureError, FrameInfo, Result, Source};
 
@@ -11,6 +12,8 @@ pub struct CameraSource {
     camera: Camera,
     width: u32,
     height: u32,
+    /// The frame taken for `next_source_jpeg`, decoded by the next `read_into`.
+    held: Option<Buffer>,
 }
 
 impl CameraSource {
@@ -30,7 +33,30 @@ impl CameraSource {
             .open_stream()
             .map_err(|e| CaptureError::Camera(format!("camera:{index}: cannot start streaming: {e}")))?;
         let res = camera.resolution();
-        Ok(Self { camera, width: res.width(), height: res.height() })
+        Ok(Self { camera, width: res.width(), height: res.height(), held: None })
+    }
+
+    fn device_frame(&mut self) -> Result<Buffer> {
+        let frame = self.camera.frame().map_err(|e| CaptureError::Camera(format!("reading a frame: {e}")))?;
+        let res = frame.resolution();
+        if (res.width(), res.height()) != (self.width, self.height) {
+            return Err(CaptureError::Camera(format!(
+                "the camera changed resolution to {}x{} (started at {}x{})",
+                res.width(),
+                res.height(),
+                self.width,
+                self.height
+            )));
+        }
+        Ok(frame)
+    }
+
+    /// The next frame, held until `read_into` takes it.
+    fn next_frame(&mut self) -> Result<Buffer> {
+        match self.held.take() {
+            Some(frame) => Ok(frame),
+            None => self.device_frame(),
+        }
     }
 }
 
@@ -47,18 +73,18 @@ impl Source for CameraSource {
     fn peek_size(&mut self) -> Result<Option<(u32, u32)>> {
         Ok(Some((self.width, self.height)))
     }
+    fn next_source_jpeg(&mut self) -> Result<Option<&[u8]>> {
+        let frame = self.next_frame()?;
+        let frame = self.held.insert(frame);
+        Ok((frame.source_frame_format() == FrameFormat::MJPEG).then(|| frame.buffer()))
+    }
+    /// A camera's JPEG sizes are not known up front: room for a quarter of the pixels' bytes
+    /// (a 1280x720 MJPEG frame is typically 0.1-0.3 MB of the 0.69 MB this gives).
+    fn max_source_jpeg_bytes(&self) -> usize {
+        self.max_frame_bytes() / 4
+    }
     fn read_into(&mut self, dst: &mut [u8]) -> Result<FrameInfo> {
-        let frame = self.camera.frame().map_err(|e| CaptureError::Camera(format!("reading a frame: {e}")))?;
-        let res = frame.resolution();
-        if (res.width(), res.height()) != (self.width, self.height) {
-            return Err(CaptureError::Camera(format!(
-                "the camera changed resolution to {}x{} (started at {}x{})",
-                res.width(),
-                res.height(),
-                self.width,
-                self.height
-            )));
-        }
+        let frame = self.next_frame()?;
         frame
             .decode_image_to_buffer::<RgbFormat>(dst)
             .map_err(|e| CaptureError::Camera(format!("decoding a frame: {e}")))?;

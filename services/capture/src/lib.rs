@@ -174,6 +174,17 @@ pub trait Source {
     fn frame_count(&self) -> Option<u64>;
     /// Dimensions of the next frame; None at the end of one play.
     fn peek_size(&mut self) -> Result<Option<(u32, u32)>>;
+    /// The source's own JPEG of the frame the next [`Self::read_into`] decodes, where it has one
+    /// (a JPEG file, an MJPEG camera buffer): the recorder stores it as it is. Called after
+    /// [`Self::peek_size`], before `read_into`.
+    fn next_source_jpeg(&mut self) -> Result<Option<&[u8]>> {
+        Ok(None)
+    }
+    /// Largest JPEG [`Self::next_source_jpeg`] yields, where known up front (sizes the frame
+    /// topic); 0: none, or not known (a frame whose JPEG does not fit is sent without it).
+    fn max_source_jpeg_bytes(&self) -> usize {
+        0
+    }
     /// Decodes the next frame into `dst` (exactly width*height*3 bytes of [`Self::peek_size`]).
     fn read_into(&mut self, dst: &mut [u8]) -> Result<FrameInfo>;
     /// Landmark-only step when the frame has no pixels to write (returns the record's info).
@@ -239,16 +250,25 @@ fn decode_jpeg_into(path: &Path, bytes: &[u8], dst: &mut [u8]) -> Result<(u32, u
     .unwrap_or_else(|_| Err(err("not a readable image: corrupt JPEG data".into())))
 }
 
-/// Decodes `path` as RGB8 into `dst` (which must be width*height*3 bytes of the image). JPEGs
-/// and RGB8 files decode straight into `dst`; other layouts are converted.
-pub fn decode_image_into(path: &Path, dst: &mut [u8]) -> Result<(u32, u32)> {
+fn is_jpeg(bytes: &[u8]) -> bool {
+    bytes.starts_with(&[0xFF, 0xD8, 0xFF])
+}
+
+fn read_image_file(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path)
+        .map_err(|e| CaptureError::Image { path: path.to_path_buf(), reason: format!("cannot open: {e}") })
+}
+
+/// Decodes the image file `path`, read into `bytes`, as RGB8 into `dst` (which must be
+/// width*height*3 bytes of the image). JPEGs and RGB8 files decode straight into `dst`; other
+/// layouts are converted.
+fn decode_image_bytes(path: &Path, bytes: &[u8], dst: &mut [u8]) -> Result<(u32, u32)> {
     use image::ImageDecoder;
     let err = |reason: String| CaptureError::Image { path: path.to_path_buf(), reason };
-    let bytes = std::fs::read(path).map_err(|e| err(format!("cannot open: {e}")))?;
-    if bytes.starts_with(&[0xFF, 0xD8, 0xFF]) {
-        return decode_jpeg_into(path, &bytes, dst);
+    if is_jpeg(bytes) {
+        return decode_jpeg_into(path, bytes, dst);
     }
-    let reader = image::ImageReader::new(std::io::Cursor::new(&bytes[..]))
+    let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| err(format!("cannot read: {e}")))?;
     let decoder = reader.into_decoder().map_err(|e| err(format!("not a readable image: {e}")))?;
@@ -274,9 +294,53 @@ fn image_size(path: &Path) -> Result<(u32, u32)> {
         .map_err(|e| CaptureError::Image { path: path.to_path_buf(), reason: format!("not a readable image: {e}") })
 }
 
+/// Bytes of `path` when it is a JPEG (what its frame would carry as its source JPEG), else 0.
+fn jpeg_file_len(path: &Path) -> usize {
+    let mut magic = [0u8; 3];
+    let is = std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut magic)).is_ok() && is_jpeg(&magic);
+    if is {
+        std::fs::metadata(path).map(|m| m.len() as usize).unwrap_or(0)
+    } else {
+        0
+    }
+}
+
+/// The next image file's bytes, read once: its JPEG goes out with the frame and its pixels are
+/// decoded from the same bytes.
+#[derive(Default)]
+struct FileCache {
+    index: Option<usize>,
+    bytes: Vec<u8>,
+}
+
+impl FileCache {
+    fn load(&mut self, index: usize, path: &Path) -> Result<&[u8]> {
+        if self.index != Some(index) {
+            self.index = None;
+            self.bytes = read_image_file(path)?;
+            self.index = Some(index);
+        }
+        Ok(&self.bytes)
+    }
+
+    /// The file's JPEG, if it is one.
+    fn jpeg(&mut self, index: usize, path: &Path) -> Result<Option<&[u8]>> {
+        let bytes = self.load(index, path)?;
+        Ok(is_jpeg(bytes).then_some(bytes))
+    }
+
+    /// Decodes file `index` into `dst` from the cached bytes (read now if not cached).
+    fn decode(&mut self, index: usize, path: &Path, dst: &mut [u8]) -> Result<(u32, u32)> {
+        self.load(index, path)?;
+        decode_image_bytes(path, &self.bytes, dst)
+    }
+}
+
 pub struct ImageSource {
     paths: Vec<PathBuf>,
     sizes: Vec<(u32, u32)>,
+    max_jpeg_bytes: usize,
+    file: FileCache,
     next: usize,
 }
 
@@ -285,7 +349,8 @@ impl ImageSource {
     /// and an unreadable file is reported before anything is published.
     pub fn new(paths: Vec<PathBuf>) -> Result<Self> {
         let sizes = paths.iter().map(|p| image_size(p)).collect::<Result<Vec<_>>>()?;
-        Ok(Self { paths, sizes, next: 0 })
+        let max_jpeg_bytes = paths.iter().map(|p| jpeg_file_len(p)).max().unwrap_or(0);
+        Ok(Self { paths, sizes, max_jpeg_bytes, file: FileCache::default(), next: 0 })
     }
 }
 
@@ -302,13 +367,22 @@ impl Source for ImageSource {
     fn peek_size(&mut self) -> Result<Option<(u32, u32)>> {
         Ok(self.sizes.get(self.next).copied())
     }
+    fn next_source_jpeg(&mut self) -> Result<Option<&[u8]>> {
+        match self.paths.get(self.next) {
+            Some(path) => self.file.jpeg(self.next, path),
+            None => Ok(None),
+        }
+    }
+    fn max_source_jpeg_bytes(&self) -> usize {
+        self.max_jpeg_bytes
+    }
     fn read_into(&mut self, dst: &mut [u8]) -> Result<FrameInfo> {
         let path = self.paths.get(self.next).ok_or_else(|| CaptureError::Invalid {
             source_name: "images".into(),
             reason: "read past the last image".into(),
         })?;
+        let (width, height) = self.file.decode(self.next, path, dst)?;
         self.next += 1;
-        let (width, height) = decode_image_into(path, dst)?;
         Ok(FrameInfo { has_pixels: true, width, height, landmarks: None })
     }
     fn read_without_pixels(&mut self) -> Result<FrameInfo> {
@@ -383,15 +457,39 @@ pub struct VideoSource {
     path: PathBuf,
     info: VideoInfo,
     child: Option<(Child, ChildStdout)>,
+    /// The next play's decoder, started [`DECODER_LEAD_FRAMES`] before this play ends: ffmpeg
+    /// takes 0.1-0.2 s to its first frame, which a loop would otherwise stall on (`rewind`
+    /// takes it; dropped unused after the last play).
+    next_play: Option<(Child, ChildStdout)>,
     frames_read: u64,
     ended: bool,
 }
 
+/// Frames before the end of a play at which the next play's decoder starts (0.5 s at 60 fps:
+/// more than ffmpeg's start-up).
+const DECODER_LEAD_FRAMES: u64 = 30;
+
+/// How long opening a video waits for the decoder's first output.
+const DECODER_START_TIMEOUT_MS: i32 = 10_000;
+
+/// Waits until `pipe` has data (or EOF) or `timeout_ms` passes; whether it has.
+fn wait_readable(pipe: &ChildStdout, timeout_ms: i32) -> bool {
+    use std::os::fd::AsRawFd;
+    let mut fds = libc::pollfd { fd: pipe.as_raw_fd(), events: libc::POLLIN, revents: 0 };
+    // SAFETY: poll on one valid descriptor we own, for the duration of the call.
+    unsafe { libc::poll(&mut fds, 1, timeout_ms) > 0 }
+}
+
 impl VideoSource {
+    /// Probes the file and starts its decoder, returning once the first frame is on its way
+    /// (so that the first frame published does not wait for ffmpeg's start-up).
     pub fn open(path: &Path) -> Result<Self> {
         let info = probe_video(path)?;
-        let mut s = Self { path: path.to_path_buf(), info, child: None, frames_read: 0, ended: false };
+        let mut s = Self { path: path.to_path_buf(), info, child: None, next_play: None, frames_read: 0, ended: false };
         s.spawn()?;
+        if let Some((_, stdout)) = &s.child {
+            wait_readable(stdout, DECODER_START_TIMEOUT_MS);
+        }
         Ok(s)
     }
 
@@ -399,8 +497,19 @@ impl VideoSource {
         self.info
     }
 
+    /// Starts the play from the beginning: the decoder started ahead for it, or a new one.
     fn spawn(&mut self) -> Result<()> {
         self.stop_child();
+        self.child = Some(match self.next_play.take() {
+            Some(decoder) => decoder,
+            None => self.spawn_decoder()?,
+        });
+        self.frames_read = 0;
+        self.ended = false;
+        Ok(())
+    }
+
+    fn spawn_decoder(&self) -> Result<(Child, ChildStdout)> {
         let mut child = Command::new("ffmpeg")
             .args(["-nostdin", "-loglevel", "error", "-i"])
             .arg(&self.path)
@@ -414,10 +523,7 @@ impl VideoSource {
             .stdout
             .take()
             .ok_or_else(|| CaptureError::Video { path: self.path.clone(), reason: "ffmpeg has no stdout".into() })?;
-        self.child = Some((child, stdout));
-        self.frames_read = 0;
-        self.ended = false;
-        Ok(())
+        Ok((child, stdout))
     }
 
     fn stop_child(&mut self) {
@@ -480,6 +586,10 @@ impl VideoSource {
 impl Drop for VideoSource {
     fn drop(&mut self) {
         self.stop_child();
+        if let Some((mut child, _)) = self.next_play.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
     }
 }
 
@@ -541,6 +651,12 @@ impl Source for VideoSource {
             return Err(CaptureError::Video { path, reason });
         }
         self.frames_read += 1;
+        if self.next_play.is_none()
+            && self.info.frame_count.is_some_and(|n| self.frames_read + DECODER_LEAD_FRAMES >= n)
+        {
+            // Failing to start it early is not an error here: rewind tries again and reports.
+            self.next_play = self.spawn_decoder().ok();
+        }
         Ok(FrameInfo { has_pixels: true, width: self.info.width, height: self.info.height, landmarks: None })
     }
     fn read_without_pixels(&mut self) -> Result<FrameInfo> {
@@ -558,6 +674,8 @@ pub struct LandmarkSource {
     records: Vec<LandmarkRecord>,
     /// The image of each record where its `source` resolves (relative to the file's folder).
     images: Vec<Option<(PathBuf, (u32, u32))>>,
+    max_jpeg_bytes: usize,
+    file: FileCache,
     next: usize,
 }
 
@@ -580,8 +698,9 @@ impl LandmarkSource {
                     .then(|| image_size(&p).ok().map(|size| (p, size)))
                     .flatten()
             })
-            .collect();
-        Ok(Self { records, images, next: 0 })
+            .collect::<Vec<_>>();
+        let max_jpeg_bytes = images.iter().flatten().map(|(p, _)| jpeg_file_len(p)).max().unwrap_or(0);
+        Ok(Self { records, images, max_jpeg_bytes, file: FileCache::default(), next: 0 })
     }
 
     /// How many records have an image that will be published as a frame.
@@ -623,14 +742,25 @@ impl Source for LandmarkSource {
     fn next_has_pixels(&mut self) -> bool {
         self.images.get(self.next).is_some_and(|i| i.is_some())
     }
+    fn next_source_jpeg(&mut self) -> Result<Option<&[u8]>> {
+        match self.images.get(self.next) {
+            Some(Some((path, _))) => self.file.jpeg(self.next, path),
+            _ => Ok(None),
+        }
+    }
+    fn max_source_jpeg_bytes(&self) -> usize {
+        self.max_jpeg_bytes
+    }
     fn read_into(&mut self, dst: &mut [u8]) -> Result<FrameInfo> {
         let landmarks = self.take_landmarks()?;
-        let (path, _) = self.images[self.next].clone().ok_or_else(|| CaptureError::Invalid {
-            source_name: "landmarks".into(),
-            reason: "record has no image".into(),
-        })?;
+        let Some(Some((path, _))) = self.images.get(self.next) else {
+            return Err(CaptureError::Invalid {
+                source_name: "landmarks".into(),
+                reason: "record has no image".into(),
+            });
+        };
+        let (width, height) = self.file.decode(self.next, path, dst)?;
         self.next += 1;
-        let (width, height) = decode_image_into(&path, dst)?;
         Ok(FrameInfo { has_pixels: true, width, height, landmarks: Some(landmarks) })
     }
     fn read_without_pixels(&mut self) -> Result<FrameInfo> {
@@ -733,6 +863,71 @@ mod tests {
         assert_eq!(src.peek_size().unwrap(), None);
         src.rewind().unwrap();
         assert_eq!(src.peek_size().unwrap(), Some((8, 4)));
+    }
+
+    /// A JPEG file's frame carries the file's bytes as its source JPEG, decoded from the same
+    /// bytes; a PNG's carries none. The topic is sized for the largest JPEG.
+    #[test]
+    fn jpeg_files_yield_their_own_bytes_as_source_jpeg() {
+        let dir = tempfile::tempdir().unwrap();
+        let jpeg_path = dir.path().join("a.jpg");
+        std::fs::copy(mimic_common::config::repo_root().join("samples/gesture/frame_000.jpg"), &jpeg_path).unwrap();
+        let jpeg = std::fs::read(&jpeg_path).unwrap();
+        let (w, h) = image_size(&jpeg_path).unwrap();
+        write_rgb_png(&dir.path().join("b.png"), w, h, 3);
+        let mut src = ImageSource::new(vec![jpeg_path.clone(), dir.path().join("b.png")]).unwrap();
+        assert_eq!(src.max_source_jpeg_bytes(), jpeg.len());
+
+        assert_eq!(src.peek_size().unwrap(), Some((w, h)));
+        assert_eq!(src.next_source_jpeg().unwrap(), Some(&jpeg[..]));
+        let mut pixels = vec![0u8; w as usize * h as usize * 3];
+        src.read_into(&mut pixels).unwrap();
+        let expected = image::load_from_memory(&jpeg).unwrap().to_rgb8();
+        // The same decoder as the perception stages' (libjpeg-turbo); image's differs slightly.
+        let mut again = vec![0u8; pixels.len()];
+        decode_jpeg_into(&jpeg_path, &jpeg, &mut again).unwrap();
+        assert_eq!(pixels, again);
+        let close = pixels.iter().zip(expected.as_raw()).filter(|(a, b)| a.abs_diff(**b) > 8).count();
+        assert!(close < pixels.len() / 100, "{close} of {} bytes far from another decoder's", pixels.len());
+
+        assert_eq!(src.next_source_jpeg().unwrap(), None, "a PNG has no source JPEG");
+        src.read_into(&mut pixels).unwrap();
+        assert_eq!(&pixels[0..3], &[3, 0, 3]);
+        assert_eq!(src.next_source_jpeg().unwrap(), None, "past the end");
+    }
+
+    /// A looped video plays the same frames every time; the next play's decoder is already
+    /// running before the play ends (no start-up stall at the loop).
+    #[test]
+    fn a_looped_video_replays_its_frames_from_a_decoder_started_ahead() {
+        let dir = tempfile::tempdir().unwrap();
+        let video = dir.path().join("three.mkv");
+        let status = Command::new("ffmpeg")
+            .args(["-nostdin", "-loglevel", "error", "-f", "lavfi", "-i", "testsrc=size=64x48:rate=10"])
+            .args(["-frames:v", "3", "-c:v", "ffv1"])
+            .arg(&video)
+            .status()
+            .expect("ffmpeg runs (apt-get install ffmpeg)");
+        assert!(status.success());
+        let mut src = VideoSource::open(&video).unwrap();
+        assert_eq!(src.frame_count(), Some(3));
+        let mut play = || {
+            let mut frames = Vec::new();
+            while let Some((w, h)) = src.peek_size().unwrap() {
+                let mut px = vec![0u8; w as usize * h as usize * 3];
+                src.read_into(&mut px).unwrap();
+                // Three frames are fewer than the lead: the next decoder starts with the first.
+                assert!(src.next_play.is_some() || src.ended);
+                frames.push(px);
+            }
+            src.rewind().unwrap();
+            frames
+        };
+        let first = play();
+        assert_eq!(first.len(), 3);
+        assert_ne!(first[0], first[2], "testsrc moves");
+        assert_eq!(play(), first);
+        assert_eq!(play(), first);
     }
 
     #[test]

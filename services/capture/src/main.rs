@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use mimic_capture::{open_source, parse_source, CameraSettings, RatePacer, Source, SourceSpec};
 use mimic_common::clock::monotonic_ns;
-use mimic_common::config::PipelineConfig;
+use mimic_common::config::{ImageEncoding, PipelineConfig};
 use mimic_common::service::PipelineArgs;
 use mimic_common::transport::{self, FramePublisher, SamplePublisher, Stage, StageEventKind, Transport};
 use mimic_common::{FrameHeader, HandLandmarks, PixelFormat, PoseLandmarks, SampleMeta};
@@ -47,6 +47,8 @@ fn main() -> std::process::ExitCode {
 
 struct Outputs {
     frames: Option<FramePublisher>,
+    /// Whether frames carry the source's own JPEG after their pixels (the recorder stores JPEG).
+    source_jpeg: bool,
     landmarks: Option<(SamplePublisher<PoseLandmarks>, SamplePublisher<HandLandmarks>)>,
 }
 
@@ -76,9 +78,18 @@ fn run(args: Args) -> Result<()> {
 
     let transport = Transport::open(&cfg, "capture").context("joining the pipeline")?;
     let control = transport.control_publisher(Stage::Capture)?;
-    let max_bytes = source.max_frame_bytes();
-    let frames = if max_bytes > 0 && !(is_landmarks && args.no_frames) {
-        Some(transport.frame_publisher(max_bytes).context("creating the frame topic")?)
+    let max_pixels = source.max_frame_bytes();
+    // A recorder writing JPEG stores a source's own JPEG as it is: the slots get room for it
+    // where the frame topic allows (a frame whose JPEG does not fit goes without; the recorder
+    // then encodes its pixels).
+    let source_jpeg = cfg.recorder.image_encoding == ImageEncoding::Jpeg && source.max_source_jpeg_bytes() > 0;
+    let slot_bytes = if source_jpeg {
+        (max_pixels + source.max_source_jpeg_bytes()).min(cfg.capture.max_frame_bytes).max(max_pixels)
+    } else {
+        max_pixels
+    };
+    let frames = if max_pixels > 0 && !(is_landmarks && args.no_frames) {
+        Some(transport.frame_publisher(slot_bytes).context("creating the frame topic")?)
     } else {
         None
     };
@@ -87,10 +98,10 @@ fn run(args: Args) -> Result<()> {
     } else {
         None
     };
-    let out = Outputs { frames, landmarks };
+    let out = Outputs { frames, source_jpeg, landmarks };
     tracing::info!(
-        source = %source_name, rate_fps, loop_count, frames = out.frames.is_some(), landmarks = out.landmarks.is_some(),
-        domain = %cfg.ipc.domain, "capture ready"
+        source = %source_name, rate_fps, loop_count, frames = out.frames.is_some(), source_jpeg,
+        landmarks = out.landmarks.is_some(), domain = %cfg.ipc.domain, "capture ready"
     );
     control.send(StageEventKind::Ready, 0)?;
     wait_for_subscribers(&out, args.wait_subscribers)?;
@@ -196,8 +207,33 @@ fn play(
         };
         let frames = out.frames.as_ref().filter(|_| source.next_has_pixels());
         let info = if let Some(frames) = frames {
+            let pixels_len = header.pixels_len();
+            let jpeg_len = if out.source_jpeg {
+                match source.next_source_jpeg().map_err(|e| (last, e.into()))? {
+                    Some(jpeg) if pixels_len + jpeg.len() <= frames.max_frame_bytes() => jpeg.len(),
+                    _ => 0,
+                }
+            } else {
+                0
+            };
+            let header = FrameHeader { source_jpeg_len: jpeg_len as u32, ..header };
             let mut info = None;
-            let sent = frames.publish_with(header, |dst| source.read_into(dst).map(|i| info = Some(i)));
+            let sent = frames.publish_with(header, |dst| {
+                let (pixels, jpeg_slot) = dst.split_at_mut(pixels_len);
+                if jpeg_len > 0 {
+                    // The same bytes as above: the source holds them until read_into.
+                    match source.next_source_jpeg()? {
+                        Some(jpeg) if jpeg.len() == jpeg_len => jpeg_slot.copy_from_slice(jpeg),
+                        _ => {
+                            return Err(mimic_capture::CaptureError::Invalid {
+                                source_name: "capture".into(),
+                                reason: format!("frame {frame_id}: the source's JPEG changed before it was sent"),
+                            })
+                        }
+                    }
+                }
+                source.read_into(pixels).map(|i| info = Some(i))
+            });
             match sent {
                 Ok(Ok(_)) => {}
                 Ok(Err(e)) => return Err((last, anyhow::Error::from(e).context(format!("frame {frame_id}")))),

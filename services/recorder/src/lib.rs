@@ -4,8 +4,9 @@
 //! - a raw channel `/raw/<topic>` with the fixed-layout sample's bytes exactly as they travelled
 //!   (encoding [`RAW_ENCODING`]; channel metadata names the type and its size), so that replay
 //!   publishes bit-identical samples and the profile reads every stage's stamps;
-//! - a view for Foxglove: frames as `foxglove.CompressedImage` (JPEG) or `foxglove.RawImage`
-//!   (lossless), landmarks as `foxglove.ImageAnnotations` over the image and the pose as a 3D
+//! - a view for Foxglove: frames as `foxglove.CompressedImage` (JPEG: the source's own where
+//!   capture sent it with the frame, else encoded here) or `foxglove.RawImage` (lossless),
+//!   landmarks as `foxglove.ImageAnnotations` over the image and the pose as a 3D
 //!   `foxglove.SceneUpdate`, angles/goals/robot state as JSON with a JSON schema.
 //!
 //! MCAP log time = the sample's publish stamp; the messages' own timestamps = capture time.
@@ -241,6 +242,19 @@ mod tests {
         assert_eq!(back.landmarks[3].x.to_bits(), 0x7fc0_0001);
         assert_eq!(sample_bytes(&back), bytes);
         assert!(sample_from_bytes::<PoseLandmarks>(&bytes[1..]).is_none());
+    }
+
+    /// `source_jpeg_len` took reserved bytes of the frame header: a header recorded before it
+    /// existed (zeros there) reads as a frame without a source JPEG.
+    #[test]
+    fn older_frame_headers_read_without_a_source_jpeg() {
+        let header = FrameHeader { frame_id: 3, width: 4, height: 2, stride: 12, ..FrameHeader::default() };
+        // The old layout: ids, stamps and geometry as now, then end_of_stream and 7 zero bytes.
+        let mut old = sample_bytes(&header)[..40].to_vec();
+        old.push(1);
+        old.extend_from_slice(&[0; 7]);
+        let back: FrameHeader = sample_from_bytes(&old).unwrap();
+        assert_eq!((back.frame_id, back.end_of_stream, back.source_jpeg_len, back.payload_len()), (3, 1, 0, 24));
     }
 
     #[test]

@@ -210,4 +210,44 @@ mod tests {
         let (_, _, px) = rec.image_of(header(2).capture_ns).unwrap().to_rgb8().unwrap();
         assert_eq!(px, vec![2; 6]);
     }
+
+    /// A frame's source JPEG is stored byte for byte (and decodes to what capture decoded); a
+    /// frame without one is encoded; a length that disagrees with the header is an error.
+    #[test]
+    fn a_source_jpeg_is_recorded_as_it_is() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.mcap");
+        let opts = WriterOptions { image_encoding: ImageEncoding::Jpeg, jpeg_quality: 80, chunk_size_bytes: 4096 };
+        let mut w = SessionWriter::create(&path, opts, BTreeMap::new()).unwrap();
+        let jpeg = std::fs::read(mimic_common::config::repo_root().join("samples/gesture/frame_000.jpg")).unwrap();
+        let (width, height) = (1280, 720);
+        let header = |id: u64, jpeg_len: usize| FrameHeader {
+            frame_id: id,
+            capture_ns: 1_000 + id,
+            published_ns: 2_000 + id,
+            width,
+            height,
+            stride: width * 3,
+            pixel_format: mimic_common::PixelFormat::Rgb8 as u32,
+            source_jpeg_len: jpeg_len as u32,
+            ..FrameHeader::default()
+        };
+        w.write_source_jpeg(&header(0, jpeg.len()), jpeg.clone()).unwrap();
+        let gray = vec![128u8; (width * height * 3) as usize];
+        w.write_frame(&header(1, 0), &gray).unwrap();
+        let err = w.write_source_jpeg(&header(2, jpeg.len() + 1), jpeg.clone()).unwrap_err().to_string();
+        assert!(err.contains("frame 2") && err.contains("source JPEG"), "{err}");
+        w.finish(BTreeMap::new()).unwrap();
+
+        let rec = Recording::open(&path).unwrap();
+        assert_eq!(rec.frames()[0].source_jpeg_len as usize, jpeg.len());
+        match rec.image_of(header(0, 0).capture_ns).unwrap() {
+            RecordedImage::Jpeg(bytes) => assert!(bytes == &jpeg, "the recorded JPEG differs from the source's"),
+            other => panic!("{other:?}"),
+        }
+        let encoded = rec.image_of(header(1, 0).capture_ns).unwrap();
+        assert!(matches!(encoded, RecordedImage::Jpeg(b) if b != &jpeg));
+        let (_, _, px) = encoded.to_rgb8().unwrap();
+        assert!(px.iter().all(|v| v.abs_diff(128) <= 1));
+    }
 }

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use mimic_common::config::PipelineConfig;
+use mimic_common::config::{ImageEncoding, PipelineConfig};
 use mimic_common::transport::{MetaSample, SampleSubscriber, Stage, StageEventKind, Transport, Waiter, Wake};
 use mimic_common::FrameHeader;
 
@@ -21,7 +21,10 @@ use crate::{AnySample, TopicKind};
 #[allow(clippy::large_enum_variant)]
 enum Item {
     Sample(AnySample),
+    /// A frame's pixels, to be written as the configured image encoding.
     Frame(FrameHeader, Vec<u8>),
+    /// A frame's source JPEG (JPEG encoding only), written as it is.
+    SourceJpeg(FrameHeader, Vec<u8>),
 }
 
 /// What a session ended with.
@@ -165,6 +168,11 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
                         let _ = pool_tx.send(px); // the loop may be gone at the end: fine
                         r?
                     }
+                    Item::SourceJpeg(h, jpeg) => {
+                        let r = session.write_source_jpeg(&h, jpeg);
+                        in_flight_writer.fetch_sub(1, Ordering::SeqCst);
+                        r?
+                    }
                 }
             }
             Ok(session)
@@ -188,6 +196,7 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
     let mut gaps = GapCounter { last: BTreeMap::new(), gaps: BTreeMap::new() };
     let mut dropped_frames = 0u64;
     let backlog = cfg.recorder.frame_backlog;
+    let jpeg_encoding = cfg.recorder.image_encoding == ImageEncoding::Jpeg;
 
     let drain = |received: &mut BTreeMap<String, u64>, gaps: &mut GapCounter, dropped: &mut u64| -> Result<bool> {
         let mut writer_alive = true;
@@ -208,14 +217,22 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
                 send(Item::Sample(AnySample::Frame(header)));
                 continue;
             }
-            let len = header.payload_len().min(frame.payload().len());
-            // At most frame_backlog buffers exist: one is taken here per frame in flight.
-            let mut pixels = pool_rx.try_recv().unwrap_or_default();
-            pixels.clear();
-            pixels.extend_from_slice(&frame.payload()[..len]);
+            // The source's own JPEG is stored as it is (a tenth of the pixels' bytes to copy, no
+            // encoder); otherwise the pixels go to the writer to be encoded.
+            let item = match header.source_jpeg(frame.payload()).filter(|_| jpeg_encoding) {
+                Some(jpeg) => Item::SourceJpeg(header, jpeg.to_vec()),
+                None => {
+                    let len = header.pixels_len().min(frame.payload().len());
+                    // At most frame_backlog buffers exist: one is taken here per frame in flight.
+                    let mut pixels = pool_rx.try_recv().unwrap_or_default();
+                    pixels.clear();
+                    pixels.extend_from_slice(&frame.payload()[..len]);
+                    Item::Frame(header, pixels)
+                }
+            };
             drop(frame); // return the slot before the next receive
             frames_in_flight.fetch_add(1, Ordering::SeqCst);
-            send(Item::Frame(header, pixels));
+            send(item);
         }
         macro_rules! drain_samples {
             ($sub:expr, $kind:expr, $variant:path) => {

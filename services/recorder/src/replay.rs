@@ -9,12 +9,13 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use mimic_common::clock::monotonic_ns;
+use mimic_common::config::ImageEncoding;
 use mimic_common::transport::{
     self, Delivery, FramePublisher, MetaSample, SamplePublisher, Stage, StageEventKind, Transport,
 };
 use mimic_common::{ArmAngles, FrameHeader, HandLandmarks, MotorGoals, PoseLandmarks, RobotState};
 
-use crate::reader::Recording;
+use crate::reader::{RecordedImage, Recording};
 use crate::{AnySample, TopicKind};
 
 #[derive(Debug, Clone)]
@@ -63,6 +64,15 @@ fn shifted<T: MetaSample>(mut s: T, shift_ns: i128) -> T {
     s
 }
 
+/// A recorded frame as replay sends it.
+struct ReplayImage {
+    width: u32,
+    height: u32,
+    /// RGB8 pixels, then `jpeg_len` bytes of the recorded JPEG.
+    payload: Vec<u8>,
+    jpeg_len: u32,
+}
+
 pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> Result<ReplaySummary> {
     let cfg = transport.config();
     let wanted = |k: TopicKind| opts.topics.contains(&k) && rec.of_kind(k).next().is_some();
@@ -74,17 +84,33 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
         bail!("the recording has frame headers but no images to replay");
     }
     // Decoded once up front, by capture stamp (a frame whose image was not recorded is skipped).
-    let images: std::collections::HashMap<u64, (u32, u32, Vec<u8>)> = if frames_wanted {
+    // A recorded JPEG goes out after the pixels as the frame's source JPEG when a recorder
+    // would store JPEG, as capture sends a JPEG file's: re-recording keeps the very bytes.
+    let carry_jpeg = cfg.recorder.image_encoding == ImageEncoding::Jpeg;
+    let images: std::collections::HashMap<u64, ReplayImage> = if frames_wanted {
         rec.images
             .iter()
             .zip(&rec.image_capture_ns)
-            .map(|(i, &t)| i.to_rgb8().map(|px| (t, px)))
+            .map(|(i, &t)| {
+                i.to_rgb8().map(|(width, height, mut payload)| {
+                    let jpeg_len = match i {
+                        RecordedImage::Jpeg(jpeg)
+                            if carry_jpeg && payload.len() + jpeg.len() <= cfg.capture.max_frame_bytes =>
+                        {
+                            payload.extend_from_slice(jpeg);
+                            jpeg.len() as u32
+                        }
+                        _ => 0,
+                    };
+                    (t, ReplayImage { width, height, payload, jpeg_len })
+                })
+            })
             .collect::<Result<_, String>>()
             .map_err(|e| anyhow::anyhow!(e))?
     } else {
         Default::default()
     };
-    let max_bytes = images.values().map(|(_, _, px)| px.len()).max().unwrap_or(0);
+    let max_bytes = images.values().map(|i| i.payload.len()).max().unwrap_or(0);
     // Lossless: a subscriber whose queue is full holds the replay back (at any speed; as fast
     // as possible then means as fast as the slowest subscriber), one that stalls fails it.
     let delivery = Delivery::WaitWhenFull { stall_timeout: opts.stall_timeout };
@@ -183,19 +209,20 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
         match s.sample {
             AnySample::Frame(h) => {
                 let Some(p) = &pubs.frames else { continue };
-                let Some((w, hgt, px)) = images.get(&h.capture_ns) else {
+                let Some(image) = images.get(&h.capture_ns) else {
                     frames_without_image += 1;
                     continue;
                 };
                 let header = FrameHeader {
-                    width: *w,
-                    height: *hgt,
-                    stride: *w * 3,
+                    width: image.width,
+                    height: image.height,
+                    stride: image.width * 3,
                     pixel_format: mimic_common::PixelFormat::Rgb8 as u32,
                     capture_ns: (h.capture_ns as i128 + shift_ns).max(0) as u64,
+                    source_jpeg_len: image.jpeg_len,
                     ..h
                 };
-                p.publish_copy(header, px)?;
+                p.publish_copy(header, &image.payload)?;
                 last_frame = Some(h.frame_id);
                 bump(TopicKind::Frames);
             }

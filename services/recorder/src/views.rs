@@ -64,12 +64,17 @@ pub fn compressed_image(header: &FrameHeader, pixels: &[u8], quality: u8) -> Res
         Ok(Err(e)) => return Err(format!("JPEG encoding of frame {}: {e}", header.frame_id)),
         Err(_) => return Err(format!("JPEG encoding of frame {}: libjpeg failed", header.frame_id)),
     };
-    Ok(CompressedImage {
+    Ok(jpeg_image(header, jpeg))
+}
+
+/// A frame's JPEG (encoded here, or the source's own) as a Foxglove image.
+pub fn jpeg_image(header: &FrameHeader, jpeg: Vec<u8>) -> CompressedImage {
+    CompressedImage {
         timestamp: Some(timestamp(header.capture_ns)),
         frame_id: CAMERA_FRAME.into(),
         data: foxglove::bytes::Bytes::from(jpeg),
         format: "jpeg".into(),
-    })
+    }
 }
 
 fn color(r: f64, g: f64, b: f64) -> Color {

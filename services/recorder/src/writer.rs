@@ -226,12 +226,12 @@ impl SessionWriter {
 
     /// Writes a frame: its header on the raw channel, its pixels as an image.
     pub fn write_frame(&mut self, header: &FrameHeader, pixels: &[u8]) -> Result<(), RecordingError> {
-        if pixels.len() < header.payload_len() {
+        if pixels.len() < header.pixels_len() {
             return Err(self.err(format!(
-                "frame {} has {} bytes, its header says {}",
+                "frame {} has {} bytes of pixels, its header says {}",
                 header.frame_id,
                 pixels.len(),
-                header.payload_len()
+                header.pixels_len()
             )));
         }
         self.write_sample(&AnySample::Frame(*header))?;
@@ -243,6 +243,22 @@ impl SessionWriter {
                 self.put_foxglove(topics::IMAGE, log_time, &img)
             }
         }
+    }
+
+    /// Writes a frame whose source JPEG came with it (`header.source_jpeg_len` bytes): its header
+    /// on the raw channel, the JPEG as it is as the image, whatever `image_encoding` says (the
+    /// recorder sends only JPEG-mode frames here).
+    pub fn write_source_jpeg(&mut self, header: &FrameHeader, jpeg: Vec<u8>) -> Result<(), RecordingError> {
+        if jpeg.len() != header.source_jpeg_len as usize {
+            return Err(self.err(format!(
+                "frame {} has {} bytes of source JPEG, its header says {}",
+                header.frame_id,
+                jpeg.len(),
+                header.source_jpeg_len
+            )));
+        }
+        self.write_sample(&AnySample::Frame(*header))?;
+        self.put_foxglove(topics::IMAGE, header.published_ns, &views::jpeg_image(header, jpeg))
     }
 
     /// Messages written so far per channel.
