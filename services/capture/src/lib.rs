@@ -469,6 +469,8 @@ pub struct VideoSource {
 /// more than ffmpeg's start-up).
 const DECODER_LEAD_FRAMES: u64 = 30;
 
+const PIPE_BYTES: libc::c_int = 1 << 20;
+
 /// How long opening a video waits for the decoder's first output.
 const DECODER_START_TIMEOUT_MS: i32 = 10_000;
 
@@ -523,6 +525,11 @@ impl VideoSource {
             .stdout
             .take()
             .ok_or_else(|| CaptureError::Video { path: self.path.clone(), reason: "ffmpeg has no stdout".into() })?;
+        {
+            use std::os::fd::AsRawFd;
+            // SAFETY: fcntl on a pipe descriptor we own; failure leaves the default size.
+            unsafe { libc::fcntl(stdout.as_raw_fd(), libc::F_SETPIPE_SZ, PIPE_BYTES) };
+        }
         Ok((child, stdout))
     }
 
