@@ -157,32 +157,7 @@ fn launch_records_every_channel_and_replay_through_reconstruct_is_bit_identical(
     }
 
     // Replayed frames carry the recorded pixels exactly.
-    let cfg2 = PipelineConfig::load_with_overrides(Some(&config2), None).unwrap();
-    let probe = Transport::open(&cfg2, "probe").unwrap();
-    let frames = probe.frame_subscriber(4).unwrap();
-    let mut replay = Proc::spawn(
-        "mimic",
-        &[
-            "replay",
-            first.to_str().unwrap(),
-            "--topics",
-            "frames",
-            // Frames keep the newest-frame policy on replay: at half speed this polling reader's
-            // 4-frame queue lasts 267 ms, not 133, when a loaded machine deschedules it.
-            "--speed",
-            "0.5",
-            "--wait-subscribers",
-            "1",
-            "--config",
-            config2.to_str().unwrap(),
-        ],
-        &[],
-    );
-    // The reader only copies each frame out of its queue (a memcpy) and compares afterwards:
-    // decoding and comparing 2.7 MB in the loop (a debug build) outlasted the queue under load.
-    let seen = take_frames(&frames, FRAMES_IN_SAMPLE as usize);
-    assert_eq!(seen.len(), FRAMES_IN_SAMPLE as usize, "{}", replay.log());
-    assert!(replay.wait(Duration::from_secs(30)).success(), "{}", replay.log());
+    let seen = replay_frames(&first, &config2, FRAMES_IN_SAMPLE as usize);
     for (h, payload) in &seen {
         let (w, hgt, px) = rec.images[h.frame_id as usize].to_rgb8().unwrap();
         assert_eq!((h.width, h.height), (w, hgt));
@@ -214,6 +189,38 @@ fn take_frames(
             None => std::thread::sleep(Duration::from_millis(2)),
         }
     }
+    seen
+}
+
+/// `mimic replay` of `recording`'s frames into the pipeline of `config`: the `count` frames a
+/// probe takes off the frame topic (the replay must succeed).
+fn replay_frames(recording: &Path, config: &Path, count: usize) -> Vec<(mimic_common::FrameHeader, Vec<u8>)> {
+    let cfg = PipelineConfig::load_with_overrides(Some(config), None).unwrap();
+    let probe = Transport::open(&cfg, "probe").unwrap();
+    let frames = probe.frame_subscriber(4).unwrap();
+    let mut replay = Proc::spawn(
+        "mimic",
+        &[
+            "replay",
+            recording.to_str().unwrap(),
+            "--topics",
+            "frames",
+            // Frames keep the newest-frame policy on replay: at half speed this polling reader's
+            // 4-frame queue lasts 267 ms, not 133, when a loaded machine deschedules it.
+            "--speed",
+            "0.5",
+            "--wait-subscribers",
+            "1",
+            "--config",
+            config.to_str().unwrap(),
+        ],
+        &[],
+    );
+    // The reader only copies each frame out of its queue (a memcpy) and compares afterwards:
+    // decoding and comparing 2.7 MB in the loop (a debug build) outlasted the queue under load.
+    let seen = take_frames(&frames, count);
+    assert_eq!(seen.len(), count, "{}", replay.log());
+    assert!(replay.wait(Duration::from_secs(30)).success(), "{}", replay.log());
     seen
 }
 
@@ -286,30 +293,8 @@ fn jpeg_sources_are_recorded_as_they_are_and_replay_exactly() {
         assert_eq!(ch.source_jpeg(payload).map(<[u8]>::to_vec), files.get(k).cloned(), "frame {k}");
     }
 
-    let domain2 = unique_domain("jpegreplay");
-    let config2 = pipeline_config(dir.path(), &domain2, |_| {});
-    let cfg2 = PipelineConfig::load_with_overrides(Some(&config2), None).unwrap();
-    let probe2 = Transport::open(&cfg2, "probe").unwrap();
-    let replayed_sub = probe2.frame_subscriber(4).unwrap();
-    let mut replay = Proc::spawn(
-        "mimic",
-        &[
-            "replay",
-            rec_path.to_str().unwrap(),
-            "--topics",
-            "frames",
-            "--speed",
-            "0.5",
-            "--wait-subscribers",
-            "1",
-            "--config",
-            config2.to_str().unwrap(),
-        ],
-        &[],
-    );
-    let replayed = take_frames(&replayed_sub, 4);
-    assert!(replay.wait(Duration::from_secs(30)).success(), "{}", replay.log());
-    assert_eq!(replayed.len(), 4, "{}", replay.log());
+    let config2 = pipeline_config(dir.path(), &unique_domain("jpegreplay"), |_| {});
+    let replayed = replay_frames(&rec_path, &config2, 4);
     for ((live_h, live_payload), (h, payload)) in captured.iter().zip(&replayed) {
         assert_eq!(h.frame_id, live_h.frame_id);
         if live_h.source_jpeg_len > 0 {
