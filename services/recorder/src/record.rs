@@ -100,9 +100,9 @@ fn writer_options(cfg: &PipelineConfig) -> WriterOptions {
 
 /// Nice value of the writer thread. JPEG encoding and zstd cost several ms of CPU per 1280x720
 /// frame that carries no source JPEG (a video file's); on a small machine that competes with
-/// pose and hands for the same cores, so the
-/// writer yields to them (it has a backlog, then drops frames and counts them); taking samples
-/// out of shared memory stays on the normal-priority thread, so no landmark or goal is lost.
+/// pose and hands for the same cores, so the writer yields to them (it has a backlog, then drops
+/// frames and counts them); taking samples out of shared memory stays on the normal-priority
+/// thread, so no landmark or goal is lost.
 const WRITER_NICE: i32 = 10;
 
 /// Lowers the calling thread's scheduling priority (Linux: a nice value is per thread). A
