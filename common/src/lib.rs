@@ -4,6 +4,7 @@
 
 pub mod clock;
 pub mod config;
+pub mod cpu_latency;
 pub mod joints;
 pub mod landmarks_jsonl;
 pub mod samples;

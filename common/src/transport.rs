@@ -30,6 +30,7 @@ use iceoryx2::sample::Sample;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
 use crate::config::PipelineConfig;
+use crate::cpu_latency::CpuLatencyRequest;
 use crate::samples::{ArmAngles, FrameHeader, HandLandmarks, MotorGoals, PoseLandmarks, RobotState, SampleMeta};
 
 #[derive(Debug, thiserror::Error)]
@@ -226,6 +227,8 @@ const CONTROL_MAX_PORTS: usize = 16;
 pub struct Transport {
     node: Node<ipc::Service>,
     cfg: PipelineConfig,
+    /// `ipc.cpu_dma_latency_us`, held while the process is in the pipeline.
+    _cpu_latency: Option<CpuLatencyRequest>,
 }
 
 /// The iceoryx2 config of a domain: defaults (no config file search, no warning) with the
@@ -238,6 +241,28 @@ pub fn iceoryx2_config(domain: &str) -> Result<Config> {
     cfg.global.node.cleanup_dead_nodes_on_creation = true;
     cfg.global.service.cleanup_dead_nodes_on_open = true;
     Ok(cfg)
+}
+
+/// Holds the PM QoS request `ipc.cpu_dma_latency_us` asks for (-1: none). Failing to (no write
+/// access to the device) only costs wake-up latency: logged, not an error.
+pub fn request_cpu_latency(latency_us: i32) -> Option<CpuLatencyRequest> {
+    if latency_us < 0 {
+        return None;
+    }
+    match CpuLatencyRequest::hold(latency_us) {
+        Ok(r) => {
+            tracing::debug!(latency_us, "holding a CPU wake-up latency request");
+            Some(r)
+        }
+        Err(e) => {
+            tracing::info!(
+                "ipc.cpu_dma_latency_us = {latency_us} not applied ({}: {e}; it needs write access, root by \
+                 default): wake-ups follow the kernel's idle policy",
+                crate::cpu_latency::DEVICE
+            );
+            None
+        }
+    }
 }
 
 /// Removes the resources of every dead node in `domain` (a process killed with -9 leaves its
@@ -273,7 +298,8 @@ impl Transport {
             .create::<ipc::Service>()
             .map_err(|e| ipc_err(format!("creating node {name:?} in domain {:?}", cfg.ipc.domain), e))?;
         install_shutdown_handler(&node);
-        Ok(Self { node, cfg: cfg.clone() })
+        let cpu_latency = request_cpu_latency(cfg.ipc.cpu_dma_latency_us);
+        Ok(Self { node, cfg: cfg.clone(), _cpu_latency: cpu_latency })
     }
 
     pub fn config(&self) -> &PipelineConfig {

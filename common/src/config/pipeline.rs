@@ -36,6 +36,13 @@ pub struct IpcConfig {
     pub recorder_sample_queue: usize,
     /// Queue depth of the recorder on the frame topic.
     pub recorder_frame_queue: usize,
+    /// Most wake-up latency, in microseconds, that idle CPUs may add while a pipeline process
+    /// runs, requested from the kernel's PM QoS (`/dev/cpu_dma_latency`): 0 = idle CPUs poll
+    /// instead of sleeping, so a blocked subscriber wakes at once (and, in a VM, its virtual
+    /// CPU is not halted and rescheduled by the host); -1 = no request (the kernel's own idle
+    /// policy). Needs write access to the device (root by default); without it the process
+    /// logs that and runs with the kernel's policy.
+    pub cpu_dma_latency_us: i32,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -170,6 +177,9 @@ impl Validate for PipelineConfig {
         positive("ipc.frame_queue", self.ipc.frame_queue)?;
         positive("ipc.recorder_sample_queue", self.ipc.recorder_sample_queue)?;
         positive("ipc.recorder_frame_queue", self.ipc.recorder_frame_queue)?;
+        if !(-1..=1_000_000).contains(&self.ipc.cpu_dma_latency_us) {
+            return Err(FieldError::new("ipc.cpu_dma_latency_us", "must be -1 (no request) or within 0..=1000000"));
+        }
         if self.ipc.max_subscribers > 64 {
             return Err(FieldError::new("ipc.max_subscribers", "at most 64"));
         }
@@ -291,6 +301,10 @@ mod tests {
         let domain = repo_file().replace("domain = \"mimic\"", "domain = \"a b\"");
         let err = parse_toml::<PipelineConfig>(&domain, Path::new("p.toml")).unwrap_err().to_string();
         assert!(err.contains("ipc.domain"), "{err}");
+
+        let latency = repo_file().replace("cpu_dma_latency_us = 0", "cpu_dma_latency_us = -2");
+        let err = parse_toml::<PipelineConfig>(&latency, Path::new("p.toml")).unwrap_err().to_string();
+        assert!(err.contains("ipc.cpu_dma_latency_us"), "{err}");
     }
 
     #[test]

@@ -9,7 +9,9 @@
 //! through a futex on a counter in shared memory (FUTEX_WAIT / FUTEX_WAKE, the cheapest
 //! blocking wake-up Linux has). Both floors show what any blocking design can reach on this
 //! machine at the given rate: the gap between samples decides how deeply the idle core sleeps.
-//! Prints p50/p95/p99/max; asserts nothing.
+//! Every process of the bench holds the pipeline's CPU wake-up latency request
+//! (`ipc.cpu_dma_latency_us`, `--cpu-dma-latency-us -1` for none); the first line says which
+//! applied. Prints p50/p95/p99/max; asserts nothing.
 //!   target/release/mimic-ipc-bench --rate-hz 200 ; target/release/mimic-ipc-bench --rate-hz 2000
 
 use std::os::unix::net::UnixDatagram;
@@ -19,7 +21,8 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use mimic_common::clock::monotonic_ns;
 use mimic_common::config::PipelineConfig;
-use mimic_common::transport::{Transport, Waiter, Wake};
+use mimic_common::cpu_latency;
+use mimic_common::transport::{self, Transport, Waiter, Wake};
 use mimic_common::{FrameHeader, PixelFormat, PoseLandmarks};
 
 #[derive(Parser)]
@@ -43,6 +46,11 @@ struct Args {
     /// kind sees the same machine load (on a shared machine the load changes within seconds).
     #[arg(long, default_value_t = 8)]
     rounds: usize,
+    /// The PM QoS wake-up latency request every process of the bench holds (what
+    /// `ipc.cpu_dma_latency_us` in config/pipeline.toml asks of the pipeline; -1 = none, to
+    /// measure the kernel's own idle policy). Default: the config's value.
+    #[arg(long, allow_negative_numbers = true)]
+    cpu_dma_latency_us: Option<i32>,
     /// Internal: run as the subscriber of `kind` in `domain`.
     #[arg(long, hide = true)]
     subscriber: Option<String>,
@@ -56,9 +64,12 @@ const SILENCE: Duration = Duration::from_secs(1);
 /// Samples each subscriber process takes before its figures count.
 const WARMUP_SAMPLES: usize = 10;
 
-fn config(domain: &str) -> Result<PipelineConfig> {
+fn config(domain: &str, cpu_dma_latency_us: Option<i32>) -> Result<PipelineConfig> {
     let mut cfg = PipelineConfig::load_with_overrides(None, Some(domain))?;
     cfg.capture.max_frame_bytes = cfg.capture.max_frame_bytes.max(1280 * 720 * 3);
+    if let Some(us) = cpu_dma_latency_us {
+        cfg.ipc.cpu_dma_latency_us = us;
+    }
     Ok(cfg)
 }
 
@@ -174,8 +185,8 @@ impl Drop for FutexPage {
     }
 }
 
-fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool) -> Result<()> {
-    let cfg = config(domain)?;
+fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool, latency_us: Option<i32>) -> Result<()> {
+    let cfg = config(domain, latency_us)?;
     let t = Transport::open(&cfg, "bench-sub")?;
     let waiter = Waiter::new()?;
     let mut lat = Vec::with_capacity(samples);
@@ -287,10 +298,20 @@ fn subscriber(kind: &str, domain: &str, samples: usize, use_listener: bool) -> R
 fn main() -> Result<()> {
     let args = Args::parse();
     if let (Some(kind), Some(domain)) = (&args.subscriber, &args.domain) {
-        return subscriber(kind, domain, args.samples, args.wait == "listener");
+        return subscriber(kind, domain, args.samples, args.wait == "listener", args.cpu_dma_latency_us);
     }
     let domain = format!("bench{}", std::process::id());
-    let cfg = config(&domain)?;
+    let cfg = config(&domain, args.cpu_dma_latency_us)?;
+    // Held for the whole run, so the floors (no transport of their own) see the same request.
+    let held = transport::request_cpu_latency(cfg.ipc.cpu_dma_latency_us);
+    let effective = cpu_latency::effective_us().map_or("unreadable".to_string(), |us| format!("{us} us"));
+    match &held {
+        Some(r) => println!("CPU wake-up latency: holding a request for {} us (effective {effective})", r.latency_us()),
+        None => println!(
+            "CPU wake-up latency: no request held (ipc.cpu_dma_latency_us = {}; effective {effective})",
+            cfg.ipc.cpu_dma_latency_us
+        ),
+    }
     let t = Transport::open(&cfg, "bench-pub")?;
     let period = Duration::from_secs_f64(1.0 / args.rate_hz);
     let rounds = args.rounds.clamp(1, args.samples.max(1));
@@ -315,6 +336,7 @@ fn main() -> Result<()> {
         let samples = per_round + WARMUP_SAMPLES;
         let mut child = std::process::Command::new(std::env::current_exe()?)
             .args(["--subscriber", kind, "--domain", &domain, "--samples", &samples.to_string(), "--wait", &args.wait])
+            .arg(format!("--cpu-dma-latency-us={}", cfg.ipc.cpu_dma_latency_us))
             .stdout(std::process::Stdio::piped())
             .spawn()
             .context("spawning the subscriber process")?;
