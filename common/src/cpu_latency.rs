@@ -64,7 +64,11 @@ mod tests {
         if !Path::new(DEVICE).exists() {
             return; // not a Linux with PM QoS: nothing to check
         }
-        let before = effective_us().unwrap();
+        let denied = |e: std::io::Error| assert_eq!(e.kind(), std::io::ErrorKind::PermissionDenied, "{e}");
+        let before = match effective_us() {
+            Ok(us) => us,
+            Err(e) => return denied(e), // not root: the device is neither readable nor writable
+        };
         match CpuLatencyRequest::hold(0) {
             Ok(req) => {
                 assert_eq!(effective_us().unwrap(), 0);
@@ -74,7 +78,7 @@ mod tests {
                 let after = effective_us().unwrap();
                 assert!(after == before || after == 0, "before {before}, after {after}");
             }
-            Err(e) => assert_eq!(e.kind(), std::io::ErrorKind::PermissionDenied, "{e}"),
+            Err(e) => denied(e),
         }
     }
 }
