@@ -286,23 +286,17 @@ fn decode_image_bytes(path: &Path, bytes: &[u8], dst: &mut [u8]) -> Result<(u32,
     Ok((w, h))
 }
 
-fn image_size(path: &Path) -> Result<(u32, u32)> {
-    image::ImageReader::open(path)
+/// An image file's dimensions from its header, and its length in bytes when it is a JPEG (what
+/// its frame would carry as its source JPEG; 0 otherwise).
+fn image_file_info(path: &Path) -> Result<((u32, u32), usize)> {
+    let err = |reason: String| CaptureError::Image { path: path.to_path_buf(), reason };
+    let reader = image::ImageReader::open(path)
         .and_then(|r| r.with_guessed_format())
-        .map_err(|e| CaptureError::Image { path: path.to_path_buf(), reason: format!("cannot open: {e}") })?
-        .into_dimensions()
-        .map_err(|e| CaptureError::Image { path: path.to_path_buf(), reason: format!("not a readable image: {e}") })
-}
-
-/// Bytes of `path` when it is a JPEG (what its frame would carry as its source JPEG), else 0.
-fn jpeg_file_len(path: &Path) -> usize {
-    let mut magic = [0u8; 3];
-    let is = std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut magic)).is_ok() && is_jpeg(&magic);
-    if is {
-        std::fs::metadata(path).map(|m| m.len() as usize).unwrap_or(0)
-    } else {
-        0
-    }
+        .map_err(|e| err(format!("cannot open: {e}")))?;
+    let jpeg = reader.format() == Some(image::ImageFormat::Jpeg);
+    let size = reader.into_dimensions().map_err(|e| err(format!("not a readable image: {e}")))?;
+    let jpeg_len = if jpeg { std::fs::metadata(path).map_or(0, |m| m.len() as usize) } else { 0 };
+    Ok((size, jpeg_len))
 }
 
 /// The next image file's bytes, read once: its JPEG goes out with the frame and its pixels are
@@ -348,8 +342,9 @@ impl ImageSource {
     /// Reads every image's header up front so that the frame topic is sized for the largest
     /// and an unreadable file is reported before anything is published.
     pub fn new(paths: Vec<PathBuf>) -> Result<Self> {
-        let sizes = paths.iter().map(|p| image_size(p)).collect::<Result<Vec<_>>>()?;
-        let max_jpeg_bytes = paths.iter().map(|p| jpeg_file_len(p)).max().unwrap_or(0);
+        let infos = paths.iter().map(|p| image_file_info(p)).collect::<Result<Vec<_>>>()?;
+        let max_jpeg_bytes = infos.iter().map(|(_, jpeg_len)| *jpeg_len).max().unwrap_or(0);
+        let sizes = infos.into_iter().map(|(size, _)| size).collect();
         Ok(Self { paths, sizes, max_jpeg_bytes, file: FileCache::default(), next: 0 })
     }
 }
@@ -534,10 +529,7 @@ impl VideoSource {
     }
 
     fn stop_child(&mut self) {
-        if let Some((mut child, _)) = self.child.take() {
-            let _ = child.kill();
-            let _ = child.wait();
-        }
+        stop_decoder(self.child.take());
     }
 
     /// ffmpeg's complaint after it stopped early (a truncated or corrupt file).
@@ -590,13 +582,18 @@ impl VideoSource {
     }
 }
 
+/// Kills and reaps a decoder (no zombie is left).
+fn stop_decoder(decoder: Option<(Child, ChildStdout)>) {
+    if let Some((mut child, _)) = decoder {
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+}
+
 impl Drop for VideoSource {
     fn drop(&mut self) {
         self.stop_child();
-        if let Some((mut child, _)) = self.next_play.take() {
-            let _ = child.kill();
-            let _ = child.wait();
-        }
+        stop_decoder(self.next_play.take());
     }
 }
 
@@ -696,17 +693,20 @@ impl LandmarkSource {
             });
         }
         let base = path.parent().unwrap_or(Path::new("."));
+        let mut max_jpeg_bytes = 0;
         let images = records
             .iter()
             .map(|r| {
                 let p = Path::new(&r.source);
                 let p = if p.is_absolute() { p.to_path_buf() } else { base.join(p) };
-                (p.is_file() && has_extension(&p, &IMAGE_EXTENSIONS))
-                    .then(|| image_size(&p).ok().map(|size| (p, size)))
-                    .flatten()
+                if !(p.is_file() && has_extension(&p, &IMAGE_EXTENSIONS)) {
+                    return None;
+                }
+                let (size, jpeg_len) = image_file_info(&p).ok()?;
+                max_jpeg_bytes = max_jpeg_bytes.max(jpeg_len);
+                Some((p, size))
             })
-            .collect::<Vec<_>>();
-        let max_jpeg_bytes = images.iter().flatten().map(|(p, _)| jpeg_file_len(p)).max().unwrap_or(0);
+            .collect();
         Ok(Self { records, images, max_jpeg_bytes, file: FileCache::default(), next: 0 })
     }
 
@@ -880,7 +880,8 @@ mod tests {
         let jpeg_path = dir.path().join("a.jpg");
         std::fs::copy(mimic_common::config::repo_root().join("samples/gesture/frame_000.jpg"), &jpeg_path).unwrap();
         let jpeg = std::fs::read(&jpeg_path).unwrap();
-        let (w, h) = image_size(&jpeg_path).unwrap();
+        let ((w, h), jpeg_len) = image_file_info(&jpeg_path).unwrap();
+        assert_eq!(jpeg_len, jpeg.len());
         write_rgb_png(&dir.path().join("b.png"), w, h, 3);
         let mut src = ImageSource::new(vec![jpeg_path.clone(), dir.path().join("b.png")]).unwrap();
         assert_eq!(src.max_source_jpeg_bytes(), jpeg.len());
