@@ -228,7 +228,7 @@ pub struct Transport {
     node: Node<ipc::Service>,
     cfg: PipelineConfig,
     /// `ipc.cpu_dma_latency_us`, held while the process is in the pipeline.
-    _cpu_latency: Option<CpuLatencyRequest>,
+    cpu_latency: Option<CpuLatencyRequest>,
 }
 
 /// The iceoryx2 config of a domain: defaults (no config file search, no warning) with the
@@ -245,7 +245,7 @@ pub fn iceoryx2_config(domain: &str) -> Result<Config> {
 
 /// Holds the PM QoS request `ipc.cpu_dma_latency_us` asks for (-1: none). Failing to (no write
 /// access to the device) only costs wake-up latency: logged, not an error.
-pub fn request_cpu_latency(latency_us: i32) -> Option<CpuLatencyRequest> {
+fn request_cpu_latency(latency_us: i32) -> Option<CpuLatencyRequest> {
     if latency_us < 0 {
         return None;
     }
@@ -299,11 +299,17 @@ impl Transport {
             .map_err(|e| ipc_err(format!("creating node {name:?} in domain {:?}", cfg.ipc.domain), e))?;
         install_shutdown_handler(&node);
         let cpu_latency = request_cpu_latency(cfg.ipc.cpu_dma_latency_us);
-        Ok(Self { node, cfg: cfg.clone(), _cpu_latency: cpu_latency })
+        Ok(Self { node, cfg: cfg.clone(), cpu_latency })
     }
 
     pub fn config(&self) -> &PipelineConfig {
         &self.cfg
+    }
+
+    /// The CPU wake-up latency this process holds a request for (`ipc.cpu_dma_latency_us`);
+    /// `None`: no request (-1, or no access to the device).
+    pub fn cpu_latency_request_us(&self) -> Option<i32> {
+        self.cpu_latency.as_ref().map(CpuLatencyRequest::latency_us)
     }
 
     pub fn node(&self) -> &Node<ipc::Service> {

@@ -22,7 +22,7 @@ use clap::Parser;
 use mimic_common::clock::monotonic_ns;
 use mimic_common::config::PipelineConfig;
 use mimic_common::cpu_latency;
-use mimic_common::transport::{self, Transport, Waiter, Wake};
+use mimic_common::transport::{Transport, Waiter, Wake};
 use mimic_common::{FrameHeader, PixelFormat, PoseLandmarks};
 
 #[derive(Parser)]
@@ -302,17 +302,16 @@ fn main() -> Result<()> {
     }
     let domain = format!("bench{}", std::process::id());
     let cfg = config(&domain, args.cpu_dma_latency_us)?;
-    // Held for the whole run, so the floors (no transport of their own) see the same request.
-    let held = transport::request_cpu_latency(cfg.ipc.cpu_dma_latency_us);
+    // Its request lasts the whole run, so the floors (no transport of their own) see it too.
+    let t = Transport::open(&cfg, "bench-pub")?;
     let effective = cpu_latency::effective_us().map_or("unreadable".to_string(), |us| format!("{us} us"));
-    match &held {
-        Some(r) => println!("CPU wake-up latency: holding a request for {} us (effective {effective})", r.latency_us()),
+    match t.cpu_latency_request_us() {
+        Some(us) => println!("CPU wake-up latency: holding a request for {us} us (effective {effective})"),
         None => println!(
             "CPU wake-up latency: no request held (ipc.cpu_dma_latency_us = {}; effective {effective})",
             cfg.ipc.cpu_dma_latency_us
         ),
     }
-    let t = Transport::open(&cfg, "bench-pub")?;
     let period = Duration::from_secs_f64(1.0 / args.rate_hz);
     let rounds = args.rounds.clamp(1, args.samples.max(1));
     let per_round = args.samples.div_ceil(rounds);
