@@ -11,9 +11,14 @@
 //! - convert to float with `u8 * (max - min) / 255 + min` and the requested border mode.
 //!
 //! The hot loop allocates nothing and touches only the pixels it samples (4 per output pixel),
-//! so a 1280x720 frame costs the same as any other size.
+//! so a 1280x720 frame costs the same as any other size. With AVX2 (checked at run time) it
+//! takes eight output pixels at a time, border pixels included ([`avx2`]), with the same
+//! integer arithmetic and so the same bits as the one-pixel path.
 
 use std::fmt;
+
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 
 /// Sub-pixel resolution of OpenCV's remap tables (`INTER_BITS = 5`).
 const INTER_BITS: u32 = 5;
@@ -217,10 +222,13 @@ impl TensorSpec {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+    /// uint8 -> float: (`scale`, `offset`) of `u8 * scale + offset`.
+    fn value_scale(&self) -> (f32, f32) {
+        ((self.value_max - self.value_min) / 255.0, self.value_min)
+    }
     /// uint8 -> float table: `u8 * scale + offset` in f32, as `cv::Mat::convertTo` computes it.
     fn value_table(&self) -> [f32; 256] {
-        let scale = (self.value_max - self.value_min) / 255.0;
-        let offset = self.value_min;
+        let (scale, offset) = self.value_scale();
         let mut t = [0.0f32; 256];
         for (i, v) in t.iter_mut().enumerate() {
             *v = i as f32 * scale + offset;
@@ -382,10 +390,33 @@ fn fixed_point(p: f64) -> i32 {
     ((v + ROUND) - ROUND) as i32
 }
 
-/// The sampling loop of [`crop_to_tensor`]. Per run of output pixels: first each pixel's
-/// fixed-point source position (its own f64 expression, no accumulated steps, in a loop the
-/// compiler vectorises), then the bilinear taps ([`sample_run`]).
+/// The sampling loop of [`crop_to_tensor`]: with AVX2 eight output pixels at a time
+/// ([`avx2`]), else one by one; both give the same bits.
 fn sample_tensor<const BGR: bool>(image: ImageView<'_>, map: &CropMapping, spec: &TensorSpec, out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2::usable(image) {
+        // SAFETY: `usable` checked that this CPU has AVX2 and that every interior tap's byte
+        // offset fits the gathers' i32 indices.
+        unsafe { avx2::sample_tensor::<BGR>(image, map, spec, out) };
+        return;
+    }
+    sample_rows(image, map, spec, out, sample_run::<BGR>);
+}
+
+/// The sampling loop without SIMD (what [`sample_tensor`] runs where AVX2 is missing).
+#[cfg(test)]
+fn sample_tensor_scalar<const BGR: bool>(image: ImageView<'_>, map: &CropMapping, spec: &TensorSpec, out: &mut [f32]) {
+    sample_rows(image, map, spec, out, sample_run::<BGR>);
+}
+
+/// Per run of output pixels: first each pixel's fixed-point source position (its own f64
+/// expression, no accumulated steps, in a loop the compiler vectorises), then the bilinear taps
+/// (`run`: image, border, value table, each pixel's source x and y, the run's RGB floats).
+#[inline(always)]
+fn sample_rows<F>(image: ImageView<'_>, map: &CropMapping, spec: &TensorSpec, out: &mut [f32], run: F)
+where
+    F: Fn(ImageView<'_>, BorderMode, &[f32; 256], &[i32], &[i32], &mut [f32]),
+{
     let table = spec.value_table();
     let tw = spec.width as usize;
     // Source positions of a run of output pixels, on the stack (the loop allocates nothing).
@@ -395,22 +426,19 @@ fn sample_tensor<const BGR: bool>(image: ImageView<'_>, map: &CropMapping, spec:
         let vf = v as f64;
         let row_x = map.origin[0] + vf * map.dv[0];
         let row_y = map.origin[1] + vf * map.dv[1];
-        for (run, out_run) in out_row.chunks_mut(RUN * 3).enumerate() {
+        for (run_index, out_run) in out_row.chunks_mut(RUN * 3).enumerate() {
             let n = out_run.len() / 3;
             for (i, (x, y)) in xs[..n].iter_mut().zip(ys[..n].iter_mut()).enumerate() {
-                let uf = (run * RUN + i) as f64;
+                let uf = (run_index * RUN + i) as f64;
                 *x = fixed_point(row_x + uf * map.du[0]);
                 *y = fixed_point(row_y + uf * map.du[1]);
             }
-            sample_run::<BGR>(image, spec.border, &table, &xs[..n], &ys[..n], out_run);
+            run(image, spec.border, &table, &xs[..n], &ys[..n], out_run);
         }
     }
 }
 
-/// The bilinear taps of one run of output pixels (`xs`, `ys`: their fixed-point source
-/// positions). Interior pixels (all four taps inside the image: nearly all of them) take a
-/// branch-light path with one bounds check per source row; the rest go to [`border_pixel`].
-#[inline(always)]
+/// The bilinear taps of one run of output pixels, one pixel after the other.
 fn sample_run<const BGR: bool>(
     image: ImageView<'_>,
     border: BorderMode,
@@ -419,38 +447,62 @@ fn sample_run<const BGR: bool>(
     ys: &[i32],
     out_run: &mut [f32],
 ) {
+    for ((px, &xi), &yi) in out_run.chunks_exact_mut(3).zip(xs).zip(ys) {
+        sample_pixel::<BGR>(image, border, table, xi, yi, px);
+    }
+}
+
+/// Output channel c reads source channel `channels::<BGR>()[c]`.
+#[inline(always)]
+const fn channels<const BGR: bool>() -> [usize; 3] {
+    if BGR {
+        [2, 1, 0]
+    } else {
+        [0, 1, 2]
+    }
+}
+
+/// One output pixel at fixed-point source position (`xi`, `yi`). Interior pixels (all four
+/// taps inside the image: nearly all of them) take a branch-light path with one bounds check
+/// per source row; the rest go to [`border_pixel`].
+#[inline(always)]
+fn sample_pixel<const BGR: bool>(
+    image: ImageView<'_>,
+    border: BorderMode,
+    table: &[f32; 256],
+    xi: i32,
+    yi: i32,
+    px: &mut [f32],
+) {
     let (stride, data) = (image.stride, image.data);
-    // Output channel c reads source channel chan[c].
-    let chan: [usize; 3] = if BGR { [2, 1, 0] } else { [0, 1, 2] };
+    let chan = channels::<BGR>();
     // Interior: 0 <= sx < w - 1 and 0 <= sy < h - 1, as one unsigned compare each.
     let x_limit = (image.width as i32 - 1).max(0) as u32;
     let y_limit = (image.height as i32 - 1).max(0) as u32;
-    for ((px, &xi), &yi) in out_run.chunks_exact_mut(3).zip(xs).zip(ys) {
-        let (sx, sy) = (xi >> INTER_BITS, yi >> INTER_BITS);
-        let (fx, fy) = (xi & (INTER_TAB_SIZE - 1), yi & (INTER_TAB_SIZE - 1));
-        // Integer bilinear weights (sum 1024; OpenCV's are these times 32, same rounding).
-        let w00 = (INTER_TAB_SIZE - fx) * (INTER_TAB_SIZE - fy);
-        let w01 = fx * (INTER_TAB_SIZE - fy);
-        let w10 = (INTER_TAB_SIZE - fx) * fy;
-        let w11 = fx * fy;
-        if (sx as u32) < x_limit && (sy as u32) < y_limit {
-            let o0 = sy as usize * stride + sx as usize * 3;
-            let o1 = o0 + stride;
-            if let (Some(r0), Some(r1)) = (data.get(o0..o0 + 6), data.get(o1..o1 + 6)) {
-                // The weights sum to 1024, so the rounded level is at most 255: the mask only
-                // lets the compiler drop the table's bounds check.
-                let mix = |k: usize| -> usize {
-                    let s = r0[k] as i32 * w00 + r0[k + 3] as i32 * w01 + r1[k] as i32 * w10 + r1[k + 3] as i32 * w11;
-                    ((s + 512) >> 10) as usize & 0xFF
-                };
-                px[0] = table[mix(chan[0])];
-                px[1] = table[mix(chan[1])];
-                px[2] = table[mix(chan[2])];
-                continue;
-            }
+    let (sx, sy) = (xi >> INTER_BITS, yi >> INTER_BITS);
+    let (fx, fy) = (xi & (INTER_TAB_SIZE - 1), yi & (INTER_TAB_SIZE - 1));
+    // Integer bilinear weights (sum 1024; OpenCV's are these times 32, same rounding).
+    let w00 = (INTER_TAB_SIZE - fx) * (INTER_TAB_SIZE - fy);
+    let w01 = fx * (INTER_TAB_SIZE - fy);
+    let w10 = (INTER_TAB_SIZE - fx) * fy;
+    let w11 = fx * fy;
+    if (sx as u32) < x_limit && (sy as u32) < y_limit {
+        let o0 = sy as usize * stride + sx as usize * 3;
+        let o1 = o0 + stride;
+        if let (Some(r0), Some(r1)) = (data.get(o0..o0 + 6), data.get(o1..o1 + 6)) {
+            // The weights sum to 1024, so the rounded level is at most 255: the mask only
+            // lets the compiler drop the table's bounds check.
+            let mix = |k: usize| -> usize {
+                let s = r0[k] as i32 * w00 + r0[k + 3] as i32 * w01 + r1[k] as i32 * w10 + r1[k + 3] as i32 * w11;
+                ((s + 512) >> 10) as usize & 0xFF
+            };
+            px[0] = table[mix(chan[0])];
+            px[1] = table[mix(chan[1])];
+            px[2] = table[mix(chan[2])];
+            return;
         }
-        border_pixel(image, border, table, chan, BorderTaps { sx, sy, weights: [w00, w01, w10, w11] }, px);
     }
+    border_pixel(image, border, table, chan, BorderTaps { sx, sy, weights: [w00, w01, w10, w11] }, px);
 }
 
 /// A pixel whose bilinear taps are not all inside the image.
@@ -834,6 +886,51 @@ mod tests {
             let reference = reference_crop(img, roi.as_ref(), &s);
             let same = out.iter().zip(&reference).all(|(a, b)| a.to_bits() == b.to_bits());
             assert!(same, "case {case}: {w}x{h} stride {stride} {roi:?} {s:?}");
+        }
+    }
+
+    /// The SIMD path (where this CPU has it) against the one-pixel-at-a-time path, on
+    /// camera-sized images where nearly every group of eight pixels is interior: same bits.
+    #[test]
+    fn simd_and_scalar_sampling_give_the_same_bits() {
+        let (w, h) = (1280u32, 720u32);
+        for (case, stride) in [(0u64, w as usize * 3), (1, w as usize * 3 + 7)] {
+            // Exactly as long as `ImageView::new` requires: a tap past the last pixel would read
+            // out of the buffer.
+            let mut data = test_image(h, stride, case + 11);
+            data.truncate(stride * (h as usize - 1) + w as usize * 3);
+            let img = ImageView::new(&data, w, h, stride).unwrap();
+            #[cfg(target_arch = "x86_64")]
+            if is_x86_feature_detected!("avx2") {
+                assert!(avx2::usable(img));
+            }
+            let rois = [
+                // A hand crop, rotated; a pose crop reaching past the bottom right corner; the
+                // whole image (letterbox); a crop ending on the last row and column.
+                NormRect { x_center: 0.4, y_center: 0.5, width: 0.15, height: 0.27, rotation: 0.7 },
+                NormRect { x_center: 0.9, y_center: 0.85, width: 0.5, height: 0.9, rotation: -0.2 },
+                NormRect::full_image(),
+                NormRect { x_center: 0.9, y_center: 0.9, width: 0.2, height: 0.2, rotation: 0.0 },
+            ];
+            for (i, roi) in rois.iter().enumerate() {
+                for bgr in [false, true] {
+                    let img = if bgr { img.bgr() } else { img };
+                    let border = if i % 2 == 0 { BorderMode::Zero } else { BorderMode::Replicate };
+                    let s = TensorSpec { width: 224, height: 224 + i as u32, value_min: 0.0, value_max: 1.0, border };
+                    let map = crop_mapping(w, h, Some(roi), &s).unwrap();
+                    let (mut fast, mut scalar) = (vec![0.0; s.len()], vec![0.0; s.len()]);
+                    crop_to_tensor(img, Some(roi), &s, &mut fast).unwrap();
+                    if bgr {
+                        sample_tensor_scalar::<true>(img, &map, &s, &mut scalar);
+                    } else {
+                        sample_tensor_scalar::<false>(img, &map, &s, &mut scalar);
+                    }
+                    let same = fast.iter().zip(&scalar).all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(same, "stride {stride} roi {roi:?} bgr {bgr}");
+                    // Not all one value: the crop saw the image.
+                    assert!(fast.iter().any(|v| *v != fast[0]));
+                }
+            }
         }
     }
 
