@@ -379,15 +379,33 @@ pub fn crop_to_tensor(
     Ok(map.padding)
 }
 
+/// Added and subtracted, rounds an f64 below 2^51 to an integer, half to even (1.5 * 2^52).
+const ROUND_TO_INTEGER: f64 = 6_755_399_441_055_744.0;
+/// The fixed-point coordinate range: OpenCV stores the integer part as a short.
+const FIXED_POINT_LIMIT: [f64; 2] = [i16::MIN as f64 * INTER_TAB_SIZE as f64, i16::MAX as f64 * INTER_TAB_SIZE as f64];
+
 /// `saturate_cast<int>(p * 32)` (round half to even), then OpenCV stores the integer part as a
 /// short. Clamp first, then round with the 1.5 * 2^52 trick: exact for |v| < 2^51 and, unlike
 /// `round_ties_even` without SSE4.1, not a libm call per coordinate (and it vectorises).
 #[inline(always)]
 fn fixed_point(p: f64) -> i32 {
-    const ROUND: f64 = 6_755_399_441_055_744.0;
-    const LIMIT: [f64; 2] = [i16::MIN as f64 * INTER_TAB_SIZE as f64, i16::MAX as f64 * INTER_TAB_SIZE as f64];
-    let v = (p * INTER_TAB_SIZE as f64).clamp(LIMIT[0], LIMIT[1]);
-    ((v + ROUND) - ROUND) as i32
+    let v = (p * INTER_TAB_SIZE as f64).clamp(FIXED_POINT_LIMIT[0], FIXED_POINT_LIMIT[1]);
+    ((v + ROUND_TO_INTEGER) - ROUND_TO_INTEGER) as i32
+}
+
+/// Image position of tensor row `v`'s first pixel: each row its own f64 expression, no
+/// accumulated steps (both sampling paths start their rows here).
+#[inline(always)]
+fn row_start(map: &CropMapping, v: usize) -> [f64; 2] {
+    let vf = v as f64;
+    [map.origin[0] + vf * map.dv[0], map.origin[1] + vf * map.dv[1]]
+}
+
+/// Fixed-point source position of pixel `u` of the row starting at `row` ([`row_start`]).
+#[inline(always)]
+fn fixed_position(map: &CropMapping, row: [f64; 2], u: usize) -> (i32, i32) {
+    let uf = u as f64;
+    (fixed_point(row[0] + uf * map.du[0]), fixed_point(row[1] + uf * map.du[1]))
 }
 
 /// The sampling loop of [`crop_to_tensor`]: with AVX2 eight output pixels at a time
@@ -395,45 +413,31 @@ fn fixed_point(p: f64) -> i32 {
 fn sample_tensor<const BGR: bool>(image: ImageView<'_>, map: &CropMapping, spec: &TensorSpec, out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if avx2::usable(image) {
-        // SAFETY: `usable` checked that this CPU has AVX2 and that every interior tap's byte
-        // offset fits the gathers' i32 indices.
+        // SAFETY: `usable` checked that this CPU has AVX2 and that every tap's byte offset fits
+        // the gathers' i32 indices.
         unsafe { avx2::sample_tensor::<BGR>(image, map, spec, out) };
         return;
     }
-    sample_rows(image, map, spec, out, sample_run::<BGR>);
+    sample_tensor_scalar::<BGR>(image, map, spec, out);
 }
 
-/// The sampling loop without SIMD (what [`sample_tensor`] runs where AVX2 is missing).
-#[cfg(test)]
+/// The sampling loop one pixel after the other (where AVX2 is missing). Per run of output
+/// pixels: first each pixel's fixed-point source position (in a loop the compiler vectorises),
+/// then the bilinear taps ([`sample_run`]).
 fn sample_tensor_scalar<const BGR: bool>(image: ImageView<'_>, map: &CropMapping, spec: &TensorSpec, out: &mut [f32]) {
-    sample_rows(image, map, spec, out, sample_run::<BGR>);
-}
-
-/// Per run of output pixels: first each pixel's fixed-point source position (its own f64
-/// expression, no accumulated steps, in a loop the compiler vectorises), then the bilinear taps
-/// (`run`: image, border, value table, each pixel's source x and y, the run's RGB floats).
-#[inline(always)]
-fn sample_rows<F>(image: ImageView<'_>, map: &CropMapping, spec: &TensorSpec, out: &mut [f32], run: F)
-where
-    F: Fn(ImageView<'_>, BorderMode, &[f32; 256], &[i32], &[i32], &mut [f32]),
-{
     let table = spec.value_table();
     let tw = spec.width as usize;
     // Source positions of a run of output pixels, on the stack (the loop allocates nothing).
     const RUN: usize = 64;
     let (mut xs, mut ys) = ([0i32; RUN], [0i32; RUN]);
     for (v, out_row) in out.chunks_exact_mut(tw * 3).enumerate() {
-        let vf = v as f64;
-        let row_x = map.origin[0] + vf * map.dv[0];
-        let row_y = map.origin[1] + vf * map.dv[1];
+        let row = row_start(map, v);
         for (run_index, out_run) in out_row.chunks_mut(RUN * 3).enumerate() {
             let n = out_run.len() / 3;
             for (i, (x, y)) in xs[..n].iter_mut().zip(ys[..n].iter_mut()).enumerate() {
-                let uf = (run_index * RUN + i) as f64;
-                *x = fixed_point(row_x + uf * map.du[0]);
-                *y = fixed_point(row_y + uf * map.du[1]);
+                (*x, *y) = fixed_position(map, row, run_index * RUN + i);
             }
-            run(image, spec.border, &table, &xs[..n], &ys[..n], out_run);
+            sample_run::<BGR>(image, spec.border, &table, &xs[..n], &ys[..n], out_run);
         }
     }
 }

@@ -8,10 +8,13 @@
 
 use std::arch::x86_64::*;
 
-use super::{channels, sample_pixel, BorderMode, CropMapping, ImageView, TensorSpec, INTER_BITS, INTER_TAB_SIZE};
+use super::{
+    channels, fixed_position, row_start, sample_pixel, BorderMode, CropMapping, ImageView, TensorSpec,
+    FIXED_POINT_LIMIT, INTER_BITS, INTER_TAB_SIZE, ROUND_TO_INTEGER,
+};
 
 /// Whether [`sample_tensor`] may run on this CPU and image: AVX2, at least one interior pixel
-/// column and row, and every byte an interior tap reads addressable by an i32 offset.
+/// column and row, and every byte a tap reads addressable by an i32 offset.
 pub(super) fn usable(image: ImageView<'_>) -> bool {
     image.width >= 2 && image.height >= 2 && image.data.len() <= i32::MAX as usize && is_x86_feature_detected!("avx2")
 }
@@ -34,14 +37,13 @@ unsafe fn selector(k: usize, high: bool) -> __m256i {
 #[inline]
 #[target_feature(enable = "avx2")]
 unsafe fn fixed_point4(row: f64, step: f64, u: __m256d) -> __m128i {
-    const ROUND: f64 = 6_755_399_441_055_744.0;
     let p = _mm256_add_pd(_mm256_set1_pd(row), _mm256_mul_pd(u, _mm256_set1_pd(step)));
     let v = _mm256_mul_pd(p, _mm256_set1_pd(INTER_TAB_SIZE as f64));
     // The mapping is finite (`crop_mapping`), so min/max clamp exactly as f64::clamp.
-    let lo = _mm256_set1_pd(i16::MIN as f64 * INTER_TAB_SIZE as f64);
-    let hi = _mm256_set1_pd(i16::MAX as f64 * INTER_TAB_SIZE as f64);
+    let [lo, hi] = FIXED_POINT_LIMIT.map(|l| _mm256_set1_pd(l));
     let v = _mm256_max_pd(_mm256_min_pd(v, hi), lo);
-    let rounded = _mm256_sub_pd(_mm256_add_pd(v, _mm256_set1_pd(ROUND)), _mm256_set1_pd(ROUND));
+    let round = _mm256_set1_pd(ROUND_TO_INTEGER);
+    let rounded = _mm256_sub_pd(_mm256_add_pd(v, round), round);
     // Integral and within i32: the truncating conversion is exact.
     _mm256_cvttpd_epi32(rounded)
 }
@@ -131,7 +133,6 @@ pub(super) unsafe fn sample_tensor<const BGR: bool>(
     // Interior: 0 <= sx <= w - 2 and 0 <= sy <= h - 2 (`usable`: w, h >= 2), unsigned.
     let x_last = _mm256_set1_epi32(image.width as i32 - 2);
     let y_last = _mm256_set1_epi32(image.height as i32 - 2);
-    let stride = _mm256_set1_epi32(image.stride as i32);
     let frac_mask = _mm256_set1_epi32(INTER_TAB_SIZE - 1);
     let one = _mm256_set1_epi32(INTER_TAB_SIZE);
     let half = _mm256_set1_epi32(512);
@@ -139,8 +140,8 @@ pub(super) unsafe fn sample_tensor<const BGR: bool>(
     // Each tap's channel k is byte k of its lane: pairs (tap x, tap x + 1) as i16.
     let low = [selector(0, false), selector(1, false), selector(2, false)];
     let high = [selector(0, true), selector(1, true), selector(2, true)];
-    let base = image.data.as_ptr().cast::<i32>();
     let edges = Edges::new(image, border);
+    let (base, stride) = (edges.base, edges.stride);
     // The table's own arithmetic (`level * scale + offset` in f32, one rounding each): the same
     // floats as a table lookup, without gathers.
     let (scale, offset) = spec.value_scale();
@@ -148,15 +149,13 @@ pub(super) unsafe fn sample_tensor<const BGR: bool>(
     let lane_u = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
     let mut values = [[0.0f32; 8]; 3];
     for (v, out_row) in out.chunks_exact_mut(tw * 3).enumerate() {
-        let vf = v as f64;
-        let row_x = map.origin[0] + vf * map.dv[0];
-        let row_y = map.origin[1] + vf * map.dv[1];
+        let row = row_start(map, v);
         let groups = tw / 8;
         for g in 0..groups {
             let u0 = _mm256_add_pd(lane_u, _mm256_set1_pd((g * 8) as f64));
             let u1 = _mm256_add_pd(u0, _mm256_set1_pd(4.0));
-            let xi = _mm256_set_m128i(fixed_point4(row_x, map.du[0], u1), fixed_point4(row_x, map.du[0], u0));
-            let yi = _mm256_set_m128i(fixed_point4(row_y, map.du[1], u1), fixed_point4(row_y, map.du[1], u0));
+            let xi = _mm256_set_m128i(fixed_point4(row[0], map.du[0], u1), fixed_point4(row[0], map.du[0], u0));
+            let yi = _mm256_set_m128i(fixed_point4(row[1], map.du[1], u1), fixed_point4(row[1], map.du[1], u0));
             let sx = _mm256_srai_epi32::<{ INTER_BITS as i32 }>(xi);
             let sy = _mm256_srai_epi32::<{ INTER_BITS as i32 }>(yi);
             let inside = _mm256_and_si256(
@@ -207,8 +206,7 @@ pub(super) unsafe fn sample_tensor<const BGR: bool>(
             }
         }
         for (u, px) in out_row.chunks_exact_mut(3).enumerate().skip(groups * 8) {
-            let uf = u as f64;
-            let (xi, yi) = (super::fixed_point(row_x + uf * map.du[0]), super::fixed_point(row_y + uf * map.du[1]));
+            let (xi, yi) = fixed_position(map, row, u);
             sample_pixel::<BGR>(image, border, &table, xi, yi, px);
         }
     }
