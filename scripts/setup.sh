@@ -77,4 +77,11 @@ else
   say "building (release)"
   cargo build --release --workspace --bins >&2
 fi
+
+# 5. int8 activation ranges for the landmark models that config/hands.toml / pose.toml run in int8
+#    (landmark_precision), from the bundled sample; skipped when valid ones exist.
+bin=target/release/mimic
+[ $want_test = 1 ] && bin=target/debug/mimic
+say "calibrating the int8 landmark models (once)"
+"$bin" models calibrate --if-missing >&2
 say "done"

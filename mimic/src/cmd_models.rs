@@ -45,6 +45,24 @@ enum Cmd {
     },
     /// Inputs, outputs, operators and their counts.
     Info { model: String },
+    /// Activation ranges for int8 models (`landmark_precision = "int8"`): runs the pose and hands
+    /// stages in float32 over sample images (static mode, then video mode), records the inputs
+    /// they feed each model, and writes one calibration file per model into config/models.toml's
+    /// `[runtime].calibration_dir`.
+    Calibrate {
+        /// Images or videos, in order (default: the bundled sample, samples/gesture/*.jpg).
+        inputs: Vec<PathBuf>,
+        /// Most inputs kept per model.
+        #[arg(long, default_value_t = 200)]
+        max_inputs: usize,
+        /// Folder for the calibration files (default: config/models.toml's calibration_dir).
+        #[arg(long)]
+        out_dir: Option<PathBuf>,
+        /// Do nothing when the bundled landmark models (pose_landmark_full, hand_landmark_full)
+        /// already have valid calibration files (what scripts/setup.sh runs).
+        #[arg(long)]
+        if_missing: bool,
+    },
     /// ort latency (median, p95) per model, graph (full / pipeline-pruned), intra-op threads, spinning and
     /// optimisation level, conversion time, and TFLite's latency alongside (when ai-edge-litert is installed).
     Bench {
@@ -94,6 +112,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             print!("{}", cli::info(&cli::resolve_model(&model)?)?);
             Ok(())
         }
+        Cmd::Calibrate { inputs, max_inputs, out_dir, if_missing } => {
+            calibrate(inputs, max_inputs, out_dir, if_missing)
+        }
         Cmd::Bench { models, iterations, warmup, threads, levels, spin, full_only, no_tflite } => {
             let defaults = cli::BenchOptions::defaults();
             let opts = cli::BenchOptions {
@@ -110,6 +131,110 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+/// The bundled sample's frames, in name order.
+fn sample_frames() -> anyhow::Result<Vec<PathBuf>> {
+    let dir = mimic_common::config::resolve_in_repo(std::path::Path::new("samples/gesture"));
+    let mut frames: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .with_context(|| format!("cannot read the bundled sample {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("jpg")))
+        .collect();
+    frames.sort();
+    anyhow::ensure!(!frames.is_empty(), "no .jpg frames in {}", dir.display());
+    Ok(frames)
+}
+
+/// Models `--if-missing` checks: the bundled landmark models.
+const BUNDLED_LANDMARK_MODELS: [&str; 2] = ["pose_landmark_full", "hand_landmark_full"];
+
+fn calibrate(
+    inputs: Vec<PathBuf>,
+    max_inputs: usize,
+    out_dir: Option<PathBuf>,
+    if_missing: bool,
+) -> anyhow::Result<()> {
+    use mimic_pose::landmarks_run::{self, RunOptions};
+    use mimic_vision::calibrate as cal;
+    use mimic_vision::runtime::{load_calibration, sha256_hex};
+    use mimic_vision::Precision;
+
+    anyhow::ensure!(max_inputs >= 1, "--max-inputs must be at least 1");
+    let catalog = mimic_vision::ModelCatalog::load_default().context("config/models.toml")?;
+    let out_dir = out_dir.unwrap_or_else(|| catalog.calibration_dir());
+    if if_missing {
+        let valid = |name: &str| -> anyhow::Result<bool> {
+            let path = catalog.path(name)?;
+            let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+            Ok(load_calibration(&out_dir, &sha256_hex(&bytes), name).is_ok())
+        };
+        if BUNDLED_LANDMARK_MODELS.iter().map(|n| valid(n)).collect::<anyhow::Result<Vec<_>>>()?.iter().all(|&v| v) {
+            println!("calibration up to date in {}", out_dir.display());
+            return Ok(());
+        }
+    }
+    let inputs = if inputs.is_empty() { sample_frames()? } else { inputs };
+    // The stages as configured, their landmark models marked int8: while recording, those run
+    // in float32 and report their inputs (the ranges are the float graph's).
+    let mut pose = mimic_pose::PoseConfig::load_default().context("pose configuration")?;
+    pose.landmark_precision = Precision::Int8;
+    let mut hands = mimic_hands::HandsConfig::load_default().context("hands configuration")?;
+    hands.landmark_precision = Precision::Int8;
+
+    cal::start_recording(max_inputs);
+    let mut frames = 0;
+    for (mode, hands_from_pose) in [(mimic_pose::RunMode::Static, true), (mimic_pose::RunMode::Video, false)] {
+        let opts = RunOptions {
+            inputs: inputs.clone(),
+            mode,
+            pose: Some(pose.clone()),
+            hands: Some(hands.clone()),
+            flip_for_handedness: false,
+            hands_from_pose,
+        };
+        match landmarks_run::run(&opts, &mut std::io::sink()) {
+            Ok(summary) => frames += summary.frames,
+            Err(e) => {
+                cal::stop_recording();
+                return Err(e).context("running the stages on the calibration inputs");
+            }
+        }
+    }
+    let recorded = cal::stop_recording();
+    let source = format!(
+        "mimic models calibrate: {} files, {frames} frames in static then video mode ({} ... {})",
+        inputs.len(),
+        inputs.first().map(|p| p.display().to_string()).unwrap_or_default(),
+        inputs.last().map(|p| p.display().to_string()).unwrap_or_default(),
+    );
+    let opts = RuntimeOptions::default();
+    for (sha, model) in &recorded {
+        if model.inputs.is_empty() {
+            println!("{}: not run on these inputs, skipped", model.label);
+            continue;
+        }
+        match cal::calibrate(sha, model, &source, &opts) {
+            Ok(c) => {
+                let path = mimic_vision::runtime::save_calibration(&out_dir, &c)
+                    .with_context(|| format!("writing the calibration of {}", model.label))?;
+                println!(
+                    "{}: {} tensors from {} of {} inputs -> {}",
+                    model.label,
+                    c.ranges.len(),
+                    c.samples,
+                    model.seen,
+                    path.display()
+                );
+            }
+            Err(mimic_vision::RuntimeError::Quantize { .. }) => {
+                println!("{}: nothing to quantise, skipped", model.label);
+            }
+            Err(e) => return Err(e).with_context(|| format!("calibrating {}", model.label)),
+        }
+    }
+    anyhow::ensure!(!recorded.is_empty(), "the stages loaded no TFLite model to calibrate");
+    Ok(())
 }
 
 fn parse_on_off(s: &str) -> Result<bool, String> {

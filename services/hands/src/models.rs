@@ -71,7 +71,7 @@ fn load_model(cfg: &HandsConfig, role: Role, opts: &RuntimeOptions) -> Result<Mo
 pub(crate) fn load(cfg: &HandsConfig) -> Result<(ModelRunner, ModelRunner, u32), HandsError> {
     let opts = RuntimeOptions { intra_threads: cfg.intra_threads, ..RuntimeOptions::default() };
     let palm = load_model(cfg, Role::PalmDetection, &opts)?;
-    let landmarks = load_model(cfg, Role::HandLandmark, &opts)?;
+    let landmarks = load_model(cfg, Role::HandLandmark, &landmark_options(cfg))?;
     if input_side(&palm) != Some(crate::pipeline::PALM_INPUT.width) {
         return Err(HandsError::ModelLoad {
             what: "palm detection",
@@ -97,8 +97,11 @@ pub(crate) fn load(cfg: &HandsConfig) -> Result<(ModelRunner, ModelRunner, u32),
 /// A second session of the configured landmark model (same file, same options) for the
 /// landmark worker thread.
 pub(crate) fn load_landmark(cfg: &HandsConfig) -> Result<ModelRunner, HandsError> {
-    let opts = RuntimeOptions { intra_threads: cfg.intra_threads, ..RuntimeOptions::default() };
-    Ok(runner(load_model(cfg, Role::HandLandmark, &opts)?))
+    Ok(runner(load_model(cfg, Role::HandLandmark, &landmark_options(cfg))?))
+}
+
+fn landmark_options(cfg: &HandsConfig) -> RuntimeOptions {
+    RuntimeOptions { intra_threads: cfg.intra_threads, precision: cfg.landmark_precision, ..RuntimeOptions::default() }
 }
 
 /// Loads Holistic's `hand_recrop` model (catalog entry `hand_recrop`): 1x256x256x3 in.

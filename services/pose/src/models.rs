@@ -78,7 +78,11 @@ fn input_side(model: &Model) -> Option<u32> {
 /// Loads (detector, landmark model, landmark input side).
 pub(crate) fn load(cfg: &PoseConfig) -> Result<(ModelRunner, ModelRunner, u32), PoseError> {
     let opts = RuntimeOptions { intra_threads: cfg.intra_threads, ..RuntimeOptions::default() };
-    let landmark_opts = RuntimeOptions { outputs: Some(LANDMARK_OUTPUTS_USED.to_vec()), ..opts.clone() };
+    let landmark_opts = RuntimeOptions {
+        outputs: Some(LANDMARK_OUTPUTS_USED.to_vec()),
+        precision: cfg.landmark_precision,
+        ..opts.clone()
+    };
     let files = PoseModelFiles::from_config(cfg)?;
     let load_err = |what: &'static str, path: &std::path::Path, e: &dyn std::fmt::Display| PoseError::ModelLoad {
         what,

@@ -62,13 +62,36 @@ pub fn session_metadata(cfg: &PipelineConfig, config_path: &Path) -> BTreeMap<St
         ("nico_toml", "nico.toml"),
         ("reconstruct_toml", "reconstruct.toml"),
         ("motors_toml", "motors.toml"),
+        ("pose_toml", "pose.toml"),
+        ("hands_toml", "hands.toml"),
     ] {
         if let Ok(text) = std::fs::read_to_string(dir.join(file)) {
             m.insert(key.into(), text);
         }
     }
     m.insert("models_sha256".into(), models_sha256(&dir.join("models.toml")));
+    // The activation ranges int8 models ran with (they decide those models' outputs).
+    for (name, text) in calibration_files(&dir.join("models.toml")) {
+        m.insert(format!("calibration/{name}"), text);
+    }
     m
+}
+
+/// The calibration files in models.toml's `[runtime].calibration_dir`, by file name.
+fn calibration_files(models_toml: &Path) -> Vec<(String, String)> {
+    let dir = std::fs::read_to_string(models_toml)
+        .ok()
+        .and_then(|t| t.parse::<toml::Table>().ok())
+        .and_then(|v| v.get("runtime")?.get("calibration_dir")?.as_str().map(std::path::PathBuf::from))
+        .unwrap_or_else(|| "models/calibration".into());
+    let Ok(entries) = std::fs::read_dir(mimic_common::config::resolve_in_repo(&dir)) else { return Vec::new() };
+    let mut files: Vec<(String, String)> = entries
+        .flatten()
+        .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+        .filter_map(|e| Some((e.file_name().to_string_lossy().into_owned(), std::fs::read_to_string(e.path()).ok()?)))
+        .collect();
+    files.sort();
+    files
 }
 
 /// `name=sha256` lines of the models pinned in models.toml (the set-up verifies the files

@@ -20,6 +20,13 @@ pub struct RuntimeSection {
     pub ort_sha256: Option<String>,
     /// Converted-graph cache folder.
     pub cache_dir: PathBuf,
+    /// Activation ranges for int8 models (`mimic models calibrate`).
+    #[serde(default = "default_calibration_dir")]
+    pub calibration_dir: PathBuf,
+}
+
+fn default_calibration_dir() -> PathBuf {
+    PathBuf::from("models/calibration")
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -123,5 +130,9 @@ impl ModelCatalog {
 
     pub fn cache_dir(&self) -> PathBuf {
         self.resolve(&self.config.runtime.cache_dir)
+    }
+
+    pub fn calibration_dir(&self) -> PathBuf {
+        self.resolve(&self.config.runtime.calibration_dir)
     }
 }

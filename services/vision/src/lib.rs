@@ -5,15 +5,17 @@
 //! - `image_ops`, `ssd`: letterbox / rotated affine crops and SSD anchor decoding + NMS
 //!   (perception work).
 
+pub mod calibrate;
 pub mod catalog;
 pub mod convert;
 pub mod densify;
 pub mod image_ops;
 pub mod onnx;
+pub mod quantize;
 pub mod runtime;
 pub mod ssd;
 pub mod tflite;
 
 pub use catalog::ModelCatalog;
-pub use runtime::{Model, Optimization, RuntimeError, RuntimeOptions, TensorInfo};
+pub use runtime::{Model, Optimization, Precision, RuntimeError, RuntimeOptions, TensorInfo};
 pub mod cli;

@@ -4,6 +4,7 @@
 //! loaded as they are, `.task` bundles are opened and their inner `.tflite` converted. Tensors
 //! are float32 NHWC, exactly as MediaPipe feeds and reads them.
 
+use std::collections::BTreeMap;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -15,6 +16,7 @@ use sha2::{Digest, Sha256};
 
 use crate::catalog::{CatalogError, ModelCatalog};
 use crate::convert::{self, ConvertError, CONVERTER_VERSION};
+use crate::quantize::Calibration;
 
 const FETCH_HINT: &str =
     "run scripts/fetch-models.sh (or `mimic models fetch`) to put it in place, or point ORT_DYLIB_PATH / \
@@ -48,6 +50,43 @@ pub enum RuntimeError {
     OutputSelection { model: String, outputs: Vec<usize>, message: String },
     #[error("{model}: input {name} needs {expected} floats (shape {shape:?}), got {got}")]
     InputLength { model: String, name: String, shape: Vec<i64>, expected: usize, got: usize },
+    #[error("{model}: int8 needs activation ranges, and {path} does not exist: run `mimic models calibrate` (scripts/setup.sh does) or set the stage's landmark_precision = \"float32\"")]
+    NotCalibrated { model: String, path: PathBuf },
+    #[error("{path}: {message} (re-run `mimic models calibrate`)")]
+    CalibrationInvalid { path: PathBuf, message: String },
+    #[error("{model}: int8 quantisation: {source}")]
+    Quantize { model: String, source: crate::quantize::QuantizeError },
+}
+
+/// Arithmetic a model runs in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// The converted float32 graph (what MediaPipe computes, to float rounding).
+    #[default]
+    Float32,
+    /// Convolutions in int8 with calibrated activation ranges ([`crate::quantize`]).
+    Int8,
+}
+
+impl Precision {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Float32 => "float32",
+            Self::Int8 => "int8",
+        }
+    }
+}
+
+impl std::str::FromStr for Precision {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "float32" => Ok(Self::Float32),
+            "int8" => Ok(Self::Int8),
+            _ => Err(format!("unknown precision {s:?} (float32, int8)")),
+        }
+    }
 }
 
 /// Graph optimisation level (ONNX Runtime's).
@@ -114,6 +153,11 @@ pub struct RuntimeOptions {
     /// Only these outputs (indices into the model's outputs, MediaPipe's order), the graph pruned
     /// to the nodes that compute them; None: every output. Pruned conversions are cached apart.
     pub outputs: Option<Vec<usize>>,
+    /// float32, or int8 from the ranges in the calibration folder (TFLite models only).
+    pub precision: Precision,
+    /// Where `mimic models calibrate` wrote the ranges. None: config/models.toml
+    /// `[runtime].calibration_dir`.
+    pub calibration_dir: Option<PathBuf>,
 }
 
 impl Default for RuntimeOptions {
@@ -125,6 +169,8 @@ impl Default for RuntimeOptions {
             cache_dir: None,
             optimization: Optimization::All,
             outputs: None,
+            precision: Precision::Float32,
+            calibration_dir: None,
         }
     }
 }
@@ -149,6 +195,9 @@ impl TensorInfo {
 pub struct Model {
     session: Session,
     label: String,
+    /// sha256 of the `.tflite`, when this session stands in for an int8 model while
+    /// `mimic models calibrate` records its inputs.
+    recording_for: Option<String>,
     inputs: Vec<TensorInfo>,
     outputs: Vec<TensorInfo>,
     /// Position of each output among the full model's outputs.
@@ -170,6 +219,61 @@ pub fn resolve_ort_dylib(opts: &RuntimeOptions) -> Result<PathBuf, RuntimeError>
 
 fn resolve_cache_dir(opts: &RuntimeOptions) -> Option<PathBuf> {
     opts.cache_dir.clone().or_else(|| ModelCatalog::load_default().ok().map(|c| c.cache_dir()))
+}
+
+/// The calibration folder these options resolve to.
+pub fn resolve_calibration_dir(opts: &RuntimeOptions) -> Result<PathBuf, RuntimeError> {
+    match &opts.calibration_dir {
+        Some(d) => Ok(d.clone()),
+        None => Ok(ModelCatalog::load_default()?.calibration_dir()),
+    }
+}
+
+/// Calibration file of a TFLite model: `<dir>/<sha256>.json`.
+pub fn calibration_path(dir: &Path, tflite_sha256: &str) -> PathBuf {
+    dir.join(format!("{tflite_sha256}.json"))
+}
+
+/// The activation ranges calibrated for a TFLite model, checked against it and the converter.
+pub fn load_calibration(dir: &Path, tflite_sha256: &str, label: &str) -> Result<Calibration, RuntimeError> {
+    let path = calibration_path(dir, tflite_sha256);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(RuntimeError::NotCalibrated { model: label.into(), path })
+        }
+        Err(source) => return Err(RuntimeError::Io { path, source }),
+    };
+    let invalid = |message: String| RuntimeError::CalibrationInvalid { path: path.clone(), message };
+    let c: Calibration = serde_json::from_str(&text).map_err(|e| invalid(format!("not a calibration file: {e}")))?;
+    if c.tflite_sha256 != tflite_sha256 {
+        return Err(invalid(format!("made for model {}, not {tflite_sha256}", c.tflite_sha256)));
+    }
+    if c.converter_version != CONVERTER_VERSION {
+        return Err(invalid(format!(
+            "made with converter version {}, this is version {CONVERTER_VERSION}",
+            c.converter_version
+        )));
+    }
+    Ok(c)
+}
+
+/// Writes a calibration file (temp file + rename, so a reader never sees half of one).
+pub fn save_calibration(dir: &Path, c: &Calibration) -> Result<PathBuf, RuntimeError> {
+    let path = calibration_path(dir, &c.tflite_sha256);
+    let io = |source| RuntimeError::Io { path: path.clone(), source };
+    std::fs::create_dir_all(dir).map_err(io)?;
+    let text = serde_json::to_string_pretty(c).expect("calibration serialises");
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    std::fs::write(&tmp, text).and_then(|_| std::fs::rename(&tmp, &path)).map_err(io)?;
+    Ok(path)
+}
+
+/// Identifies a calibration in cache file names: the first 12 hex digits of the sha256 of its
+/// ranges (so re-calibrating never reuses a graph quantised with the old ranges).
+pub fn calibration_digest(c: &Calibration) -> String {
+    let ranges = serde_json::to_vec(&c.ranges).expect("ranges serialise");
+    sha256_hex(&ranges)[..12].to_string()
 }
 
 /// Loads ONNX Runtime once per process. The file is checked first: ort panics on a missing one.
@@ -213,9 +317,16 @@ pub fn cache_path(dir: &Path, tflite_sha256: &str) -> PathBuf {
 /// Cache file for the graph pruned to `outputs` (None: the full graph), e.g.
 /// `<sha256>-c3-o0.1.3.4.onnx`.
 pub fn cache_path_for_outputs(dir: &Path, tflite_sha256: &str, outputs: Option<&[usize]>) -> PathBuf {
+    cache_path_for(dir, tflite_sha256, outputs, None)
+}
+
+/// Cache file for the graph pruned to `outputs` and, with a calibration digest, quantised:
+/// `<sha256>-c4-o0.1.3.4-q<digest>.onnx`.
+pub fn cache_path_for(dir: &Path, tflite_sha256: &str, outputs: Option<&[usize]>, quantized: Option<&str>) -> PathBuf {
     let selection = outputs
         .map_or_else(String::new, |o| format!("-o{}", o.iter().map(usize::to_string).collect::<Vec<_>>().join(".")));
-    dir.join(format!("{tflite_sha256}-c{CONVERTER_VERSION}{selection}.onnx"))
+    let quantized = quantized.map_or_else(String::new, |d| format!("-q{d}"));
+    dir.join(format!("{tflite_sha256}-c{CONVERTER_VERSION}{selection}{quantized}.onnx"))
 }
 
 /// A selection as the graph gets it: sorted, without repeats (outputs keep the model's order).
@@ -258,8 +369,20 @@ pub fn converted_onnx_for_outputs(
     cache_dir: Option<&Path>,
     outputs: Option<&[usize]>,
 ) -> Result<Vec<u8>, RuntimeError> {
+    converted_onnx_for(tflite, label, cache_dir, outputs, None)
+}
+
+/// [`converted_onnx_for_outputs`], quantised with `calibration` when given.
+pub fn converted_onnx_for(
+    tflite: &[u8],
+    label: &str,
+    cache_dir: Option<&Path>,
+    outputs: Option<&[usize]>,
+    calibration: Option<&Calibration>,
+) -> Result<Vec<u8>, RuntimeError> {
     let outputs = normalised_selection(outputs);
-    let cached = cache_dir.map(|d| cache_path_for_outputs(d, &sha256_hex(tflite), outputs.as_deref()));
+    let digest = calibration.map(calibration_digest);
+    let cached = cache_dir.map(|d| cache_path_for(d, &sha256_hex(tflite), outputs.as_deref(), digest.as_deref()));
     if let Some(p) = &cached {
         if let Ok(b) = std::fs::read(p) {
             tracing::debug!(model = label, cache = %p.display(), "using cached conversion");
@@ -270,6 +393,11 @@ pub fn converted_onnx_for_outputs(
     let mut proto = convert::convert_tflite(tflite, label)?;
     if let Some(o) = &outputs {
         prune(&mut proto, label, o)?;
+    }
+    if let Some(c) = calibration {
+        let summary = crate::quantize::quantize(&mut proto, &c.ranges)
+            .map_err(|source| RuntimeError::Quantize { model: label.into(), source })?;
+        tracing::debug!(model = label, ?summary, "quantised to int8");
     }
     let bytes = proto.to_bytes();
     tracing::debug!(model = label, ms = t0.elapsed().as_secs_f64() * 1e3, "converted TFLite to ONNX");
@@ -285,6 +413,9 @@ pub fn converted_onnx_for_outputs(
             tracing::warn!(cache = %p.display(), "could not write the conversion cache");
         } else {
             remove_stale_conversions(p);
+            if digest.is_some() {
+                remove_other_quantizations(p);
+            }
         }
     }
     Ok(bytes)
@@ -302,6 +433,20 @@ fn remove_stale_conversions(current: &Path) {
         let Some(rest) = n.strip_prefix(&format!("{sha}-c")).filter(|_| n.ends_with(".onnx")) else { continue };
         let version = rest.split(['-', '.']).next().unwrap_or("");
         if version != CONVERTER_VERSION.to_string() {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
+/// Removes graphs of the same model and selection quantised with other calibrations.
+fn remove_other_quantizations(current: &Path) {
+    let (Some(dir), Some(name)) = (current.parent(), current.file_name().and_then(|n| n.to_str())) else { return };
+    let Some((stem, _)) = name.rsplit_once("-q") else { return };
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        let n = e.file_name();
+        let Some(n) = n.to_str() else { continue };
+        if n != name && n.ends_with(".onnx") && n.rsplit_once("-q").is_some_and(|(s, _)| s == stem) {
             let _ = std::fs::remove_file(e.path());
         }
     }
@@ -393,9 +538,26 @@ impl Model {
     pub fn from_tflite_bytes(bytes: &[u8], label: &str, opts: &RuntimeOptions) -> Result<Model, RuntimeError> {
         // Load the runtime first: a missing library is the more useful error.
         environment(opts)?;
+        let sha = sha256_hex(bytes);
+        // While `mimic models calibrate` records, the models meant to run in int8 run in float32
+        // and report their inputs.
         let outputs = normalised_selection(opts.outputs.as_deref());
-        let onnx = converted_onnx_for_outputs(bytes, label, resolve_cache_dir(opts).as_deref(), outputs.as_deref())?;
-        Self::session_from_onnx(&onnx, label, opts, outputs)
+        let calibrating = opts.precision == Precision::Int8
+            && crate::calibrate::register_model(&sha, label, bytes, outputs.as_deref());
+        let calibration = match opts.precision {
+            Precision::Int8 if !calibrating => Some(load_calibration(&resolve_calibration_dir(opts)?, &sha, label)?),
+            _ => None,
+        };
+        let onnx = converted_onnx_for(
+            bytes,
+            label,
+            resolve_cache_dir(opts).as_deref(),
+            outputs.as_deref(),
+            calibration.as_ref(),
+        )?;
+        let mut model = Self::session_from_onnx(&onnx, label, opts, outputs)?;
+        model.recording_for = calibrating.then_some(sha);
+        Ok(model)
     }
 
     /// An ONNX model (pruned to `opts.outputs` when set).
@@ -441,7 +603,7 @@ impl Model {
         if output_indices.len() != outputs.len() {
             return Err(selection_error(label, &output_indices, format!("the session has {} outputs", outputs.len())));
         }
-        Ok(Model { session, label: label.into(), inputs, outputs, output_indices })
+        Ok(Model { session, label: label.into(), recording_for: None, inputs, outputs, output_indices })
     }
 
     pub fn inputs(&self) -> &[TensorInfo] {
@@ -486,6 +648,9 @@ impl Model {
             let t = TensorRef::from_array_view((info.shape.clone(), *data)).map_err(err)?;
             values.push((std::borrow::Cow::Borrowed(info.name.as_str()), ort::session::SessionInputValue::from(t)));
         }
+        if let Some(sha) = &self.recording_for {
+            crate::calibrate::record_input(sha, inputs[0]);
+        }
         let outs = self.session.run(values).map_err(err)?;
         let mut result = Vec::with_capacity(self.outputs.len());
         for info in &self.outputs {
@@ -498,6 +663,37 @@ impl Model {
         }
         Ok(result)
     }
+}
+
+/// Operator counts of the graph ONNX Runtime actually runs for `onnx` (after its graph
+/// optimisations at `opts.optimization`), e.g. to see that a quantised graph became QLinearConv.
+pub fn optimized_operator_counts(
+    onnx: &[u8],
+    label: &str,
+    opts: &RuntimeOptions,
+) -> Result<BTreeMap<String, usize>, RuntimeError> {
+    let env = environment(opts)?;
+    let err = |e: &dyn std::fmt::Display| RuntimeError::Session { model: label.into(), message: e.to_string() };
+    static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let path = std::env::temp_dir().join(format!("mimic-optimized-{}-{n}.onnx", std::process::id()));
+    let built = Session::builder(env)
+        .map_err(|e| err(&e))?
+        .with_optimization_level(opts.optimization.level())
+        .map_err(|e| err(&e))?
+        .with_optimized_model_path(&path)
+        .map_err(|e| err(&e))?
+        .commit_from_memory(onnx)
+        .map_err(|e| err(&e));
+    let bytes = built.and_then(|_| read(&path));
+    let _ = std::fs::remove_file(&path);
+    let bytes = bytes?;
+    let proto = crate::onnx::ModelProto::from_bytes(&bytes).map_err(|e| err(&e))?;
+    let mut counts = BTreeMap::new();
+    for n in proto.graph.iter().flat_map(|g| &g.node) {
+        *counts.entry(n.op_type.clone()).or_insert(0) += 1;
+    }
+    Ok(counts)
 }
 
 impl ModelCatalog {

@@ -1,0 +1,171 @@
+//! int8 landmark models: calibration from real crops, the QDQ graph ONNX Runtime turns into
+//! integer convolutions, outputs near the float model's, and the errors a user can meet.
+
+use std::path::{Path, PathBuf};
+
+use mimic_vision::calibrate::{self, RecordedModel};
+use mimic_vision::runtime::{
+    calibration_path, converted_onnx_for, load_calibration, optimized_operator_counts, save_calibration, sha256_hex,
+};
+use mimic_vision::{Model, ModelCatalog, Precision, RuntimeError, RuntimeOptions};
+
+fn golden(rel: &str) -> PathBuf {
+    mimic_common::config::shared_dir().join("golden/models").join(rel)
+}
+
+fn read_npy(path: &Path) -> Vec<f32> {
+    let bytes = std::fs::read(path).unwrap();
+    npyz::NpyFile::new(&bytes[..]).unwrap().into_vec::<f32>().unwrap()
+}
+
+/// A real hand crop (MediaPipe's own ImageToTensor output) and variations of it: mirrored,
+/// shifted, darker and brighter, as a calibration set.
+fn hand_crops() -> Vec<Vec<f32>> {
+    let crop = read_npy(&golden("hand_landmark_full/input_1.npy"));
+    let side = 224;
+    let at = |x: &[f32], r: usize, c: usize, k: usize| x[(r * side + c) * 3 + k];
+    let mut out = vec![crop.clone()];
+    let mut mirrored = crop.clone();
+    let mut shifted = crop.clone();
+    for r in 0..side {
+        for c in 0..side {
+            for k in 0..3 {
+                mirrored[(r * side + c) * 3 + k] = at(&crop, r, side - 1 - c, k);
+                shifted[(r * side + c) * 3 + k] = at(&crop, (r + 12).min(side - 1), (c + 8).min(side - 1), k);
+            }
+        }
+    }
+    out.push(mirrored);
+    out.push(shifted);
+    out.push(crop.iter().map(|v| v * 0.7).collect());
+    out.push(crop.iter().map(|v| (v * 1.2).min(1.0)).collect());
+    out
+}
+
+struct Fixture {
+    _dir: tempfile::TempDir,
+    tflite: Vec<u8>,
+    sha: String,
+    opts: RuntimeOptions,
+}
+
+fn hand_fixture() -> Fixture {
+    let catalog = ModelCatalog::load_default().unwrap();
+    let tflite = std::fs::read(catalog.path("hand_landmark_full").unwrap()).unwrap();
+    let sha = sha256_hex(&tflite);
+    let dir = tempfile::tempdir().unwrap();
+    let opts = RuntimeOptions {
+        cache_dir: Some(dir.path().join("cache")),
+        calibration_dir: Some(dir.path().join("calibration")),
+        ..Default::default()
+    };
+    Fixture { _dir: dir, tflite, sha, opts }
+}
+
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+#[test]
+fn int8_hand_model_runs_integer_convolutions_and_stays_near_float() {
+    let f = hand_fixture();
+    let recorded = RecordedModel {
+        label: "hand_landmark_full.tflite".into(),
+        tflite: f.tflite.clone(),
+        inputs: hand_crops(),
+        seen: 5,
+        outputs: None,
+    };
+    let cal = calibrate::calibrate(&f.sha, &recorded, "test crops", &f.opts).unwrap();
+    assert_eq!(cal.samples, 5);
+    // One range per quantised tensor, each holding real values (a ReLU6 tensor within [0, 6]).
+    assert!(cal.ranges.len() > 40, "{} ranges", cal.ranges.len());
+    assert!(cal.ranges.values().all(|r| r.min <= r.max && r.max <= 1e4 && r.min >= -1e4));
+    assert!(cal.ranges.values().any(|r| r.min == 0.0 && r.max > 1.0 && r.max <= 6.0));
+    let dir = f.opts.calibration_dir.clone().unwrap();
+    let path = save_calibration(&dir, &cal).unwrap();
+    assert_eq!(path, calibration_path(&dir, &f.sha));
+    assert_eq!(load_calibration(&dir, &f.sha, "hand").unwrap(), cal);
+
+    // What ONNX Runtime runs: every convolution integer (QLinearConv), the float ones gone.
+    let onnx = converted_onnx_for(&f.tflite, "hand", None, None, Some(&cal)).unwrap();
+    let ops = optimized_operator_counts(&onnx, "hand", &f.opts).unwrap();
+    assert_eq!(ops.get("QLinearConv"), Some(&47), "{ops:?}");
+    assert!(ops.get("QLinearAdd").is_some_and(|&n| n > 0), "{ops:?}");
+    assert_eq!(ops.get("Conv"), None, "{ops:?}");
+    let float_ops =
+        optimized_operator_counts(&converted_onnx_for(&f.tflite, "hand", None, None, None).unwrap(), "hand", &f.opts)
+            .unwrap();
+    assert_eq!(float_ops.get("QLinearConv"), None, "{float_ops:?}");
+
+    // Outputs on the real crop and on one it was not calibrated on (the golden noise input's
+    // neighbour: the crop upside down), against the float model.
+    let mut float =
+        Model::load(&ModelCatalog::load_default().unwrap().path("hand_landmark_full").unwrap(), &f.opts).unwrap();
+    let int8_opts = RuntimeOptions { precision: Precision::Int8, ..f.opts.clone() };
+    let mut int8 = Model::from_tflite_bytes(&f.tflite, "hand_landmark_full.tflite", &int8_opts).unwrap();
+    let crop = &hand_crops()[0];
+    let upside_down: Vec<f32> = crop.chunks(224 * 3).rev().flatten().copied().collect();
+    for (what, x) in [("calibration crop", crop.clone()), ("unseen crop", upside_down)] {
+        let a = float.run(&[&x]).unwrap();
+        let b = int8.run(&[&x]).unwrap();
+        // Output 0: 21 landmarks x (x, y, z) in crop pixels; 1: presence; 2: handedness.
+        let px = max_abs_diff(&a[0], &b[0]);
+        assert!(px < 6.0, "{what}: landmarks moved {px} px of 224");
+        assert!(px > 0.0, "{what}: int8 gave the float outputs bit for bit: not quantised?");
+        assert!(max_abs_diff(&a[1], &b[1]) < 0.1, "{what}: presence {:?} vs {:?}", a[1], b[1]);
+        assert!(max_abs_diff(&a[2], &b[2]) < 0.1, "{what}: handedness {:?} vs {:?}", a[2], b[2]);
+    }
+    // The quantised conversion was cached apart from the float one, keyed by the ranges.
+    let cached: Vec<String> = std::fs::read_dir(f.opts.cache_dir.as_ref().unwrap())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(cached.iter().any(|n| n.starts_with(&f.sha) && n.contains("-q")), "{cached:?}");
+}
+
+#[test]
+fn int8_without_calibration_tells_how_to_make_one() {
+    let f = hand_fixture();
+    let opts = RuntimeOptions { precision: Precision::Int8, ..f.opts.clone() };
+    let e = Model::from_tflite_bytes(&f.tflite, "hand_landmark_full.tflite", &opts).err().unwrap();
+    assert!(matches!(e, RuntimeError::NotCalibrated { .. }), "{e}");
+    let msg = e.to_string();
+    assert!(msg.contains("mimic models calibrate") && msg.contains("landmark_precision"), "{msg}");
+}
+
+#[test]
+fn a_calibration_file_for_another_model_or_converter_is_refused() {
+    let f = hand_fixture();
+    let dir = f.opts.calibration_dir.clone().unwrap();
+    let other = "0".repeat(64);
+    let mut cal = mimic_vision::quantize::Calibration {
+        model: "other.tflite".into(),
+        tflite_sha256: other.clone(),
+        converter_version: mimic_vision::convert::CONVERTER_VERSION,
+        percentile: 99.999,
+        samples: 1,
+        source: "test".into(),
+        ranges: Default::default(),
+    };
+    // Saved under the other model's name, then copied to this model's file.
+    let saved = save_calibration(&dir, &cal).unwrap();
+    std::fs::copy(&saved, calibration_path(&dir, &f.sha)).unwrap();
+    let e = load_calibration(&dir, &f.sha, "hand").unwrap_err().to_string();
+    assert!(e.contains("made for model") && e.contains("mimic models calibrate"), "{e}");
+    cal.tflite_sha256 = f.sha.clone();
+    cal.converter_version += 1;
+    save_calibration(&dir, &cal).unwrap();
+    let e = load_calibration(&dir, &f.sha, "hand").unwrap_err().to_string();
+    assert!(e.contains("converter version"), "{e}");
+    std::fs::write(calibration_path(&dir, &f.sha), "{ not json").unwrap();
+    let e = load_calibration(&dir, &f.sha, "hand").unwrap_err().to_string();
+    assert!(e.contains("not a calibration file"), "{e}");
+    // Right model and version but ranges for none of its tensors: the quantiser names one.
+    cal.converter_version -= 1;
+    save_calibration(&dir, &cal).unwrap();
+    let opts = RuntimeOptions { precision: Precision::Int8, ..f.opts.clone() };
+    let e = Model::from_tflite_bytes(&f.tflite, "hand_landmark_full.tflite", &opts).err().unwrap().to_string();
+    assert!(e.contains("no calibrated range for tensor"), "{e}");
+}
