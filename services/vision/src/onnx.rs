@@ -186,23 +186,24 @@ pub fn attr_str(name: &str, v: &str) -> AttributeProto {
     AttributeProto { name: name.into(), r#type: attr_type::STRING, s: v.as_bytes().to_vec(), ..Default::default() }
 }
 
+/// An initialiser holding `raw` little-endian bytes of `data_type`.
+pub fn tensor_raw(name: &str, dims: &[i64], data_type: i32, raw: Vec<u8>) -> TensorProto {
+    TensorProto { name: name.into(), dims: dims.to_vec(), data_type, raw_data: raw, ..Default::default() }
+}
 pub fn tensor_f32(name: &str, dims: &[i64], values: &[f32]) -> TensorProto {
-    TensorProto {
-        name: name.into(),
-        dims: dims.to_vec(),
-        data_type: data_type::FLOAT,
-        raw_data: values.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        ..Default::default()
-    }
+    tensor_raw(name, dims, data_type::FLOAT, values.iter().flat_map(|v| v.to_le_bytes()).collect())
 }
 pub fn tensor_i64(name: &str, dims: &[i64], values: &[i64]) -> TensorProto {
-    TensorProto {
-        name: name.into(),
-        dims: dims.to_vec(),
-        data_type: data_type::INT64,
-        raw_data: values.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        ..Default::default()
-    }
+    tensor_raw(name, dims, data_type::INT64, values.iter().flat_map(|v| v.to_le_bytes()).collect())
+}
+pub fn tensor_u8(name: &str, dims: &[i64], values: &[u8]) -> TensorProto {
+    tensor_raw(name, dims, data_type::UINT8, values.to_vec())
+}
+pub fn tensor_i8(name: &str, dims: &[i64], values: &[i8]) -> TensorProto {
+    tensor_raw(name, dims, data_type::INT8, values.iter().map(|&b| b as u8).collect())
+}
+pub fn tensor_i32(name: &str, dims: &[i64], values: &[i32]) -> TensorProto {
+    tensor_raw(name, dims, data_type::INT32, values.iter().flat_map(|v| v.to_le_bytes()).collect())
 }
 
 pub fn value_info_f32(name: &str, shape: &[i64]) -> ValueInfoProto {

@@ -331,6 +331,29 @@ fn node(op: &str, inputs: &[&str], outputs: &[&str], name: String) -> NodeProto 
     }
 }
 
+/// Adds `q` (named `{name}_q`), its scales `{name}_scale` and `zero` (`{name}_zero`) to `inits`;
+/// returns the DequantizeLinear along axis 0 (output channels) that writes `{name}_dq`.
+fn per_channel_dequantize(
+    name: &str,
+    q: TensorProto,
+    scales: &[f32],
+    zero: TensorProto,
+    inits: &mut Vec<TensorProto>,
+) -> NodeProto {
+    let scale = format!("{name}_scale");
+    let mut dq = node(
+        "DequantizeLinear",
+        &[&q.name, &scale, &zero.name],
+        &[&format!("{name}_dq")],
+        format!("{name}_dequantize"),
+    );
+    dq.attribute.push(attr_int("axis", 0));
+    inits.push(onnx::tensor_f32(&scale, &[scales.len() as i64], scales));
+    inits.push(q);
+    inits.push(zero);
+    dq
+}
+
 /// Rewrites a float graph into QDQ form with the given activation ranges (see the module docs).
 pub fn quantize(
     model: &mut ModelProto,
@@ -372,19 +395,14 @@ pub fn quantize(
             what: "weights without dimensions".into(),
         })? as usize;
         let (wq, w_scales) = int8_per_channel(&f32_values(w)?, channels);
-        let dims = w.dims.clone();
-        let mut dq = Vec::new();
-        new_inits.push(tensor_i8(&format!("{w_name}_q"), &dims, &wq));
-        new_inits.push(onnx::tensor_f32(&format!("{w_name}_scale"), &[channels as i64], &w_scales));
-        new_inits.push(tensor_i8(&format!("{w_name}_zero"), &[channels as i64], &vec![0; channels]));
-        let mut dq_w = node(
-            "DequantizeLinear",
-            &[&format!("{w_name}_q"), &format!("{w_name}_scale"), &format!("{w_name}_zero")],
-            &[&format!("{w_name}_dq")],
-            format!("{w_name}_dequantize"),
-        );
-        dq_w.attribute.push(attr_int("axis", 0));
-        dq.push(dq_w);
+        let c = [channels as i64];
+        let mut dq = vec![per_channel_dequantize(
+            &w_name,
+            onnx::tensor_i8(&format!("{w_name}_q"), &w.dims.clone(), &wq),
+            &w_scales,
+            onnx::tensor_i8(&format!("{w_name}_zero"), &c, &vec![0; channels]),
+            &mut new_inits,
+        )];
         dropped_inits.insert(w_name.clone());
 
         if let Some(b_name) = conv.input.get(2).filter(|b| !b.is_empty()).cloned() {
@@ -402,17 +420,13 @@ pub fn quantize(
                 .zip(&b_scales)
                 .map(|(v, s)| (*v as f64 / *s as f64).round().clamp(i32::MIN as f64, i32::MAX as f64) as i32)
                 .collect();
-            new_inits.push(tensor_i32(&format!("{b_name}_q"), &[channels as i64], &bq));
-            new_inits.push(onnx::tensor_f32(&format!("{b_name}_scale"), &[channels as i64], &b_scales));
-            new_inits.push(tensor_i32(&format!("{b_name}_zero"), &[channels as i64], &vec![0; channels]));
-            let mut dq_b = node(
-                "DequantizeLinear",
-                &[&format!("{b_name}_q"), &format!("{b_name}_scale"), &format!("{b_name}_zero")],
-                &[&format!("{b_name}_dq")],
-                format!("{b_name}_dequantize"),
-            );
-            dq_b.attribute.push(attr_int("axis", 0));
-            dq.push(dq_b);
+            dq.push(per_channel_dequantize(
+                &b_name,
+                onnx::tensor_i32(&format!("{b_name}_q"), &c, &bq),
+                &b_scales,
+                onnx::tensor_i32(&format!("{b_name}_zero"), &c, &vec![0; channels]),
+                &mut new_inits,
+            ));
             dropped_inits.insert(b_name);
         }
         before.insert(p.node, dq);
@@ -447,7 +461,7 @@ pub fn quantize(
         let (q, dq) = (format!("{t}_q"), format!("{t}_dq"));
         let (s, z) = (format!("{t}_scale"), format!("{t}_zero"));
         new_inits.push(onnx::tensor_f32(&s, &[], &[*scale]));
-        new_inits.push(tensor_u8(&z, &[], &[*zero]));
+        new_inits.push(onnx::tensor_u8(&z, &[], &[*zero]));
         let producer = producers.get(t).copied();
         if producer.is_none() && !g.input.iter().any(|v| &v.name == t) {
             return Err(QuantizeError::Invalid { tensor: t.clone(), what: "no producer and not a graph input".into() });
@@ -484,34 +498,6 @@ pub fn quantize(
         activations: params.len(),
         activations_removed: plan.activations.len(),
     })
-}
-
-fn tensor_u8(name: &str, dims: &[i64], v: &[u8]) -> TensorProto {
-    TensorProto {
-        name: name.into(),
-        dims: dims.to_vec(),
-        data_type: data_type::UINT8,
-        raw_data: v.to_vec(),
-        ..Default::default()
-    }
-}
-fn tensor_i8(name: &str, dims: &[i64], v: &[i8]) -> TensorProto {
-    TensorProto {
-        name: name.into(),
-        dims: dims.to_vec(),
-        data_type: data_type::INT8,
-        raw_data: v.iter().map(|b| *b as u8).collect(),
-        ..Default::default()
-    }
-}
-fn tensor_i32(name: &str, dims: &[i64], v: &[i32]) -> TensorProto {
-    TensorProto {
-        name: name.into(),
-        dims: dims.to_vec(),
-        data_type: data_type::INT32,
-        raw_data: v.iter().flat_map(|x| x.to_le_bytes()).collect(),
-        ..Default::default()
-    }
 }
 
 /// Percentile ranges over calibration runs, in two passes over the same inputs: first each

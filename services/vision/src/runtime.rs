@@ -424,29 +424,30 @@ pub fn converted_onnx_for(
 /// Removes conversions of the same model made by other converter versions (any output
 /// selection); other selections made by this version stay.
 fn remove_stale_conversions(current: &Path) {
-    let (Some(dir), Some(name)) = (current.parent(), current.file_name().and_then(|n| n.to_str())) else { return };
-    let Some((sha, _)) = name.split_once("-c") else { return };
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
-    for e in entries.flatten() {
-        let n = e.file_name();
-        let Some(n) = n.to_str() else { continue };
-        let Some(rest) = n.strip_prefix(&format!("{sha}-c")).filter(|_| n.ends_with(".onnx")) else { continue };
-        let version = rest.split(['-', '.']).next().unwrap_or("");
-        if version != CONVERTER_VERSION.to_string() {
-            let _ = std::fs::remove_file(e.path());
-        }
-    }
+    let Some((sha, _)) = current.file_name().and_then(|n| n.to_str()).and_then(|n| n.split_once("-c")) else { return };
+    let prefix = format!("{sha}-c");
+    remove_cache_files(current, |n| {
+        n.strip_prefix(&prefix)
+            .is_some_and(|rest| rest.split(['-', '.']).next().unwrap_or("") != CONVERTER_VERSION.to_string())
+    });
 }
 
 /// Removes graphs of the same model and selection quantised with other calibrations.
 fn remove_other_quantizations(current: &Path) {
-    let (Some(dir), Some(name)) = (current.parent(), current.file_name().and_then(|n| n.to_str())) else { return };
-    let Some((stem, _)) = name.rsplit_once("-q") else { return };
+    let Some((stem, _)) = current.file_name().and_then(|n| n.to_str()).and_then(|n| n.rsplit_once("-q")) else {
+        return;
+    };
+    remove_cache_files(current, |n| n.rsplit_once("-q").is_some_and(|(s, _)| s == stem));
+}
+
+/// Removes the `.onnx` files beside `current` (never `current` itself) whose names `stale` picks.
+fn remove_cache_files(current: &Path, stale: impl Fn(&str) -> bool) {
+    let (Some(dir), Some(name)) = (current.parent(), current.file_name()) else { return };
     let Ok(entries) = std::fs::read_dir(dir) else { return };
     for e in entries.flatten() {
         let n = e.file_name();
-        let Some(n) = n.to_str() else { continue };
-        if n != name && n.ends_with(".onnx") && n.rsplit_once("-q").is_some_and(|(s, _)| s == stem) {
+        let Some(s) = n.to_str() else { continue };
+        if n != name && s.ends_with(".onnx") && stale(s) {
             let _ = std::fs::remove_file(e.path());
         }
     }
