@@ -158,7 +158,7 @@ fn calibrate(
     use mimic_pose::landmarks_run::{self, RunOptions};
     use mimic_vision::calibrate as cal;
     use mimic_vision::runtime::{load_calibration, sha256_hex};
-    use mimic_vision::Precision;
+    use mimic_vision::LandmarkPrecision;
 
     anyhow::ensure!(max_inputs >= 1, "--max-inputs must be at least 1");
     let catalog = mimic_vision::ModelCatalog::load_default().context("config/models.toml")?;
@@ -178,9 +178,9 @@ fn calibrate(
     // The stages as configured, their landmark models marked int8: while recording, those run
     // in float32 and report their inputs (the ranges are the float graph's).
     let mut pose = mimic_pose::PoseConfig::load_default().context("pose configuration")?;
-    pose.landmark_precision = Precision::Int8;
+    pose.landmark_precision = LandmarkPrecision::Int8;
     let mut hands = mimic_hands::HandsConfig::load_default().context("hands configuration")?;
-    hands.landmark_precision = Precision::Int8;
+    hands.landmark_precision = LandmarkPrecision::Int8;
 
     cal::start_recording(max_inputs);
     let mut frames = 0;

@@ -2,7 +2,7 @@
 
 use mimic_common::config::{load_toml, ConfigError, FieldError, Validate};
 use mimic_vision::image_ops::FlipAverage;
-use mimic_vision::Precision;
+use mimic_vision::LandmarkPrecision;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::path::{Path, PathBuf};
 
@@ -51,9 +51,10 @@ pub struct HandsConfig {
     /// The landmark model also on the mirror image of each hand crop, the two averaged
     /// ([`FlipAverage`]); `off` (the default here) is MediaPipe's graph.
     pub flip_average: FlipAverage,
-    /// The hand landmark model's arithmetic (its worker's too): float32 (MediaPipe's) or int8
-    /// from calibrated ranges (`mimic models calibrate`). Palm detection and re-crop stay float32.
-    pub landmark_precision: Precision,
+    /// The hand landmark model's arithmetic by mode (its worker's too): float32 (MediaPipe's) or
+    /// int8 from calibrated ranges (`mimic models calibrate`). Palm detection and re-crop stay
+    /// float32.
+    pub landmark_precision: LandmarkPrecision,
 }
 
 /// `landmark_workers`: `"auto"` or a fixed count (1 or 2, checked by validation).
@@ -168,7 +169,7 @@ impl Default for HandsConfig {
             landmark_workers: LandmarkWorkers::Auto,
             from_pose: FromPoseConfig::default(),
             flip_average: FlipAverage::Off,
-            landmark_precision: Precision::Float32,
+            landmark_precision: LandmarkPrecision::Float32,
         }
     }
 }
@@ -245,16 +246,21 @@ mod tests {
     #[test]
     fn landmark_precision_parses_and_a_bad_value_names_the_field() {
         for (text, want) in [
-            ("landmark_precision = \"int8\"", Precision::Int8),
-            ("landmark_precision = \"float32\"", Precision::Float32),
-            ("", Precision::Float32),
+            ("landmark_precision = \"int8\"", LandmarkPrecision::Int8),
+            ("landmark_precision = \"int8_in_video\"", LandmarkPrecision::Int8InVideo),
+            ("landmark_precision = \"float32\"", LandmarkPrecision::Float32),
+            ("", LandmarkPrecision::Float32),
         ] {
             assert_eq!(parse_toml::<HandsConfig>(text, Path::new("hands.toml")).unwrap().landmark_precision, want);
         }
         let e = parse_toml::<HandsConfig>("landmark_precision = \"int16\"", Path::new("hands.toml"))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("landmark_precision") && e.contains("int8"), "{e}");
+        assert!(e.contains("landmark_precision") && e.contains("int8_in_video"), "{e}");
+        // Static mode (images, `mimic eval`) keeps float32 under int8_in_video.
+        assert_eq!(LandmarkPrecision::Int8InVideo.for_mode(false), mimic_vision::Precision::Float32);
+        assert_eq!(LandmarkPrecision::Int8InVideo.for_mode(true), mimic_vision::Precision::Int8);
+        assert_eq!(LandmarkPrecision::Int8.for_mode(false), mimic_vision::Precision::Int8);
     }
 
     #[test]

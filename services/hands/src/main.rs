@@ -38,7 +38,7 @@ fn run(args: Args) -> Result<()> {
     let cfg = args.pipeline.load()?;
     let hands_cfg = HandsConfig::load(&args.hands_config)?;
     let mut estimator =
-        HandEstimator::new(&hands_cfg).context("loading the hand models (run the set-up: scripts/fetch-models.sh)")?;
+        HandEstimator::new(&hands_cfg).context("loading the hand models (run the set-up: scripts/setup.sh)")?;
     let transport = Transport::open(&cfg, "hands").context("joining the pipeline")?;
     let from_pose = hands_cfg.hands_from_pose_in_service();
     let pose_sub = if from_pose {
@@ -54,6 +54,7 @@ fn run(args: Args) -> Result<()> {
         from_pose,
         landmark_threads = estimator.landmark_threads(),
         cpus = mimic_hands::config::available_cpus(),
+        landmark_precision = hands_cfg.landmark_precision.for_mode(hands_cfg.mode == mimic_hands::RunMode::Video).name(),
         "hands ready"
     );
     let stats = serve_frames(

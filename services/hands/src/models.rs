@@ -101,7 +101,8 @@ pub(crate) fn load_landmark(cfg: &HandsConfig) -> Result<ModelRunner, HandsError
 }
 
 fn landmark_options(cfg: &HandsConfig) -> RuntimeOptions {
-    RuntimeOptions { intra_threads: cfg.intra_threads, precision: cfg.landmark_precision, ..RuntimeOptions::default() }
+    let precision = cfg.landmark_precision.for_mode(cfg.mode == crate::RunMode::Video);
+    RuntimeOptions { intra_threads: cfg.intra_threads, precision, ..RuntimeOptions::default() }
 }
 
 /// Loads Holistic's `hand_recrop` model (catalog entry `hand_recrop`): 1x256x256x3 in.

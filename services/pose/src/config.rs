@@ -2,7 +2,7 @@
 
 use mimic_common::config::{load_toml, ConfigError, FieldError, Validate};
 use mimic_vision::image_ops::FlipAverage;
-use mimic_vision::Precision;
+use mimic_vision::LandmarkPrecision;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -47,9 +47,9 @@ pub struct PoseConfig {
     /// The landmark model also on the mirror image of its crop, the two averaged
     /// ([`FlipAverage`]); `off` (the default here) is MediaPipe's graph.
     pub flip_average: FlipAverage,
-    /// The landmark model's arithmetic: float32 (MediaPipe's) or int8 from calibrated ranges
-    /// (`mimic models calibrate`). The person detector stays float32.
-    pub landmark_precision: Precision,
+    /// The landmark model's arithmetic by mode: float32 (MediaPipe's) or int8 from calibrated
+    /// ranges (`mimic models calibrate`). The person detector stays float32.
+    pub landmark_precision: LandmarkPrecision,
 }
 
 impl Default for PoseConfig {
@@ -64,7 +64,7 @@ impl Default for PoseConfig {
             heatmap_kernel: crate::pipeline::HEATMAP_KERNEL,
             intra_threads: 1,
             flip_average: FlipAverage::Off,
-            landmark_precision: Precision::Float32,
+            landmark_precision: LandmarkPrecision::Float32,
         }
     }
 }
@@ -132,7 +132,7 @@ mod tests {
         let e =
             parse_toml::<PoseConfig>("landmark_precision = \"fp16\"", Path::new("pose.toml")).unwrap_err().to_string();
         assert!(e.contains("landmark_precision") && e.contains("float32"), "{e}");
-        let cfg = parse_toml::<PoseConfig>("landmark_precision = \"int8\"", Path::new("pose.toml")).unwrap();
-        assert_eq!(cfg.landmark_precision, Precision::Int8);
+        let cfg = parse_toml::<PoseConfig>("landmark_precision = \"int8_in_video\"", Path::new("pose.toml")).unwrap();
+        assert_eq!(cfg.landmark_precision, LandmarkPrecision::Int8InVideo);
     }
 }

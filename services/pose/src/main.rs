@@ -28,9 +28,13 @@ fn run(args: Args) -> Result<()> {
     let cfg = args.pipeline.load()?;
     let pose_cfg = PoseConfig::load(&args.pose_config)?;
     let mut estimator =
-        PoseEstimator::new(&pose_cfg).context("loading the pose models (run the set-up: scripts/fetch-models.sh)")?;
+        PoseEstimator::new(&pose_cfg).context("loading the pose models (run the set-up: scripts/setup.sh)")?;
     let transport = Transport::open(&cfg, "pose").context("joining the pipeline")?;
-    tracing::info!(domain = %cfg.ipc.domain, "pose ready");
+    tracing::info!(
+        domain = %cfg.ipc.domain,
+        landmark_precision = pose_cfg.landmark_precision.for_mode(pose_cfg.mode == mimic_pose::RunMode::Video).name(),
+        "pose ready"
+    );
     let stats = serve_frames(
         &transport,
         Stage::Pose,

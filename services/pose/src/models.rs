@@ -80,7 +80,7 @@ pub(crate) fn load(cfg: &PoseConfig) -> Result<(ModelRunner, ModelRunner, u32), 
     let opts = RuntimeOptions { intra_threads: cfg.intra_threads, ..RuntimeOptions::default() };
     let landmark_opts = RuntimeOptions {
         outputs: Some(LANDMARK_OUTPUTS_USED.to_vec()),
-        precision: cfg.landmark_precision,
+        precision: cfg.landmark_precision.for_mode(cfg.mode == crate::RunMode::Video),
         ..opts.clone()
     };
     let files = PoseModelFiles::from_config(cfg)?;

@@ -17,5 +17,5 @@ pub mod ssd;
 pub mod tflite;
 
 pub use catalog::ModelCatalog;
-pub use runtime::{Model, Optimization, Precision, RuntimeError, RuntimeOptions, TensorInfo};
+pub use runtime::{LandmarkPrecision, Model, Optimization, Precision, RuntimeError, RuntimeOptions, TensorInfo};
 pub mod cli;

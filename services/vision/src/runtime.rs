@@ -78,6 +78,32 @@ impl Precision {
     }
 }
 
+/// A stage's landmark model precision by mode, as config/pose.toml and hands.toml give it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LandmarkPrecision {
+    /// MediaPipe's float32 model in both modes.
+    #[default]
+    Float32,
+    /// int8 in both modes.
+    Int8,
+    /// int8 in video mode (the live pipeline, where the time per frame is bounded), float32 in
+    /// static-image mode (`mimic eval`, `mimic landmarks`: accuracy first).
+    Int8InVideo,
+}
+
+impl LandmarkPrecision {
+    /// The precision for a stage running in video (`true`) or static-image mode.
+    pub fn for_mode(self, video: bool) -> Precision {
+        match self {
+            Self::Float32 => Precision::Float32,
+            Self::Int8 => Precision::Int8,
+            Self::Int8InVideo if video => Precision::Int8,
+            Self::Int8InVideo => Precision::Float32,
+        }
+    }
+}
+
 impl std::str::FromStr for Precision {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
