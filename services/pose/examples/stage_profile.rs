@@ -4,7 +4,8 @@
 //! the detectors ran and how many hand ROIs a frame had. Also the JPEG decode of a frame (the
 //! capture stage's work), and the crops alone. One thread, inference on it (intra_threads = 1,
 //! as the services; `landmark_workers = 1`). Last, the hands stage's wall time per frame with
-//! `landmark_workers = 1` vs `2` (the second ROI on a worker thread), alternating.
+//! `landmark_workers = 1` vs `2` (the second ROI on a worker thread), alternating, and its CPU
+//! per frame with the hand landmark model in float32 vs int8 (`landmark_precision`).
 //!   cargo run --release -p mimic-pose --example stage_profile [-- LOOPS]
 //! Prints figures; nothing is asserted.
 
@@ -14,6 +15,7 @@ use mimic_hands::config::LandmarkWorkers;
 use mimic_hands::{HandEstimator, HandsConfig};
 use mimic_pose::{PoseConfig, PoseEstimator};
 use mimic_vision::image_ops::{crop_to_tensor, decode_image_file, letterbox, BorderMode, NormRect, TensorSpec};
+use mimic_vision::LandmarkPrecision;
 
 /// Thread CPU time in ms (what this thread spent, robust against a busy machine).
 fn thread_cpu_ms() -> f64 {
@@ -173,6 +175,43 @@ fn main() {
     }
     println!(
         "  ROIs run by the worker: {worker_rois} of {pair_rois} offered (the rest it had not started in time) | hands bit-identical: {identical}"
+    );
+
+    // The hand landmark model in float32 and in int8 (`landmark_precision`, ranges from
+    // `mimic models calibrate`): the hands stage's thread CPU per frame, alternating.
+    let with_precision = |landmark_precision| {
+        let mut e = HandEstimator::new(&HandsConfig {
+            landmark_workers: LandmarkWorkers::Fixed(1),
+            landmark_precision,
+            ..HandsConfig::default()
+        })
+        .expect("hand models (int8 needs `mimic models calibrate`)");
+        e.process_all(frames[0].view()).unwrap();
+        e.reset();
+        e
+    };
+    let (mut float, mut int8) = (with_precision(LandmarkPrecision::Float32), with_precision(LandmarkPrecision::Int8));
+    let (mut float_cpu, mut int8_cpu, mut float_lm, mut int8_lm) = (Vec::new(), Vec::new(), 0.0, 0.0);
+    let runs = frames.len() * loops.clamp(1, 3);
+    for (k, f) in frames.iter().cycle().take(runs).enumerate() {
+        let run = |e: &mut HandEstimator, cpu_ms: &mut Vec<f64>, lm: &mut f64| {
+            cpu_ms.push(cpu(|| e.process_all(f.view()).unwrap()).1);
+            *lm += e.last_timing().landmarks_ms;
+        };
+        if k % 2 == 0 {
+            run(&mut float, &mut float_cpu, &mut float_lm);
+            run(&mut int8, &mut int8_cpu, &mut int8_lm);
+        } else {
+            run(&mut int8, &mut int8_cpu, &mut int8_lm);
+            run(&mut float, &mut float_cpu, &mut float_lm);
+        }
+    }
+    println!(
+        "hands cpu per frame, hand landmark model float32: {} (landmarks {:.2} ms/frame wall) | int8: {} ({:.2})",
+        summary(&float_cpu),
+        float_lm / runs as f64,
+        summary(&int8_cpu),
+        int8_lm / runs as f64
     );
 
     let n = pose_cpu.len() as f64;
