@@ -507,7 +507,7 @@ pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), Cl
         (None, false) => {}
     }
     let header = format!(
-        "{:<20} {:<17} {:>8} {:>3} {:>4} {:>8} {:>8} {:>8} {:>8}",
+        "{:<20} {:<22} {:>8} {:>3} {:>4} {:>8} {:>8} {:>8} {:>8}",
         "model", "graph", "convert", "thr", "spin", "level", "median", "p95", "min"
     );
     w(out, header);
@@ -527,9 +527,20 @@ pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), Cl
                 graphs.push((format!("pipeline[{list}]"), Some(outputs.clone())));
             }
         }
-        for (graph, outputs) in &graphs {
+        // With a calibration (`mimic models calibrate`), each graph also in int8, where the
+        // ranges cover it (a calibration made on the pruned graph lacks the pruned-away tensors).
+        let calibration = ModelCatalog::load_default()
+            .ok()
+            .and_then(|c| crate::runtime::load_calibration(&c.calibration_dir(), &sha256_hex(&bytes), name).ok());
+        let mut variants: Vec<(String, Option<Vec<usize>>, bool)> =
+            graphs.iter().map(|(g, o)| (g.clone(), o.clone(), false)).collect();
+        if calibration.is_some() {
+            variants.extend(graphs.iter().map(|(g, o)| (format!("{g}-int8"), o.clone(), true)));
+        }
+        for (graph, outputs, int8) in &variants {
             let mut conv_ms = Vec::new();
             let mut onnx_bytes = Vec::new();
+            let mut quantised = true;
             for _ in 0..5 {
                 let t0 = Instant::now();
                 let mut proto = convert::convert_tflite(&bytes, name).map_err(RuntimeError::from)?;
@@ -540,8 +551,14 @@ pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), Cl
                         message,
                     })?;
                 }
+                if let (true, Some(c)) = (*int8, &calibration) {
+                    quantised = crate::quantize::quantize(&mut proto, &c.ranges).is_ok();
+                }
                 onnx_bytes = proto.to_bytes();
                 conv_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            }
+            if !quantised {
+                continue;
             }
             let convert_ms = stats(conv_ms).median_ms;
             if interleave.is_some() && path.extension().is_some_and(|e| e == "tflite") {
@@ -566,7 +583,7 @@ pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), Cl
                         w(
                             out,
                             format!(
-                                "{name:<20} {graph:<17} {convert_ms:>8.1} {threads:>3} {:>4} {:>8} {:>8.2} {:>8.2} {:>8.2}",
+                                "{name:<20} {graph:<22} {convert_ms:>8.1} {threads:>3} {:>4} {:>8} {:>8.2} {:>8.2} {:>8.2}",
                                 if spin { "on" } else { "off" },
                                 level.name(),
                                 s.median_ms,
@@ -595,7 +612,7 @@ pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), Cl
                         w(
                             out,
                             format!(
-                                "{name:<20} {:<17} {:>8} {threads:>3} {:>4} {:>8} {:>8.2} {:>8.2} {:>8.2}",
+                                "{name:<20} {:<22} {:>8} {threads:>3} {:>4} {:>8} {:>8.2} {:>8.2} {:>8.2}",
                                 "TFLite", "", "", "xnnpack", s.median_ms, s.p95_ms, s.min_ms
                             ),
                         );
@@ -625,7 +642,7 @@ pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), Cl
     w(
         out,
         format!(
-            "{:<20} {:<17} {:>8} {:>3} {:>4} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            "{:<20} {:<22} {:>8} {:>3} {:>4} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
             "model",
             "graph",
             "convert",
@@ -666,7 +683,7 @@ pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), Cl
         w(
             out,
             format!(
-                "{:<20} {:<17} {:>8.1} {:>3} {:>4} {:>8} {:>8.2} {:>8.2} {:>8.2} {tm:>8} {tp:>8} {tmin:>8} {ratio:>8}",
+                "{:<20} {:<22} {:>8.1} {:>3} {:>4} {:>8} {:>8.2} {:>8.2} {:>8.2} {tm:>8} {tp:>8} {tmin:>8} {ratio:>8}",
                 best.model,
                 best.graph,
                 best.convert_ms,
