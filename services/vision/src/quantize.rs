@@ -8,6 +8,11 @@
 //! - its data input and its result (after its fused Relu / Relu6) as uint8 with a calibrated
 //!   range: `QuantizeLinear` -> `DequantizeLinear` right after the tensor's producer.
 //!
+//! The inputs and results of Add and the results of Resize are quantised too, so that residual
+//! additions run as integer QLinearAdd and the data stays uint8 between layers. A spatial Pad
+//! feeding a convolution is left beside it, in float, so that ONNX Runtime still folds it into the
+//! convolution's own padding.
+//!
 //! ONNX Runtime turns each `DQ -> Conv -> Q` group into one QLinearConv (integer arithmetic) and
 //! `DQ, DQ -> Add -> Q` into QLinearAdd. The converter's NHWC <-> NCHW Transpose pairs stay in
 //! place: the Q/DQ pairs sit on the NHWC tensors between them, and ONNX Runtime's transpose
@@ -20,8 +25,9 @@
 //! Ranges come from [`calibration_tensors`] run on real model inputs ([`RangeCollector`]): the
 //! 99.999th percentile of |x| over all calibration values (2048-bin histogram), as ONNX
 //! Runtime's own `quantize_static` percentile calibration computes it, clipped to the observed
-//! minimum and maximum. On the development set this keeps the angle error within about a degree
-//! of float32 (eval/RESULTS.md); plain min / max ranges did three times worse.
+//! minimum and maximum. With the hand model in int8 the development set's angle error stays
+//! within 0.6 degree of float32 (eval/RESULTS.md); plain minimum / maximum ranges cost about four
+//! times as much.
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 
