@@ -209,6 +209,7 @@ fn calibrate(
         inputs.last().map(|p| p.display().to_string()).unwrap_or_default(),
     );
     let opts = RuntimeOptions::default();
+    let mut written = 0;
     for (sha, model) in &recorded {
         if model.inputs.is_empty() {
             println!("{}: not run on these inputs, skipped", model.label);
@@ -226,6 +227,7 @@ fn calibrate(
                     model.seen,
                     path.display()
                 );
+                written += 1;
             }
             Err(mimic_vision::RuntimeError::Quantize { .. }) => {
                 println!("{}: nothing to quantise, skipped", model.label);
@@ -233,7 +235,11 @@ fn calibrate(
             Err(e) => return Err(e).with_context(|| format!("calibrating {}", model.label)),
         }
     }
-    anyhow::ensure!(!recorded.is_empty(), "the stages loaded no TFLite model to calibrate");
+    anyhow::ensure!(
+        written > 0,
+        "no landmark model ran on the {} input files (unreadable, or no person or hand in them?)",
+        inputs.len()
+    );
     Ok(())
 }
 
