@@ -58,8 +58,8 @@ enum Cmd {
         /// Folder for the calibration files (default: config/models.toml's calibration_dir).
         #[arg(long)]
         out_dir: Option<PathBuf>,
-        /// Do nothing when the bundled landmark models (pose_landmark_full, hand_landmark_full)
-        /// already have valid calibration files (what scripts/setup.sh runs).
+        /// Do nothing when every landmark model that config/pose.toml and hands.toml run in int8
+        /// already has a valid calibration file (what scripts/setup.sh runs).
         #[arg(long)]
         if_missing: bool,
     },
@@ -146,9 +146,6 @@ fn sample_frames() -> anyhow::Result<Vec<PathBuf>> {
     Ok(frames)
 }
 
-/// Models `--if-missing` checks: the bundled landmark models.
-const BUNDLED_LANDMARK_MODELS: [&str; 2] = ["pose_landmark_full", "hand_landmark_full"];
-
 fn calibrate(
     inputs: Vec<PathBuf>,
     max_inputs: usize,
@@ -163,13 +160,18 @@ fn calibrate(
     anyhow::ensure!(max_inputs >= 1, "--max-inputs must be at least 1");
     let catalog = mimic_vision::ModelCatalog::load_default().context("config/models.toml")?;
     let out_dir = out_dir.unwrap_or_else(|| catalog.calibration_dir());
+    let mut pose = mimic_pose::PoseConfig::load_default().context("pose configuration")?;
+    let mut hands = mimic_hands::HandsConfig::load_default().context("hands configuration")?;
     if if_missing {
-        let valid = |name: &str| -> anyhow::Result<bool> {
-            let path = catalog.path(name)?;
-            let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
-            Ok(load_calibration(&out_dir, &sha256_hex(&bytes), name).is_ok())
+        // Only the landmark models the configuration runs in int8 (in either mode) need ranges.
+        let valid = |precision: LandmarkPrecision, bytes: anyhow::Result<Vec<u8>>| -> anyhow::Result<bool> {
+            Ok(precision == LandmarkPrecision::Float32 || load_calibration(&out_dir, &sha256_hex(&bytes?), "").is_ok())
         };
-        if BUNDLED_LANDMARK_MODELS.iter().map(|n| valid(n)).collect::<anyhow::Result<Vec<_>>>()?.iter().all(|&v| v) {
+        let pose_ok =
+            valid(pose.landmark_precision, mimic_pose::models::landmark_model_bytes(&pose).map_err(Into::into))?;
+        let hands_ok =
+            valid(hands.landmark_precision, mimic_hands::models::landmark_model_bytes(&hands).map_err(Into::into))?;
+        if pose_ok && hands_ok {
             println!("calibration up to date in {}", out_dir.display());
             return Ok(());
         }
@@ -177,9 +179,7 @@ fn calibrate(
     let inputs = if inputs.is_empty() { sample_frames()? } else { inputs };
     // The stages as configured, their landmark models marked int8: while recording, those run
     // in float32 and report their inputs (the ranges are the float graph's).
-    let mut pose = mimic_pose::PoseConfig::load_default().context("pose configuration")?;
     pose.landmark_precision = LandmarkPrecision::Int8;
-    let mut hands = mimic_hands::HandsConfig::load_default().context("hands configuration")?;
     hands.landmark_precision = LandmarkPrecision::Int8;
 
     cal::start_recording(max_inputs);

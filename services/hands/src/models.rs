@@ -35,22 +35,21 @@ impl Role {
     }
 }
 
-/// One session of `role`'s configured model: from the user's `.task` bundle or the catalog's
-/// full or lite file.
-fn load_model(cfg: &HandsConfig, role: Role, opts: &RuntimeOptions) -> Result<Model, HandsError> {
-    let err = |path: &dyn std::fmt::Display, e: &dyn std::fmt::Display| HandsError::ModelLoad {
-        what: role.what(),
-        path: path.to_string(),
-        message: e.to_string(),
-    };
+/// Where `role`'s configured model comes from: the user's `.task` bundle (and its inner model)
+/// or the catalog's full or lite file.
+enum ModelSource {
+    Task { task: std::path::PathBuf, inner: &'static str },
+    File(std::path::PathBuf),
+}
+
+fn model_source(cfg: &HandsConfig, role: Role) -> Result<ModelSource, HandsError> {
     match (cfg.model, &cfg.task_file) {
         (HandModelChoice::Task, Some(task)) => {
-            let task = resolve(task);
             let inner = match role {
                 Role::PalmDetection => TASK_DETECTOR,
                 Role::HandLandmark => TASK_LANDMARKS,
             };
-            Model::load_from_task(&task, inner, opts).map_err(|e| err(&task.display(), &e))
+            Ok(ModelSource::Task { task: resolve(task), inner })
         }
         (choice, _) => {
             let lite = choice == HandModelChoice::Lite;
@@ -60,10 +59,45 @@ fn load_model(cfg: &HandsConfig, role: Role, opts: &RuntimeOptions) -> Result<Mo
                 (Role::HandLandmark, true) => "hand_landmark_lite",
                 (Role::HandLandmark, false) => "hand_landmark_full",
             };
-            let catalog = ModelCatalog::load_default().map_err(|e| err(&"config/models.toml", &e))?;
-            let path = catalog.path(name).map_err(|e| err(&"config/models.toml", &e))?;
-            Model::load(&path, opts).map_err(|e| err(&path.display(), &e))
+            let err = |e: &dyn std::fmt::Display| HandsError::ModelLoad {
+                what: role.what(),
+                path: "config/models.toml".into(),
+                message: e.to_string(),
+            };
+            let catalog = ModelCatalog::load_default().map_err(|e| err(&e))?;
+            Ok(ModelSource::File(catalog.path(name).map_err(|e| err(&e))?))
         }
+    }
+}
+
+/// One session of `role`'s configured model.
+fn load_model(cfg: &HandsConfig, role: Role, opts: &RuntimeOptions) -> Result<Model, HandsError> {
+    let err = |path: &dyn std::fmt::Display, e: &dyn std::fmt::Display| HandsError::ModelLoad {
+        what: role.what(),
+        path: path.to_string(),
+        message: e.to_string(),
+    };
+    match model_source(cfg, role)? {
+        ModelSource::Task { task, inner } => {
+            Model::load_from_task(&task, inner, opts).map_err(|e| err(&task.display(), &e))
+        }
+        ModelSource::File(path) => Model::load(&path, opts).map_err(|e| err(&path.display(), &e)),
+    }
+}
+
+/// The configured hand landmark model's `.tflite` bytes (what its calibration file is keyed by).
+pub fn landmark_model_bytes(cfg: &HandsConfig) -> Result<Vec<u8>, HandsError> {
+    let role = Role::HandLandmark;
+    let err = |path: &dyn std::fmt::Display, e: &dyn std::fmt::Display| HandsError::ModelLoad {
+        what: role.what(),
+        path: path.to_string(),
+        message: e.to_string(),
+    };
+    match model_source(cfg, role)? {
+        ModelSource::Task { task, inner } => mimic_vision::runtime::read_task_entry(&task, inner)
+            .map(|(_, bytes)| bytes)
+            .map_err(|e| err(&task.display(), &e)),
+        ModelSource::File(path) => std::fs::read(&path).map_err(|e| err(&path.display(), &e)),
     }
 }
 

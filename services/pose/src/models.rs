@@ -39,6 +39,23 @@ impl PoseModelFiles {
     }
 }
 
+/// The configured landmark model's `.tflite` bytes (what its calibration file is keyed by).
+pub fn landmark_model_bytes(cfg: &PoseConfig) -> Result<Vec<u8>, PoseError> {
+    let err = |path: &dyn std::fmt::Display, e: &dyn std::fmt::Display| PoseError::ModelLoad {
+        what: "pose landmark",
+        path: path.to_string(),
+        message: e.to_string(),
+    };
+    match PoseModelFiles::from_config(cfg)? {
+        PoseModelFiles::Bundled { landmarks, .. } => {
+            std::fs::read(&landmarks).map_err(|e| err(&landmarks.display(), &e))
+        }
+        PoseModelFiles::Task { task } => mimic_vision::runtime::read_task_entry(&task, TASK_LANDMARKS)
+            .map(|(_, bytes)| bytes)
+            .map_err(|e| err(&task.display(), &e)),
+    }
+}
+
 /// Wraps a runtime model as a pipeline model runner.
 pub fn runner(mut model: Model) -> ModelRunner {
     Box::new(move |inputs: &[&[f32]]| model.run(inputs).map_err(|e| e.to_string()))
