@@ -104,17 +104,6 @@ impl LandmarkPrecision {
     }
 }
 
-impl std::str::FromStr for Precision {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "float32" => Ok(Self::Float32),
-            "int8" => Ok(Self::Int8),
-            _ => Err(format!("unknown precision {s:?} (float32, int8)")),
-        }
-    }
-}
-
 /// Graph optimisation level (ONNX Runtime's).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Optimization {
