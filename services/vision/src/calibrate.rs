@@ -114,11 +114,7 @@ pub fn calibrate(
     }
     let mut proto = convert::convert_tflite(&recorded.tflite, label)?;
     if let Some(o) = &recorded.outputs {
-        convert::prune_to_outputs(&mut proto, o).map_err(|message| RuntimeError::OutputSelection {
-            model: label.into(),
-            outputs: o.clone(),
-            message,
-        })?;
+        crate::runtime::prune(&mut proto, label, o)?;
     }
     let tensors = quantize::calibration_tensors(&proto);
     if tensors.is_empty() {

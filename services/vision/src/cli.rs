@@ -545,11 +545,7 @@ pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), Cl
                 let t0 = Instant::now();
                 let mut proto = convert::convert_tflite(&bytes, name).map_err(RuntimeError::from)?;
                 if let Some(o) = outputs {
-                    convert::prune_to_outputs(&mut proto, o).map_err(|message| RuntimeError::OutputSelection {
-                        model: name.clone(),
-                        outputs: o.clone(),
-                        message,
-                    })?;
+                    crate::runtime::prune(&mut proto, name, o)?;
                 }
                 if let (true, Some(c)) = (*int8, &calibration) {
                     quantised = crate::quantize::quantize(&mut proto, &c.ranges).is_ok();

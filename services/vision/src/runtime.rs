@@ -363,7 +363,7 @@ pub fn pruned_onnx(onnx_bytes: &[u8], label: &str, outputs: &[usize]) -> Result<
 }
 
 /// Prunes a graph to `outputs` in place, its failure named after the model and selection.
-fn prune(proto: &mut crate::onnx::ModelProto, label: &str, outputs: &[usize]) -> Result<(), RuntimeError> {
+pub(crate) fn prune(proto: &mut crate::onnx::ModelProto, label: &str, outputs: &[usize]) -> Result<(), RuntimeError> {
     convert::prune_to_outputs(proto, outputs).map_err(|message| selection_error(label, outputs, message))
 }
 
@@ -371,25 +371,22 @@ fn selection_error(label: &str, outputs: &[usize], message: String) -> RuntimeEr
     RuntimeError::OutputSelection { model: label.into(), outputs: outputs.to_vec(), message }
 }
 
-/// ONNX bytes for TFLite bytes, from the cache when present.
-pub fn converted_onnx(tflite: &[u8], label: &str, cache_dir: Option<&Path>) -> Result<Vec<u8>, RuntimeError> {
-    converted_onnx_for_outputs(tflite, label, cache_dir, None)
-}
-
-/// ONNX bytes for TFLite bytes pruned to `outputs` (None: the full graph), from the cache when
-/// present.
-pub fn converted_onnx_for_outputs(
+/// ONNX bytes for TFLite bytes, pruned to `outputs` (None: the full graph) and quantised with
+/// `calibration` when given, from the cache when present.
+pub fn converted_onnx(
     tflite: &[u8],
     label: &str,
     cache_dir: Option<&Path>,
     outputs: Option<&[usize]>,
+    calibration: Option<&Calibration>,
 ) -> Result<Vec<u8>, RuntimeError> {
-    converted_onnx_for(tflite, label, cache_dir, outputs, None)
+    converted_onnx_of(tflite, &sha256_hex(tflite), label, cache_dir, outputs, calibration)
 }
 
-/// [`converted_onnx_for_outputs`], quantised with `calibration` when given.
-pub fn converted_onnx_for(
+/// [`converted_onnx`] for a caller that has already hashed the TFLite bytes.
+fn converted_onnx_of(
     tflite: &[u8],
+    tflite_sha256: &str,
     label: &str,
     cache_dir: Option<&Path>,
     outputs: Option<&[usize]>,
@@ -397,7 +394,7 @@ pub fn converted_onnx_for(
 ) -> Result<Vec<u8>, RuntimeError> {
     let outputs = normalised_selection(outputs);
     let digest = calibration.map(calibration_digest);
-    let cached = cache_dir.map(|d| cache_path_for(d, &sha256_hex(tflite), outputs.as_deref(), digest.as_deref()));
+    let cached = cache_dir.map(|d| cache_path_for(d, tflite_sha256, outputs.as_deref(), digest.as_deref()));
     if let Some(p) = &cached {
         if let Ok(b) = std::fs::read(p) {
             tracing::debug!(model = label, cache = %p.display(), "using cached conversion");
@@ -555,17 +552,18 @@ impl Model {
         // Load the runtime first: a missing library is the more useful error.
         environment(opts)?;
         let sha = sha256_hex(bytes);
+        let outputs = normalised_selection(opts.outputs.as_deref());
         // While `mimic models calibrate` records, the models meant to run in int8 run in float32
         // and report their inputs.
-        let outputs = normalised_selection(opts.outputs.as_deref());
         let calibrating = opts.precision == Precision::Int8
             && crate::calibrate::register_model(&sha, label, bytes, outputs.as_deref());
         let calibration = match opts.precision {
             Precision::Int8 if !calibrating => Some(load_calibration(&resolve_calibration_dir(opts)?, &sha, label)?),
             _ => None,
         };
-        let onnx = converted_onnx_for(
+        let onnx = converted_onnx_of(
             bytes,
+            &sha,
             label,
             resolve_cache_dir(opts).as_deref(),
             outputs.as_deref(),

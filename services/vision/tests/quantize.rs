@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use mimic_vision::calibrate::{self, RecordedModel};
 use mimic_vision::runtime::{
-    calibration_path, converted_onnx_for, load_calibration, optimized_operator_counts, save_calibration, sha256_hex,
+    calibration_path, converted_onnx, load_calibration, optimized_operator_counts, save_calibration, sha256_hex,
 };
 use mimic_vision::{Model, ModelCatalog, Precision, RuntimeError, RuntimeOptions};
 
@@ -89,13 +89,13 @@ fn int8_hand_model_runs_integer_convolutions_and_stays_near_float() {
     assert_eq!(load_calibration(&dir, &f.sha, "hand").unwrap(), cal);
 
     // What ONNX Runtime runs: every convolution integer (QLinearConv), the float ones gone.
-    let onnx = converted_onnx_for(&f.tflite, "hand", None, None, Some(&cal)).unwrap();
+    let onnx = converted_onnx(&f.tflite, "hand", None, None, Some(&cal)).unwrap();
     let ops = optimized_operator_counts(&onnx, "hand", &f.opts).unwrap();
     assert_eq!(ops.get("QLinearConv"), Some(&47), "{ops:?}");
     assert!(ops.get("QLinearAdd").is_some_and(|&n| n > 0), "{ops:?}");
     assert_eq!(ops.get("Conv"), None, "{ops:?}");
     let float_ops =
-        optimized_operator_counts(&converted_onnx_for(&f.tflite, "hand", None, None, None).unwrap(), "hand", &f.opts)
+        optimized_operator_counts(&converted_onnx(&f.tflite, "hand", None, None, None).unwrap(), "hand", &f.opts)
             .unwrap();
     assert_eq!(float_ops.get("QLinearConv"), None, "{float_ops:?}");
 
