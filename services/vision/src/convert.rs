@@ -24,7 +24,7 @@
 use std::collections::{HashMap, HashSet};
 
 use crate::densify::{f16_bytes_to_f32, f32_bytes, sparse_to_dense};
-use crate::onnx::{self, attr_float, attr_int, attr_ints, attr_str, NodeProto};
+use crate::onnx::{self, attr_float, attr_int, attr_ints, attr_str, node, NodeProto};
 use crate::tflite::{self, op, Activation, Options, Padding, TensorType};
 
 /// Bumped whenever converted graphs change, so cached conversions are not reused across versions.
@@ -206,23 +206,6 @@ pub fn prune_to_outputs(model: &mut onnx::ModelProto, keep: &[usize]) -> Result<
 
 fn shape_i64(s: &[i32]) -> Vec<i64> {
     s.iter().map(|&d| d as i64).collect()
-}
-
-fn node(
-    op_type: &str,
-    inputs: &[&str],
-    outputs: &[&str],
-    attribute: Vec<onnx::AttributeProto>,
-    name: &str,
-) -> NodeProto {
-    NodeProto {
-        input: inputs.iter().map(|s| s.to_string()).collect(),
-        output: outputs.iter().map(|s| s.to_string()).collect(),
-        name: name.into(),
-        op_type: op_type.into(),
-        attribute,
-        ..Default::default()
-    }
 }
 
 /// Convolutions with fewer output channels than this keep ONNX Runtime's plain NCHW kernels

@@ -33,7 +33,7 @@ use std::collections::{BTreeMap, HashMap, HashSet};
 
 use serde::{Deserialize, Serialize};
 
-use crate::onnx::{self, attr_int, data_type, ModelProto, NodeProto, TensorProto};
+use crate::onnx::{self, attr_int, data_type, node, ModelProto, NodeProto, TensorProto};
 
 /// Percentile of |x| that sets an activation's range.
 pub const PERCENTILE: f64 = 99.999;
@@ -324,17 +324,7 @@ fn f32_values(t: &TensorProto) -> Result<Vec<f32>, QuantizeError> {
     if !t.raw_data.len().is_multiple_of(4) {
         return Err(QuantizeError::Invalid { tensor: t.name.clone(), what: "raw data not a float32 array".into() });
     }
-    Ok(t.raw_data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
-}
-
-fn node(op: &str, inputs: &[&str], outputs: &[&str], name: String) -> NodeProto {
-    NodeProto {
-        input: inputs.iter().map(|s| s.to_string()).collect(),
-        output: outputs.iter().map(|s| s.to_string()).collect(),
-        name,
-        op_type: op.into(),
-        ..Default::default()
-    }
+    Ok(crate::densify::f32_bytes(&t.raw_data))
 }
 
 /// Adds `q` (named `{name}_q`), its scales `{name}_scale` and `zero` (`{name}_zero`) to `inits`;
@@ -347,13 +337,13 @@ fn per_channel_dequantize(
     inits: &mut Vec<TensorProto>,
 ) -> NodeProto {
     let scale = format!("{name}_scale");
-    let mut dq = node(
+    let dq = node(
         "DequantizeLinear",
         &[&q.name, &scale, &zero.name],
         &[&format!("{name}_dq")],
-        format!("{name}_dequantize"),
+        vec![attr_int("axis", 0)],
+        &format!("{name}_dequantize"),
     );
-    dq.attribute.push(attr_int("axis", 0));
     inits.push(onnx::tensor_f32(&scale, &[scales.len() as i64], scales));
     inits.push(q);
     inits.push(zero);
@@ -473,8 +463,8 @@ pub fn quantize(
             return Err(QuantizeError::Invalid { tensor: t.clone(), what: "no producer and not a graph input".into() });
         }
         let nodes = after.entry(producer).or_default();
-        nodes.push(node("QuantizeLinear", &[t, &s, &z], &[&q], format!("{t}_quantize")));
-        nodes.push(node("DequantizeLinear", &[&q, &s, &z], &[&dq], format!("{t}_dequantize")));
+        nodes.push(node("QuantizeLinear", &[t, &s, &z], &[&q], vec![], &format!("{t}_quantize")));
+        nodes.push(node("DequantizeLinear", &[&q, &s, &z], &[&dq], vec![], &format!("{t}_dequantize")));
         for (i, n) in g.node.iter_mut().enumerate() {
             if removed.contains(&i) {
                 continue;
