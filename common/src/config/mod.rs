@@ -76,6 +76,10 @@ pub fn repo_root() -> PathBuf {
     cfg.parent().map(Path::to_path_buf).filter(|p| !p.as_os_str().is_empty()).unwrap_or_else(|| PathBuf::from("."))
 }
 
+/// Where `config/models.toml` keeps the int8 models' calibration files when its
+/// `[runtime].calibration_dir` is not set (read by the model runtime and the recorder).
+pub const DEFAULT_CALIBRATION_DIR: &str = "models/calibration";
+
 /// A path from a config file: absolute as given, relative against the repository root (so a
 /// process finds the same file whatever its working directory).
 pub fn resolve_in_repo(path: &Path) -> PathBuf {

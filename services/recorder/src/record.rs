@@ -69,22 +69,24 @@ pub fn session_metadata(cfg: &PipelineConfig, config_path: &Path) -> BTreeMap<St
             m.insert(key.into(), text);
         }
     }
-    m.insert("models_sha256".into(), models_sha256(&dir.join("models.toml")));
+    let models = m.get("models_toml").and_then(|t| t.parse::<toml::Table>().ok()).unwrap_or_default();
+    m.insert("models_sha256".into(), models_sha256(&models));
     // The activation ranges int8 models ran with (they decide those models' outputs).
-    for (name, text) in calibration_files(&dir.join("models.toml")) {
+    for (name, text) in calibration_files(&models) {
         m.insert(format!("calibration/{name}"), text);
     }
     m
 }
 
 /// The calibration files in models.toml's `[runtime].calibration_dir`, by file name.
-fn calibration_files(models_toml: &Path) -> Vec<(String, String)> {
-    let dir = std::fs::read_to_string(models_toml)
-        .ok()
-        .and_then(|t| t.parse::<toml::Table>().ok())
-        .and_then(|v| v.get("runtime")?.get("calibration_dir")?.as_str().map(std::path::PathBuf::from))
-        .unwrap_or_else(|| "models/calibration".into());
-    let Ok(entries) = std::fs::read_dir(mimic_common::config::resolve_in_repo(&dir)) else { return Vec::new() };
+fn calibration_files(models_toml: &toml::Table) -> Vec<(String, String)> {
+    let dir = models_toml
+        .get("runtime")
+        .and_then(|r| r.get("calibration_dir")?.as_str())
+        .unwrap_or(mimic_common::config::DEFAULT_CALIBRATION_DIR);
+    let Ok(entries) = std::fs::read_dir(mimic_common::config::resolve_in_repo(Path::new(dir))) else {
+        return Vec::new();
+    };
     let mut files: Vec<(String, String)> = entries
         .flatten()
         .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
@@ -96,18 +98,16 @@ fn calibration_files(models_toml: &Path) -> Vec<(String, String)> {
 
 /// `name=sha256` lines of the models pinned in models.toml (the set-up verifies the files
 /// against these pins, so they identify what ran).
-fn models_sha256(models_toml: &Path) -> String {
-    let Ok(text) = std::fs::read_to_string(models_toml) else { return String::new() };
-    let Ok(value) = text.parse::<toml::Table>() else { return String::new() };
+fn models_sha256(models_toml: &toml::Table) -> String {
     let mut lines = Vec::new();
-    if let Some(models) = value.get("models").and_then(|v| v.as_table()) {
+    if let Some(models) = models_toml.get("models").and_then(|v| v.as_table()) {
         for (name, m) in models {
             if let Some(sha) = m.get("sha256").and_then(|v| v.as_str()) {
                 lines.push(format!("{name}={sha}"));
             }
         }
     }
-    if let Some(sha) = value.get("runtime").and_then(|r| r.get("ort_sha256")).and_then(|v| v.as_str()) {
+    if let Some(sha) = models_toml.get("runtime").and_then(|r| r.get("ort_sha256")).and_then(|v| v.as_str()) {
         lines.push(format!("onnxruntime={sha}"));
     }
     lines.join("\n")

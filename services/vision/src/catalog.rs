@@ -26,7 +26,7 @@ pub struct RuntimeSection {
 }
 
 fn default_calibration_dir() -> PathBuf {
-    PathBuf::from("models/calibration")
+    PathBuf::from(config::DEFAULT_CALIBRATION_DIR)
 }
 
 #[derive(Debug, Clone, Deserialize)]
