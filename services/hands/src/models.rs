@@ -33,6 +33,11 @@ impl Role {
             Role::HandLandmark => "hand landmark",
         }
     }
+
+    /// A failure to find or load this role's model at `path`.
+    fn load_error(self, path: &dyn std::fmt::Display, e: &dyn std::fmt::Display) -> HandsError {
+        HandsError::ModelLoad { what: self.what(), path: path.to_string(), message: e.to_string() }
+    }
 }
 
 /// Where `role`'s configured model comes from: the user's `.task` bundle (and its inner model)
@@ -59,11 +64,7 @@ fn model_source(cfg: &HandsConfig, role: Role) -> Result<ModelSource, HandsError
                 (Role::HandLandmark, true) => "hand_landmark_lite",
                 (Role::HandLandmark, false) => "hand_landmark_full",
             };
-            let err = |e: &dyn std::fmt::Display| HandsError::ModelLoad {
-                what: role.what(),
-                path: "config/models.toml".into(),
-                message: e.to_string(),
-            };
+            let err = |e: &dyn std::fmt::Display| role.load_error(&"config/models.toml", e);
             let catalog = ModelCatalog::load_default().map_err(|e| err(&e))?;
             Ok(ModelSource::File(catalog.path(name).map_err(|e| err(&e))?))
         }
@@ -72,32 +73,22 @@ fn model_source(cfg: &HandsConfig, role: Role) -> Result<ModelSource, HandsError
 
 /// One session of `role`'s configured model.
 fn load_model(cfg: &HandsConfig, role: Role, opts: &RuntimeOptions) -> Result<Model, HandsError> {
-    let err = |path: &dyn std::fmt::Display, e: &dyn std::fmt::Display| HandsError::ModelLoad {
-        what: role.what(),
-        path: path.to_string(),
-        message: e.to_string(),
-    };
     match model_source(cfg, role)? {
         ModelSource::Task { task, inner } => {
-            Model::load_from_task(&task, inner, opts).map_err(|e| err(&task.display(), &e))
+            Model::load_from_task(&task, inner, opts).map_err(|e| role.load_error(&task.display(), &e))
         }
-        ModelSource::File(path) => Model::load(&path, opts).map_err(|e| err(&path.display(), &e)),
+        ModelSource::File(path) => Model::load(&path, opts).map_err(|e| role.load_error(&path.display(), &e)),
     }
 }
 
 /// The configured hand landmark model's `.tflite` bytes (what its calibration file is keyed by).
 pub fn landmark_model_bytes(cfg: &HandsConfig) -> Result<Vec<u8>, HandsError> {
     let role = Role::HandLandmark;
-    let err = |path: &dyn std::fmt::Display, e: &dyn std::fmt::Display| HandsError::ModelLoad {
-        what: role.what(),
-        path: path.to_string(),
-        message: e.to_string(),
-    };
     match model_source(cfg, role)? {
         ModelSource::Task { task, inner } => mimic_vision::runtime::read_task_entry(&task, inner)
             .map(|(_, bytes)| bytes)
-            .map_err(|e| err(&task.display(), &e)),
-        ModelSource::File(path) => std::fs::read(&path).map_err(|e| err(&path.display(), &e)),
+            .map_err(|e| role.load_error(&task.display(), &e)),
+        ModelSource::File(path) => std::fs::read(&path).map_err(|e| role.load_error(&path.display(), &e)),
     }
 }
 

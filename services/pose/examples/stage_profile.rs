@@ -125,17 +125,18 @@ fn main() {
     // (landmark_workers = 1) and on two (= 2: a worker thread with its own session takes every
     // second ROI), two estimators tracking the same frames, alternating which runs first so a
     // busy machine penalises both alike. Same ROIs, same model: the hands must be bit-identical.
-    let make = |workers| {
+    let make = |workers, landmark_precision| {
         let mut e = HandEstimator::new(&HandsConfig {
             landmark_workers: LandmarkWorkers::Fixed(workers),
+            landmark_precision,
             ..HandsConfig::default()
         })
-        .expect("hand models");
+        .expect("hand models (int8 needs `mimic models calibrate`)");
         e.process_all(frames[0].view()).unwrap();
         e.reset();
         e
     };
-    let (mut seq, mut par) = (make(1), make(2));
+    let (mut seq, mut par) = (make(1, LandmarkPrecision::Float32), make(2, LandmarkPrecision::Float32));
     let (mut worker_rois, mut pair_rois) = (0usize, 0usize);
     let (mut seq_wall, mut par_wall, mut seq_two, mut par_two, mut identical) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), true);
@@ -179,18 +180,7 @@ fn main() {
 
     // The hand landmark model in float32 and in int8 (`landmark_precision`, ranges from
     // `mimic models calibrate`): the hands stage's thread CPU per frame, alternating.
-    let with_precision = |landmark_precision| {
-        let mut e = HandEstimator::new(&HandsConfig {
-            landmark_workers: LandmarkWorkers::Fixed(1),
-            landmark_precision,
-            ..HandsConfig::default()
-        })
-        .expect("hand models (int8 needs `mimic models calibrate`)");
-        e.process_all(frames[0].view()).unwrap();
-        e.reset();
-        e
-    };
-    let (mut float, mut int8) = (with_precision(LandmarkPrecision::Float32), with_precision(LandmarkPrecision::Int8));
+    let (mut float, mut int8) = (make(1, LandmarkPrecision::Float32), make(1, LandmarkPrecision::Int8));
     let (mut float_cpu, mut int8_cpu, mut float_lm, mut int8_lm) = (Vec::new(), Vec::new(), 0.0, 0.0);
     let runs = frames.len() * loops.clamp(1, 3);
     for (k, f) in frames.iter().cycle().take(runs).enumerate() {
