@@ -35,6 +35,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::onnx::{self, attr_int, data_type, node, ModelProto, NodeProto, TensorProto};
 
+/// Bumped whenever quantised graphs change for the same ranges (what is quantised, how), so
+/// that cached quantised graphs are not reused across versions.
+pub const QUANTIZER_VERSION: u32 = 1;
+
 /// Percentile of |x| that sets an activation's range.
 pub const PERCENTILE: f64 = 99.999;
 /// Histogram bins of |x| per activation tensor.

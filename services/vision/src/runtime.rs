@@ -284,11 +284,13 @@ pub fn save_calibration(dir: &Path, c: &Calibration) -> Result<PathBuf, RuntimeE
     Ok(path)
 }
 
-/// Identifies a calibration in cache file names: the first 12 hex digits of the sha256 of its
-/// ranges (so re-calibrating never reuses a graph quantised with the old ranges).
+/// Identifies a quantised graph in cache file names: the first 12 hex digits of the sha256 of
+/// the quantiser's version and the calibration's ranges (so neither re-calibrating nor a changed
+/// quantiser reuses an old graph; the converter's own version is in the name already).
 pub fn calibration_digest(c: &Calibration) -> String {
-    let ranges = serde_json::to_vec(&c.ranges).expect("ranges serialise");
-    sha256_hex(&ranges)[..12].to_string()
+    let mut key = crate::quantize::QUANTIZER_VERSION.to_le_bytes().to_vec();
+    key.extend(serde_json::to_vec(&c.ranges).expect("ranges serialise"));
+    sha256_hex(&key)[..12].to_string()
 }
 
 /// Loads ONNX Runtime once per process. The file is checked first: ort panics on a missing one.
