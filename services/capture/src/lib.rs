@@ -2,20 +2,21 @@
 //!
 //! A [`Source`] yields RGB8 frames, decoding each straight into the buffer it is given (in the
 //! service, a loaned slot of shared memory): a camera (nokhwa, cargo feature `camera`), a video
-//! file (an `ffmpeg` subprocess writing rawvideo), an image folder or glob, or a landmark
+//! file (an `ffmpeg` subprocess, see [`video`]), an image folder or glob, or a landmark
 //! JSON-lines file (MediaPipe's reference format) whose records are published as landmarks in
 //! place of the pose and hands stages, with their images as frames when the paths resolve.
 //! No IPC here: the binary wires a source to the transport.
 
-use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdout, Command, Stdio};
 
 use mimic_common::landmarks_jsonl::{read_records, LandmarkRecord};
 use mimic_common::{HandLandmarks, PoseLandmarks};
 
 #[cfg(feature = "camera")]
 mod camera;
+mod video;
+
+pub use video::{probe_video, yuv420_to_rgb8, DecodedLayout, VideoInfo, VideoSource, YuvMatrix};
 
 #[derive(Debug, thiserror::Error)]
 pub enum CaptureError {
@@ -390,288 +391,6 @@ impl Source for ImageSource {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Video through ffmpeg
-
-/// Video stream facts from ffprobe.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct VideoInfo {
-    pub width: u32,
-    pub height: u32,
-    /// Frames per second the file declares (0 when unknown).
-    pub fps: f64,
-    pub frame_count: Option<u64>,
-    /// Duration the container declares, in seconds.
-    pub duration_s: Option<f64>,
-}
-
-fn tool_error(path: &Path, tool: &str, e: std::io::Error) -> CaptureError {
-    let reason = if e.kind() == std::io::ErrorKind::NotFound {
-        format!("`{tool}` is not installed (apt-get install ffmpeg)")
-    } else {
-        format!("cannot run `{tool}`: {e}")
-    };
-    CaptureError::Video { path: path.to_path_buf(), reason }
-}
-
-/// Asks ffprobe for the first video stream's size, rate and frame count.
-pub fn probe_video(path: &Path) -> Result<VideoInfo> {
-    let out = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "v:0", "-count_packets", "-show_entries"])
-        .arg("stream=width,height,avg_frame_rate,nb_read_packets:format=duration")
-        .args(["-of", "default=noprint_wrappers=1"])
-        .arg(path)
-        .stdin(Stdio::null())
-        .output()
-        .map_err(|e| tool_error(path, "ffprobe", e))?;
-    let text = String::from_utf8_lossy(&out.stdout);
-    let err_text = String::from_utf8_lossy(&out.stderr);
-    let field =
-        |key: &str| text.lines().find_map(|l| l.strip_prefix(&format!("{key}=")).map(str::trim).map(String::from));
-    let width: u32 = field("width").and_then(|v| v.parse().ok()).unwrap_or(0);
-    let height: u32 = field("height").and_then(|v| v.parse().ok()).unwrap_or(0);
-    if !out.status.success() || width == 0 || height == 0 {
-        let detail = err_text.lines().next().unwrap_or("no video stream").to_string();
-        return Err(CaptureError::Video {
-            path: path.to_path_buf(),
-            reason: format!("not a readable video: {detail}"),
-        });
-    }
-    let fps = field("avg_frame_rate")
-        .and_then(|r| {
-            let (n, d) = r.split_once('/')?;
-            let (n, d): (f64, f64) = (n.parse().ok()?, d.parse().ok()?);
-            (d > 0.0).then(|| n / d)
-        })
-        .unwrap_or(0.0);
-    let frame_count = field("nb_read_packets").and_then(|v| v.parse().ok());
-    let duration_s = field("duration").and_then(|v| v.parse::<f64>().ok()).filter(|d| d.is_finite() && *d > 0.0);
-    Ok(VideoInfo { width, height, fps, frame_count, duration_s })
-}
-
-pub struct VideoSource {
-    path: PathBuf,
-    info: VideoInfo,
-    child: Option<(Child, ChildStdout)>,
-    /// The next play's decoder, started [`DECODER_LEAD_FRAMES`] before this play ends: ffmpeg
-    /// takes 0.1-0.2 s to its first frame, which a loop would otherwise stall on (`rewind`
-    /// takes it; dropped unused after the last play).
-    next_play: Option<(Child, ChildStdout)>,
-    frames_read: u64,
-    ended: bool,
-}
-
-/// Frames before the end of a play at which the next play's decoder starts (0.5 s at 60 fps:
-/// more than ffmpeg's start-up).
-const DECODER_LEAD_FRAMES: u64 = 30;
-
-const PIPE_BYTES: libc::c_int = 1 << 20;
-
-/// How long opening a video waits for the decoder's first output.
-const DECODER_START_TIMEOUT_MS: i32 = 10_000;
-
-/// Waits until `pipe` has data (or EOF) or `timeout_ms` passes; whether it has.
-fn wait_readable(pipe: &ChildStdout, timeout_ms: i32) -> bool {
-    use std::os::fd::AsRawFd;
-    let mut fds = libc::pollfd { fd: pipe.as_raw_fd(), events: libc::POLLIN, revents: 0 };
-    // SAFETY: poll on one valid descriptor we own, for the duration of the call.
-    unsafe { libc::poll(&mut fds, 1, timeout_ms) > 0 }
-}
-
-impl VideoSource {
-    /// Probes the file and starts its decoder, returning once the first frame is on its way
-    /// (so that the first frame published does not wait for ffmpeg's start-up).
-    pub fn open(path: &Path) -> Result<Self> {
-        let info = probe_video(path)?;
-        let mut s = Self { path: path.to_path_buf(), info, child: None, next_play: None, frames_read: 0, ended: false };
-        s.spawn()?;
-        if let Some((_, stdout)) = &s.child {
-            wait_readable(stdout, DECODER_START_TIMEOUT_MS);
-        }
-        Ok(s)
-    }
-
-    pub fn info(&self) -> VideoInfo {
-        self.info
-    }
-
-    /// Starts the play from the beginning: the decoder started ahead for it, or a new one.
-    fn spawn(&mut self) -> Result<()> {
-        self.stop_child();
-        self.child = Some(match self.next_play.take() {
-            Some(decoder) => decoder,
-            None => self.spawn_decoder()?,
-        });
-        self.frames_read = 0;
-        self.ended = false;
-        Ok(())
-    }
-
-    fn spawn_decoder(&self) -> Result<(Child, ChildStdout)> {
-        let mut child = Command::new("ffmpeg")
-            .args(["-nostdin", "-loglevel", "error", "-i"])
-            .arg(&self.path)
-            .args(["-map", "0:v:0", "-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .map_err(|e| tool_error(&self.path, "ffmpeg", e))?;
-        let stdout = child
-            .stdout
-            .take()
-            .ok_or_else(|| CaptureError::Video { path: self.path.clone(), reason: "ffmpeg has no stdout".into() })?;
-        {
-            use std::os::fd::AsRawFd;
-            // SAFETY: fcntl on a pipe descriptor we own; failure leaves the default size.
-            unsafe { libc::fcntl(stdout.as_raw_fd(), libc::F_SETPIPE_SZ, PIPE_BYTES) };
-        }
-        Ok((child, stdout))
-    }
-
-    fn stop_child(&mut self) {
-        stop_decoder(self.child.take());
-    }
-
-    /// ffmpeg's complaint after it stopped early (a truncated or corrupt file).
-    fn ffmpeg_stderr(&mut self) -> String {
-        let Some((child, _)) = self.child.as_mut() else { return String::new() };
-        let mut text = String::new();
-        if let Some(mut e) = child.stderr.take() {
-            let _ = e.read_to_string(&mut text);
-        }
-        text.lines().take(3).collect::<Vec<_>>().join("; ")
-    }
-}
-
-impl VideoSource {
-    /// After the last frame: the decoder must end cleanly and the frames must cover the
-    /// duration the container declares (a file cut short still has its full duration in the
-    /// header, but fewer packets).
-    fn check_complete(&mut self) -> Result<()> {
-        let path = self.path.clone();
-        let mut status = None;
-        if let Some((child, stdout)) = self.child.as_mut() {
-            let mut rest = Vec::new();
-            let _ = stdout.take(64 << 20).read_to_end(&mut rest);
-            status = child.wait().ok();
-        }
-        let detail = self.ffmpeg_stderr();
-        self.child = None;
-        if status.is_some_and(|s| !s.success()) || !detail.is_empty() {
-            return Err(CaptureError::Video {
-                path,
-                reason: format!(
-                    "truncated or corrupt: decoding stopped after {} frames (ffmpeg: {detail})",
-                    self.frames_read
-                ),
-            });
-        }
-        if let (Some(d), true) = (self.info.duration_s, self.info.fps > 0.0) {
-            let expected = (d * self.info.fps).round() as u64;
-            if self.frames_read + 1 < expected {
-                return Err(CaptureError::Video {
-                    path,
-                    reason: format!(
-                        "truncated or corrupt: {} frames decoded, the container declares {d:.2} s at {:.2} fps (~{expected} frames)",
-                        self.frames_read, self.info.fps
-                    ),
-                });
-            }
-        }
-        Ok(())
-    }
-}
-
-/// Kills and reaps a decoder (no zombie is left).
-fn stop_decoder(decoder: Option<(Child, ChildStdout)>) {
-    if let Some((mut child, _)) = decoder {
-        let _ = child.kill();
-        let _ = child.wait();
-    }
-}
-
-impl Drop for VideoSource {
-    fn drop(&mut self) {
-        self.stop_child();
-        stop_decoder(self.next_play.take());
-    }
-}
-
-/// Reads exactly `dst.len()` bytes or reports how many came before EOF.
-fn read_full(r: &mut impl Read, dst: &mut [u8]) -> std::io::Result<usize> {
-    let mut filled = 0;
-    while filled < dst.len() {
-        match r.read(&mut dst[filled..]) {
-            Ok(0) => break,
-            Ok(n) => filled += n,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(filled)
-}
-
-impl Source for VideoSource {
-    fn max_frame_bytes(&self) -> usize {
-        self.info.width as usize * self.info.height as usize * 3
-    }
-    fn is_finite(&self) -> bool {
-        true
-    }
-    fn frame_count(&self) -> Option<u64> {
-        self.info.frame_count
-    }
-    fn peek_size(&mut self) -> Result<Option<(u32, u32)>> {
-        if self.ended {
-            return Ok(None);
-        }
-        if self.info.frame_count.is_some_and(|n| self.frames_read >= n) {
-            self.ended = true;
-            self.check_complete()?;
-            return Ok(None);
-        }
-        Ok(Some((self.info.width, self.info.height)))
-    }
-    fn read_into(&mut self, dst: &mut [u8]) -> Result<FrameInfo> {
-        let path = self.path.clone();
-        let (_, stdout) = self
-            .child
-            .as_mut()
-            .ok_or_else(|| CaptureError::Video { path: path.clone(), reason: "decoder not running".into() })?;
-        let filled = read_full(stdout, dst)
-            .map_err(|e| CaptureError::Video { path: path.clone(), reason: format!("reading ffmpeg output: {e}") })?;
-        if filled < dst.len() {
-            self.ended = true;
-            let detail = self.ffmpeg_stderr();
-            let reason = if filled == 0 && detail.is_empty() {
-                format!("ended after {} frames (ffprobe counted {:?})", self.frames_read, self.info.frame_count)
-            } else {
-                format!(
-                    "truncated or corrupt: decoding stopped after {} frames{}",
-                    self.frames_read,
-                    if detail.is_empty() { String::new() } else { format!(" (ffmpeg: {detail})") }
-                )
-            };
-            return Err(CaptureError::Video { path, reason });
-        }
-        self.frames_read += 1;
-        if self.next_play.is_none()
-            && self.info.frame_count.is_some_and(|n| self.frames_read + DECODER_LEAD_FRAMES >= n)
-        {
-            // Failing to start it early is not an error here: rewind tries again and reports.
-            self.next_play = self.spawn_decoder().ok();
-        }
-        Ok(FrameInfo { has_pixels: true, width: self.info.width, height: self.info.height, landmarks: None })
-    }
-    fn read_without_pixels(&mut self) -> Result<FrameInfo> {
-        Err(CaptureError::Video { path: self.path.clone(), reason: "every video frame has pixels".into() })
-    }
-    fn rewind(&mut self) -> Result<()> {
-        self.spawn()
-    }
-}
-
-// ---------------------------------------------------------------------------------------------
 // Landmark records
 
 pub struct LandmarkSource {
@@ -902,40 +621,6 @@ mod tests {
         src.read_into(&mut pixels).unwrap();
         assert_eq!(&pixels[0..3], &[3, 0, 3]);
         assert_eq!(src.next_source_jpeg().unwrap(), None, "past the end");
-    }
-
-    /// A looped video plays the same frames every time; the next play's decoder is already
-    /// running before the play ends (no start-up stall at the loop).
-    #[test]
-    fn a_looped_video_replays_its_frames_from_a_decoder_started_ahead() {
-        let dir = tempfile::tempdir().unwrap();
-        let video = dir.path().join("three.mkv");
-        let status = Command::new("ffmpeg")
-            .args(["-nostdin", "-loglevel", "error", "-f", "lavfi", "-i", "testsrc=size=64x48:rate=10"])
-            .args(["-frames:v", "3", "-c:v", "ffv1"])
-            .arg(&video)
-            .status()
-            .expect("ffmpeg runs (apt-get install ffmpeg)");
-        assert!(status.success());
-        let mut src = VideoSource::open(&video).unwrap();
-        assert_eq!(src.frame_count(), Some(3));
-        let mut play = || {
-            let mut frames = Vec::new();
-            while let Some((w, h)) = src.peek_size().unwrap() {
-                let mut px = vec![0u8; w as usize * h as usize * 3];
-                src.read_into(&mut px).unwrap();
-                // Three frames are fewer than the lead: the next decoder starts with the first.
-                assert!(src.next_play.is_some() || src.ended);
-                frames.push(px);
-            }
-            src.rewind().unwrap();
-            frames
-        };
-        let first = play();
-        assert_eq!(first.len(), 3);
-        assert_ne!(first[0], first[2], "testsrc moves");
-        assert_eq!(play(), first);
-        assert_eq!(play(), first);
     }
 
     #[test]
