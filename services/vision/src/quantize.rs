@@ -22,6 +22,16 @@
 //! the one quantised, and its range (calibrated on the activation's output, with 0 in it) lies
 //! inside the activation's, so `QuantizeLinear`'s saturation does the clamping.
 //!
+//! The low-resolution end of the graph stays float: the last convolutions that together do at
+//! most [`FLOAT_TAIL_MAC_SHARE`] of the quantisable multiply-adds, and every Add and Resize from
+//! the first of them on. There int8 saves next to nothing (288 channels on 4x4 and 2x2 maps in the
+//! pose landmark model: 18 of its 83 convolutions, under 2% of the work) but costs precision the
+//! regression heads read directly. With the whole pose landmark model in int8, the dev
+//! sequence's angle error in video mode was 16.6 degrees against 12.9 with it float, and the
+//! tracking lost the person on 2% of frames; with its tail float, 13.4-13.5 and no frame lost.
+//! Multiply-adds are counted from the weights and the element count the calibration records per
+//! tensor.
+//!
 //! Ranges come from [`calibration_tensors`] run on real model inputs ([`RangeCollector`]): the
 //! 99.999th percentile of |x| over all calibration values (2048-bin histogram), as ONNX
 //! Runtime's own `quantize_static` percentile calibration computes it, clipped to the observed
@@ -37,7 +47,10 @@ use crate::onnx::{self, attr_int, data_type, node, ModelProto, NodeProto, Tensor
 
 /// Bumped whenever quantised graphs change for the same ranges (what is quantised, how), so
 /// that cached quantised graphs are not reused across versions.
-pub const QUANTIZER_VERSION: u32 = 1;
+pub const QUANTIZER_VERSION: u32 = 2;
+
+/// Share of the quantisable convolutions' multiply-adds, at the end of the graph, left float.
+pub const FLOAT_TAIL_MAC_SHARE: f64 = 0.02;
 
 /// Percentile of |x| that sets an activation's range.
 pub const PERCENTILE: f64 = 99.999;
@@ -53,6 +66,10 @@ const HEAD_PATH_OPS: [&str; 8] = ["Transpose", "Reshape", "Sigmoid", "Identity",
 pub struct TensorRange {
     pub min: f32,
     pub max: f32,
+    /// Values of the tensor in one run of the model, which sizes the layers around it (0 in
+    /// files written before it was recorded: those are refused as stale).
+    #[serde(default)]
+    pub elements: u64,
 }
 
 /// Activation ranges of one model, as `mimic models calibrate` writes them.
@@ -81,14 +98,20 @@ pub enum QuantizeError {
     Invalid { tensor: String, what: String },
     #[error("no convolution in the graph can be quantised")]
     NothingToQuantize,
+    #[error(
+        "tensor {0}: the calibration has no element count (written by an older `mimic models calibrate`: run it again)"
+    )]
+    NoElementCount(String),
 }
 
 /// What [`quantize`] did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct QuantizeSummary {
     pub convolutions: usize,
-    /// Convolutions left float (heads, weights that are graph inputs).
+    /// Convolutions left float (heads, weights that are graph inputs, the low-resolution tail).
     pub float_convolutions: usize,
+    /// Of those, the tail's (see the module docs).
+    pub tail_convolutions: usize,
     pub activations: usize,
     pub activations_removed: usize,
 }
@@ -201,12 +224,17 @@ fn layer_result(g: &onnx::GraphProto, ix: &GraphIndex, n: usize) -> (String, Opt
     (out, activation)
 }
 
-fn plan(g: &onnx::GraphProto) -> Plan {
+/// The quantisation plan; nodes from index `float_from` on stay float.
+fn plan(g: &onnx::GraphProto, float_from: usize) -> Plan {
     let ix = GraphIndex::new(g);
     let mut convs = Vec::new();
     let mut float_convs = 0;
     let mut activations = Vec::new();
     for (i, n) in g.node.iter().enumerate().filter(|(_, n)| n.op_type == "Conv") {
+        if i >= float_from {
+            float_convs += 1;
+            continue;
+        }
         let weight = n.input.get(1).map(String::as_str).unwrap_or("");
         let own_constant =
             |t: &str| ix.initializers.contains(t) && !ix.graph_inputs.contains(t) && ix.consumers(t).len() == 1;
@@ -238,7 +266,7 @@ fn plan(g: &onnx::GraphProto) -> Plan {
         convs.push(ConvPlan { node: i, input, output });
     }
     let mut others = Vec::new();
-    for (i, n) in g.node.iter().enumerate() {
+    for (i, n) in g.node.iter().enumerate().take(float_from) {
         let float_activation = |t: &String| !t.is_empty() && !ix.initializers.contains(t);
         match n.op_type.as_str() {
             "Add" if n.input.iter().all(float_activation) && !ix.reaches_output(g, &n.output[0]) => {
@@ -269,9 +297,48 @@ impl Plan {
     }
 }
 
+/// The first node of the float tail: of `macs` (each convolution's node index and
+/// multiply-adds, in graph order), the earliest of the last ones whose multiply-adds together
+/// stay within `share` of all; `usize::MAX` when not even the last one fits.
+pub fn float_tail_start(macs: &[(usize, f64)], share: f64) -> usize {
+    let budget = share * macs.iter().map(|(_, m)| m).sum::<f64>();
+    let mut tail = 0.0;
+    let mut start = usize::MAX;
+    for &(node, m) in macs.iter().rev() {
+        if tail + m > budget {
+            break;
+        }
+        tail += m;
+        start = node;
+    }
+    start
+}
+
+/// Each planned convolution's node index and multiply-adds (result elements x weights per
+/// result), from the calibration's element counts.
+fn conv_macs(
+    g: &onnx::GraphProto,
+    convs: &[ConvPlan],
+    ranges: &BTreeMap<String, TensorRange>,
+) -> Result<Vec<(usize, f64)>, QuantizeError> {
+    let weights: HashMap<&str, &TensorProto> = g.initializer.iter().map(|t| (t.name.as_str(), t)).collect();
+    convs
+        .iter()
+        .map(|p| {
+            let r = ranges.get(&p.output).ok_or_else(|| QuantizeError::MissingRange(p.output.clone()))?;
+            if r.elements == 0 {
+                return Err(QuantizeError::NoElementCount(p.output.clone()));
+            }
+            let w = weights.get(g.node[p.node].input[1].as_str()).map_or(&[][..], |w| &w.dims[..]);
+            let per_result: i64 = w.iter().skip(1).product();
+            Ok((p.node, r.elements as f64 * per_result as f64))
+        })
+        .collect()
+}
+
 /// The activation tensors [`quantize`] needs ranges for, in graph order, without repeats.
 pub fn calibration_tensors(model: &ModelProto) -> Vec<String> {
-    model.graph.as_ref().map(|g| plan(g).tensors()).unwrap_or_default()
+    model.graph.as_ref().map(|g| plan(g, usize::MAX).tensors()).unwrap_or_default()
 }
 
 /// The model with `tensors` added as float outputs after its own (for calibration runs).
@@ -360,7 +427,10 @@ pub fn quantize(
     ranges: &BTreeMap<String, TensorRange>,
 ) -> Result<QuantizeSummary, QuantizeError> {
     let Some(g) = model.graph.as_mut() else { return Err(QuantizeError::NothingToQuantize) };
-    let plan = plan(g);
+    let whole = plan(g, usize::MAX);
+    let float_from = float_tail_start(&conv_macs(g, &whole.convs, ranges)?, FLOAT_TAIL_MAC_SHARE);
+    let plan = plan(g, float_from);
+    let tail_convolutions = plan.float_convs - whole.float_convs;
     let (plans, float_convolutions) = (&plan.convs, plan.float_convs);
     if plans.is_empty() {
         return Err(QuantizeError::NothingToQuantize);
@@ -495,6 +565,7 @@ pub fn quantize(
     Ok(QuantizeSummary {
         convolutions: plans.len(),
         float_convolutions,
+        tail_convolutions,
         activations: params.len(),
         activations_removed: plan.activations.len(),
     })
@@ -508,6 +579,8 @@ pub struct RangeCollector {
     min: Vec<f32>,
     max: Vec<f32>,
     abs_max: Vec<f32>,
+    /// Values per run (the largest seen).
+    elements: Vec<u64>,
     histograms: Option<Vec<Vec<u64>>>,
 }
 
@@ -519,6 +592,7 @@ impl RangeCollector {
             min: vec![f32::INFINITY; n],
             max: vec![f32::NEG_INFINITY; n],
             abs_max: vec![0.0; n],
+            elements: vec![0; n],
             histograms: None,
         }
     }
@@ -526,6 +600,7 @@ impl RangeCollector {
     /// Pass 1: one run's values of every tensor, in `names` order.
     pub fn observe_extent(&mut self, values: &[&[f32]]) {
         for (k, v) in values.iter().enumerate().take(self.names.len()) {
+            self.elements[k] = self.elements[k].max(v.len() as u64);
             // Eight lanes with compare-and-select, which the compiler vectorises (f32::min does
             // not vectorise); non-finite values are skipped.
             let mut lo = [f32::INFINITY; 8];
@@ -595,7 +670,10 @@ impl RangeCollector {
                 }
                 None => self.abs_max[k],
             };
-            out.insert(name.clone(), TensorRange { min: (-t).max(self.min[k]), max: t.min(self.max[k]) });
+            out.insert(
+                name.clone(),
+                TensorRange { min: (-t).max(self.min[k]), max: t.min(self.max[k]), elements: self.elements[k] },
+            );
         }
         out
     }
@@ -607,17 +685,28 @@ mod tests {
 
     #[test]
     fn uint8_params_hold_zero_and_span_the_range() {
-        let (s, z) = uint8_params(TensorRange { min: 0.0, max: 6.0 });
+        let (s, z) = uint8_params(TensorRange { min: 0.0, max: 6.0, elements: 1 });
         assert_eq!(z, 0);
         assert!((s * 255.0 - 6.0).abs() < 1e-6);
-        let (s, z) = uint8_params(TensorRange { min: -1.0, max: 3.0 });
+        let (s, z) = uint8_params(TensorRange { min: -1.0, max: 3.0, elements: 1 });
         assert_eq!(z, 64);
         assert!((s - 4.0 / 255.0).abs() < 1e-7);
         // A range that excludes 0 is widened to it.
-        let (s, z) = uint8_params(TensorRange { min: 2.0, max: 5.1 });
+        let (s, z) = uint8_params(TensorRange { min: 2.0, max: 5.1, elements: 1 });
         assert_eq!(z, 0);
         assert!((s * 255.0 - 5.1).abs() < 1e-5);
-        assert_eq!(uint8_params(TensorRange { min: 0.0, max: 0.0 }), (1.0, 0));
+        assert_eq!(uint8_params(TensorRange { min: 0.0, max: 0.0, elements: 1 }), (1.0, 0));
+    }
+
+    #[test]
+    fn the_float_tail_is_the_last_convolutions_within_the_share() {
+        // Node index, multiply-adds: 1000 in all.
+        let macs = [(3, 600.0), (9, 300.0), (15, 60.0), (20, 25.0), (24, 10.0), (30, 5.0)];
+        assert_eq!(float_tail_start(&macs, 0.02), 24, "20 of 1000: 5 + 10 fit, 25 more do not");
+        assert_eq!(float_tail_start(&macs, 0.04), 20, "40 = 25 + 10 + 5");
+        assert_eq!(float_tail_start(&macs, 0.0), usize::MAX, "nothing fits in 0");
+        assert_eq!(float_tail_start(&macs, 1.0), 3, "everything fits in all");
+        assert_eq!(float_tail_start(&[], 0.02), usize::MAX);
     }
 
     #[test]

@@ -270,6 +270,11 @@ pub fn load_calibration(dir: &Path, tflite_sha256: &str, label: &str) -> Result<
             c.converter_version
         )));
     }
+    if let Some((tensor, _)) = c.ranges.iter().find(|(_, r)| r.elements == 0) {
+        return Err(invalid(format!(
+            "tensor {tensor} has no element count (written by an older version of the command)"
+        )));
+    }
     Ok(c)
 }
 

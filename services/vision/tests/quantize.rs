@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use mimic_vision::calibrate::{self, RecordedModel};
+use mimic_vision::quantize;
 use mimic_vision::runtime::{
     calibration_path, converted_onnx, load_calibration, optimized_operator_counts, save_calibration, sha256_hex,
 };
@@ -88,15 +89,25 @@ fn int8_hand_model_runs_integer_convolutions_and_stays_near_float() {
     assert_eq!(path, calibration_path(&dir, &f.sha));
     assert_eq!(load_calibration(&dir, &f.sha, "hand").unwrap(), cal);
 
-    // What ONNX Runtime runs: every convolution integer (QLinearConv), the float ones gone.
+    // Every range carries its tensor's size, which prices the layers.
+    assert!(cal.ranges.values().all(|r| r.elements > 0));
+    assert!(cal.ranges.values().any(|r| r.elements == 224 * 224 * 3), "the input crop's range");
+
+    // The plan: all 47 convolutions but the low-resolution tail (the last one, under 2% of the
+    // multiply-adds) are quantised.
+    let float_graph = converted_onnx(&f.tflite, "hand", None, None, None).unwrap();
+    let mut proto = mimic_vision::onnx::ModelProto::from_bytes(&float_graph).unwrap();
+    let summary = quantize::quantize(&mut proto, &cal.ranges).unwrap();
+    assert_eq!((summary.convolutions, summary.tail_convolutions), (46, 1), "{summary:?}");
+
+    // What ONNX Runtime runs: the quantised convolutions integer (QLinearConv), the tail's float.
     let onnx = converted_onnx(&f.tflite, "hand", None, None, Some(&cal)).unwrap();
+    assert_eq!(onnx, proto.to_bytes(), "the runtime's int8 graph is the plan's");
     let ops = optimized_operator_counts(&onnx, "hand", &f.opts).unwrap();
-    assert_eq!(ops.get("QLinearConv"), Some(&47), "{ops:?}");
+    assert_eq!(ops.get("QLinearConv"), Some(&summary.convolutions), "{ops:?}");
     assert!(ops.get("QLinearAdd").is_some_and(|&n| n > 0), "{ops:?}");
-    assert_eq!(ops.get("Conv"), None, "{ops:?}");
-    let float_ops =
-        optimized_operator_counts(&converted_onnx(&f.tflite, "hand", None, None, None).unwrap(), "hand", &f.opts)
-            .unwrap();
+    assert_eq!(ops.get("Conv"), Some(&summary.tail_convolutions), "{ops:?}");
+    let float_ops = optimized_operator_counts(&float_graph, "hand", &f.opts).unwrap();
     assert_eq!(float_ops.get("QLinearConv"), None, "{float_ops:?}");
 
     // Outputs on the real crop and on one it was not calibrated on (the golden noise input's
@@ -162,6 +173,14 @@ fn a_calibration_file_for_another_model_or_converter_is_refused() {
     std::fs::write(calibration_path(&dir, &f.sha), "{ not json").unwrap();
     let e = load_calibration(&dir, &f.sha, "hand").unwrap_err().to_string();
     assert!(e.contains("not a calibration file"), "{e}");
+    // A file from before tensor sizes were recorded is stale.
+    cal.converter_version -= 1;
+    cal.ranges.insert("t".into(), quantize::TensorRange { min: 0.0, max: 1.0, elements: 0 });
+    save_calibration(&dir, &cal).unwrap();
+    let e = load_calibration(&dir, &f.sha, "hand").unwrap_err().to_string();
+    assert!(e.contains("no element count") && e.contains("mimic models calibrate"), "{e}");
+    cal.ranges.clear();
+    cal.converter_version += 1;
     // Right model and version but ranges for none of its tensors: the quantiser names one.
     cal.converter_version -= 1;
     save_calibration(&dir, &cal).unwrap();
