@@ -198,11 +198,12 @@ pub trait Source {
     fn rewind(&mut self) -> Result<()>;
 }
 
-/// Opens the source `spec`; camera settings come from the pipeline config.
-pub fn open_source(spec: &SourceSpec, camera: &CameraSettings) -> Result<Box<dyn Source>> {
+/// Opens the source `spec` for `plays` plays of a finite source (0: for ever); camera settings
+/// come from the pipeline config.
+pub fn open_source(spec: &SourceSpec, camera: &CameraSettings, plays: u32) -> Result<Box<dyn Source>> {
     match spec {
         SourceSpec::Images(paths) => Ok(Box::new(ImageSource::new(paths.clone())?)),
-        SourceSpec::Video(path) => Ok(Box::new(VideoSource::open(path)?)),
+        SourceSpec::Video(path) => Ok(Box::new(VideoSource::open(path, plays)?)),
         SourceSpec::Landmarks(path) => Ok(Box::new(LandmarkSource::open(path)?)),
         SourceSpec::Camera { index } => open_camera(*index, camera),
     }
@@ -539,7 +540,7 @@ mod tests {
     fn a_missing_camera_is_a_clear_error_naming_the_device() {
         let spec = parse_source("camera:63").unwrap();
         let settings = CameraSettings { width: 1280, height: 720, fps: 30 };
-        let error = match open_source(&spec, &settings) {
+        let error = match open_source(&spec, &settings, 1) {
             Ok(_) => panic!("camera:63 opened"),
             Err(e) => e.to_string(),
         };
@@ -578,7 +579,7 @@ mod tests {
         let glob = format!("{}/b*.png", dir.path().display());
         assert_eq!(parse_source(&glob).unwrap(), SourceSpec::Images(vec![dir.path().join("b.png")]));
 
-        let mut src = open_source(&spec, &CameraSettings { width: 1, height: 1, fps: 1 }).unwrap();
+        let mut src = open_source(&spec, &CameraSettings { width: 1, height: 1, fps: 1 }, 1).unwrap();
         assert_eq!(src.max_frame_bytes(), 8 * 4 * 3);
         let mut buf = vec![0u8; 8 * 4 * 3];
         assert_eq!(src.peek_size().unwrap(), Some((8, 4)));
@@ -628,7 +629,8 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let bad = dir.path().join("broken.jpg");
         std::fs::write(&bad, b"not a jpeg at all").unwrap();
-        let err = match open_source(&SourceSpec::Images(vec![bad]), &CameraSettings { width: 1, height: 1, fps: 1 }) {
+        let err = match open_source(&SourceSpec::Images(vec![bad]), &CameraSettings { width: 1, height: 1, fps: 1 }, 1)
+        {
             Err(e) => e.to_string(),
             Ok(_) => panic!("a broken image must not open"),
         };

@@ -71,9 +71,10 @@ fn run(args: Args) -> Result<()> {
         height: cfg.capture.camera_height,
         fps: cfg.capture.camera_fps,
     };
-    let mut source = open_source(&spec, &camera).with_context(|| format!("opening source {source_name:?}"))?;
     let rate_fps = args.rate_fps.unwrap_or(cfg.capture.rate_fps);
     let loop_count = args.loop_count.unwrap_or(cfg.capture.loop_count);
+    let mut source =
+        open_source(&spec, &camera, loop_count).with_context(|| format!("opening source {source_name:?}"))?;
     let is_landmarks = matches!(spec, SourceSpec::Landmarks(_));
 
     let transport = Transport::open(&cfg, "capture").context("joining the pipeline")?;

@@ -6,7 +6,8 @@
 //! than the SIMD conversion here. Any other pixel format is converted to RGB8 by ffmpeg and read
 //! straight into the slot. The decoder runs at a lower priority, so that on a small machine it
 //! decodes in the gaps the perception stages leave instead of preempting them; a reader thread
-//! drains its pipe ahead, so a frame due never waits for the decoder to be scheduled.
+//! drains its pipe ahead, so a frame due never waits for the decoder to be scheduled. One ffmpeg
+//! process plays the file as many times as asked (its `-stream_loop`).
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -182,9 +183,8 @@ pub fn probe_video(path: &Path) -> Result<VideoInfo> {
     Ok(VideoInfo { width, height, fps, frame_count, duration_s, layout })
 }
 
-/// Frames before the end of a play at which the next play's decoder starts (0.5 s at 60 fps:
-/// more than ffmpeg's start-up).
-const DECODER_LEAD_FRAMES: u64 = 30;
+/// ffmpeg's complaint lines kept (the first ones; the rest are read and dropped).
+const STDERR_LINES: usize = 3;
 
 /// Nice value of the decoder process. Between frames the pose and hands stages keep both cores
 /// of a small machine busy; a decoder at their priority preempts them right after each frame
@@ -279,10 +279,15 @@ enum DecoderOutput {
     ReadAhead(ReadAhead),
 }
 
-/// One ffmpeg process decoding the file from its start.
+/// One ffmpeg process decoding the file from its start, for every play left (its own
+/// `-stream_loop`: a new process for each play of a short looped file would cost ~90 ms of CPU
+/// in start-up, ~1.8 ms a frame for the 49-frame sample).
 struct Decoder {
     child: Child,
     output: DecoderOutput,
+    /// Drains ffmpeg's stderr as it comes (a full pipe would stop it, e.g. one complaint per
+    /// play of a looped file with a bad packet) and keeps the first lines.
+    stderr: Option<std::thread::JoinHandle<String>>,
 }
 
 impl Decoder {
@@ -290,38 +295,63 @@ impl Decoder {
     fn stop(mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+        let _ = self.stderr_text();
     }
 
-    /// ffmpeg's complaint after it stopped early (a truncated or corrupt file).
+    /// ffmpeg's complaint after it stopped (a truncated or corrupt file); waits for its end.
     fn stderr_text(&mut self) -> String {
-        let mut text = String::new();
-        if let Some(mut e) = self.child.stderr.take() {
-            let _ = e.read_to_string(&mut text);
-        }
-        text.lines().take(3).collect::<Vec<_>>().join("; ")
+        self.stderr.take().and_then(|t| t.join().ok()).unwrap_or_default()
     }
+}
+
+/// Keeps the first [`STDERR_LINES`] lines of `stderr`, reading it to its end.
+fn drain_stderr(stderr: std::process::ChildStderr) -> std::io::Result<std::thread::JoinHandle<String>> {
+    use std::io::BufRead;
+    std::thread::Builder::new().name("video-stderr".into()).spawn(move || {
+        let mut kept = Vec::new();
+        for line in std::io::BufReader::new(stderr).lines() {
+            match line {
+                Ok(l) if kept.len() < STDERR_LINES && !l.trim().is_empty() => kept.push(l),
+                Ok(_) => {}
+                Err(_) => break,
+            }
+        }
+        kept.join("; ")
+    })
 }
 
 pub struct VideoSource {
     path: PathBuf,
     info: VideoInfo,
     decoder: Option<Decoder>,
-    /// The next play's decoder, started [`DECODER_LEAD_FRAMES`] before this play ends: ffmpeg
-    /// takes 0.1-0.2 s to its first frame, which a loop would otherwise stall on (`rewind`
-    /// takes it; dropped unused after the last play).
-    next_play: Option<Decoder>,
+    /// Plays asked for (0: for ever), and plays finished.
+    plays: u32,
+    plays_done: u32,
+    /// Plays the running decoder was started for (0: for ever), counted from `decoder_first_play`.
+    decoder_plays: u32,
+    decoder_first_play: u32,
     frames_read: u64,
     ended: bool,
 }
 
 impl VideoSource {
-    /// Probes the file and starts its decoder, returning once the first frame is on its way
-    /// (so that the first frame published does not wait for ffmpeg's start-up).
-    pub fn open(path: &Path) -> Result<Self> {
+    /// Probes the file and starts its decoder for `plays` plays (0: for ever), returning once
+    /// the first frame is on its way (so that the first frame published does not wait for
+    /// ffmpeg's start-up).
+    pub fn open(path: &Path, plays: u32) -> Result<Self> {
         let info = probe_video(path)?;
-        let mut s =
-            Self { path: path.to_path_buf(), info, decoder: None, next_play: None, frames_read: 0, ended: false };
-        s.decoder = Some(s.spawn_decoder(true)?);
+        let mut s = Self {
+            path: path.to_path_buf(),
+            info,
+            decoder: None,
+            plays,
+            plays_done: 0,
+            decoder_plays: plays,
+            decoder_first_play: 0,
+            frames_read: 0,
+            ended: false,
+        };
+        s.decoder = Some(s.spawn_decoder(plays, true)?);
         Ok(s)
     }
 
@@ -329,28 +359,44 @@ impl VideoSource {
         self.info
     }
 
-    /// Starts the play from the beginning: the decoder started ahead for it, or a new one.
+    /// The ffmpeg process running now (tests: one serves every play).
+    pub fn decoder_pid(&self) -> Option<u32> {
+        self.decoder.as_ref().map(|d| d.child.id())
+    }
+
+    /// Whether the running decoder still has the next play to give.
+    fn decoder_has_next_play(&self) -> bool {
+        self.decoder.is_some()
+            && (self.decoder_plays == 0 || self.plays_done < self.decoder_first_play + self.decoder_plays)
+    }
+
+    /// Starts the next play: the running decoder goes on into it, or a new one starts for the
+    /// plays left.
     fn spawn(&mut self) -> Result<()> {
-        if let Some(d) = self.decoder.take() {
-            d.stop();
+        if !self.decoder_has_next_play() {
+            if let Some(d) = self.decoder.take() {
+                d.stop();
+            }
+            let left = if self.plays == 0 { 0 } else { self.plays.saturating_sub(self.plays_done).max(1) };
+            self.decoder = Some(self.spawn_decoder(left, false)?);
+            self.decoder_plays = left;
+            self.decoder_first_play = self.plays_done;
         }
-        self.decoder = Some(match self.next_play.take() {
-            Some(decoder) => decoder,
-            None => self.spawn_decoder(false)?,
-        });
         self.frames_read = 0;
         self.ended = false;
         Ok(())
     }
 
-    /// Starts ffmpeg; with `wait_first`, returns once its first output is there.
-    fn spawn_decoder(&self, wait_first: bool) -> Result<Decoder> {
+    /// Starts ffmpeg for `plays` plays (0: for ever); with `wait_first`, returns once its first
+    /// output is there.
+    fn spawn_decoder(&self, plays: u32, wait_first: bool) -> Result<Decoder> {
         use std::os::fd::AsRawFd;
         use std::os::unix::process::CommandExt;
         let layout = self.info.layout;
         let mut command = Command::new("ffmpeg");
+        let loops = if plays == 0 { -1 } else { plays as i64 - 1 };
         command
-            .args(["-nostdin", "-loglevel", "error", "-i"])
+            .args(["-nostdin", "-loglevel", "error", "-stream_loop", &loops.to_string(), "-i"])
             .arg(&self.path)
             .args(["-map", "0:v:0", "-f", "rawvideo", "-pix_fmt", layout.ffmpeg_pix_fmt(), "-"])
             .stdin(Stdio::null())
@@ -365,10 +411,18 @@ impl VideoSource {
             });
         }
         let mut child = command.spawn().map_err(|e| tool_error(&self.path, "ffmpeg", e))?;
-        let stdout = child
-            .stdout
-            .take()
-            .ok_or_else(|| CaptureError::Video { path: self.path.clone(), reason: "ffmpeg has no stdout".into() })?;
+        let failed = |child: &mut Child, reason: String| {
+            let _ = child.kill();
+            let _ = child.wait();
+            CaptureError::Video { path: self.path.clone(), reason }
+        };
+        let (Some(stdout), Some(stderr)) = (child.stdout.take(), child.stderr.take()) else {
+            return Err(failed(&mut child, "ffmpeg has no stdout or stderr".into()));
+        };
+        let stderr = match drain_stderr(stderr) {
+            Ok(t) => t,
+            Err(e) => return Err(failed(&mut child, format!("cannot start the stderr thread: {e}"))),
+        };
         for bytes in PIPE_BYTES {
             // SAFETY: fcntl on a pipe descriptor we own; a refusal leaves the size as it was.
             if unsafe { libc::fcntl(stdout.as_raw_fd(), libc::F_SETPIPE_SZ, bytes) } >= 0 {
@@ -384,23 +438,32 @@ impl VideoSource {
                 let frame_bytes = layout.frame_bytes(self.info.width, self.info.height);
                 match ReadAhead::start(stdout, frame_bytes) {
                     Ok(r) => DecoderOutput::ReadAhead(r),
-                    Err(e) => {
-                        let _ = child.kill();
-                        let _ = child.wait();
-                        return Err(CaptureError::Video {
-                            path: self.path.clone(),
-                            reason: format!("cannot start the reader thread: {e}"),
-                        });
-                    }
+                    Err(e) => return Err(failed(&mut child, format!("cannot start the reader thread: {e}"))),
                 }
             }
         };
-        Ok(Decoder { child, output })
+        Ok(Decoder { child, output, stderr: Some(stderr) })
     }
 
-    /// After the last frame: the decoder must end cleanly and the frames must cover the
-    /// duration the container declares (a file cut short still has its full duration in the
-    /// header, but fewer packets).
+    /// After a play's last frame: the frames must cover the duration the container declares
+    /// (a file cut short still has its full duration in the header, but fewer packets).
+    fn check_duration(&self) -> Result<()> {
+        if let (Some(d), true) = (self.info.duration_s, self.info.fps > 0.0) {
+            let expected = (d * self.info.fps).round() as u64;
+            if self.frames_read + 1 < expected {
+                return Err(CaptureError::Video {
+                    path: self.path.clone(),
+                    reason: format!(
+                        "truncated or corrupt: {} frames decoded, the container declares {d:.2} s at {:.2} fps (~{expected} frames)",
+                        self.frames_read, self.info.fps
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// After the decoder's last play: it must end cleanly, and the play be complete.
     fn check_complete(&mut self) -> Result<()> {
         let path = self.path.clone();
         let mut status = None;
@@ -442,19 +505,7 @@ impl VideoSource {
                 ),
             });
         }
-        if let (Some(d), true) = (self.info.duration_s, self.info.fps > 0.0) {
-            let expected = (d * self.info.fps).round() as u64;
-            if self.frames_read + 1 < expected {
-                return Err(CaptureError::Video {
-                    path,
-                    reason: format!(
-                        "truncated or corrupt: {} frames decoded, the container declares {d:.2} s at {:.2} fps (~{expected} frames)",
-                        self.frames_read, self.info.fps
-                    ),
-                });
-            }
-        }
-        Ok(())
+        self.check_duration()
     }
 
     /// The error for a frame the decoder did not finish (`filled` of its bytes came).
@@ -476,7 +527,7 @@ impl VideoSource {
 
 impl Drop for VideoSource {
     fn drop(&mut self) {
-        for decoder in [self.decoder.take(), self.next_play.take()].into_iter().flatten() {
+        if let Some(decoder) = self.decoder.take() {
             decoder.stop();
         }
     }
@@ -498,7 +549,13 @@ impl Source for VideoSource {
         }
         if self.info.frame_count.is_some_and(|n| self.frames_read >= n) {
             self.ended = true;
-            self.check_complete()?;
+            self.plays_done += 1;
+            // The decoder's last play ends with the process; the others go on into the next.
+            if self.decoder_has_next_play() {
+                self.check_duration()?;
+            } else {
+                self.check_complete()?;
+            }
             return Ok(None);
         }
         Ok(Some((self.info.width, self.info.height)))
@@ -538,12 +595,6 @@ impl Source for VideoSource {
             }
         }
         self.frames_read += 1;
-        if self.next_play.is_none()
-            && self.info.frame_count.is_some_and(|n| self.frames_read + DECODER_LEAD_FRAMES >= n)
-        {
-            // Failing to start it early is not an error here: rewind tries again and reports.
-            self.next_play = self.spawn_decoder(false).ok();
-        }
         Ok(FrameInfo { has_pixels: true, width, height, landmarks: None })
     }
     fn read_without_pixels(&mut self) -> Result<FrameInfo> {
@@ -571,37 +622,41 @@ mod tests {
         video
     }
 
-    /// A looped video plays the same frames every time; the next play's decoder is already
-    /// running before the play ends (no start-up stall at the loop).
+    /// A looped video plays the same frames every time, all from one ffmpeg process (no
+    /// start-up at the loop); asked for more plays than it was opened for, it starts another.
     #[test]
-    fn a_looped_video_replays_its_frames_from_a_decoder_started_ahead() {
+    fn a_looped_video_replays_its_frames_from_one_decoder() {
         let dir = tempfile::tempdir().unwrap();
         for (name, args) in [
             ("three.mkv", ["-c:v", "ffv1", "-pix_fmt", "yuv444p"]),
             ("three-420.mkv", ["-c:v", "ffv1", "-pix_fmt", "yuv420p"]),
         ] {
             let video = make_video(dir.path(), name, "testsrc=size=64x48:rate=10", 3, &args);
-            let mut src = VideoSource::open(&video).unwrap();
+            let mut src = VideoSource::open(&video, 3).unwrap();
+            let pid = src.decoder_pid();
             let is_420 = matches!(src.info().layout, DecodedLayout::Yuv420 { .. });
             assert_eq!(is_420, name.contains("420"), "{name}: {:?}", src.info().layout);
             assert_eq!(src.frame_count(), Some(3));
-            let mut play = || {
+            let play = |src: &mut VideoSource| {
                 let mut frames = Vec::new();
                 while let Some((w, h)) = src.peek_size().unwrap() {
                     let mut px = vec![0u8; w as usize * h as usize * 3];
                     src.read_into(&mut px).unwrap();
-                    // Three frames are fewer than the lead: the next decoder starts with the first.
-                    assert!(src.next_play.is_some() || src.ended);
                     frames.push(px);
                 }
                 src.rewind().unwrap();
                 frames
             };
-            let first = play();
+            let first = play(&mut src);
             assert_eq!(first.len(), 3);
             assert_ne!(first[0], first[2], "testsrc moves");
-            assert_eq!(play(), first);
-            assert_eq!(play(), first);
+            assert_eq!(play(&mut src), first);
+            assert_eq!(src.decoder_pid(), pid, "{name}: the second play came from the same decoder");
+            assert_eq!(play(&mut src), first);
+            // The third play was the decoder's last: it ended with it, and the rewind after it
+            // started another for a fourth.
+            assert!(src.decoder_pid().is_some_and(|p| Some(p) != pid), "{name}");
+            assert_eq!(play(&mut src), first);
         }
     }
 
@@ -691,7 +746,7 @@ mod tests {
             let mut codec = vec!["-c:v", "ffv1"];
             codec.extend_from_slice(args);
             let video = make_video(dir.path(), name, "testsrc2=size=320x240:rate=10", 2, &codec);
-            let mut src = VideoSource::open(&video).unwrap();
+            let mut src = VideoSource::open(&video, 1).unwrap();
             assert_eq!(src.info().layout, layout, "{name}");
             let DecodedLayout::Yuv420 { full_range, matrix } = layout else { unreachable!() };
             let planes = ffmpeg_output(&video, layout.ffmpeg_pix_fmt());
@@ -746,7 +801,7 @@ mod tests {
         let bytes = std::fs::read(&video).unwrap();
         let cut = dir.path().join("cut.mkv");
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-        let mut src = match VideoSource::open(&cut) {
+        let mut src = match VideoSource::open(&cut, 2) {
             Ok(s) => s,
             Err(e) => return assert!(e.to_string().contains("not a readable video"), "{e}"),
         };
