@@ -37,7 +37,9 @@ pub enum DecodedLayout {
     Rgb24,
     /// The file's own 8-bit 4:2:0 planes (Y, then U and V at half width and height), converted
     /// to RGB8 here with the stream's matrix and range, as ffmpeg's own conversion would.
-    Yuv420 { full_range: bool, matrix: YuvMatrix },
+    /// `yuvj`: the file's pixel format is ffmpeg's (deprecated) full-range `yuvj420p` rather than
+    /// `yuv420p`; ffmpeg is asked for the file's own, so that it inserts no conversion.
+    Yuv420 { full_range: bool, matrix: YuvMatrix, yuvj: bool },
 }
 
 /// YCbCr -> RGB matrices (ffprobe's `color_space`).
@@ -62,7 +64,8 @@ impl DecodedLayout {
         };
         match (pix_fmt, matrix) {
             ("yuv420p" | "yuvj420p", Some(matrix)) if width.is_multiple_of(2) && height.is_multiple_of(2) => {
-                DecodedLayout::Yuv420 { full_range: pix_fmt == "yuvj420p" || color_range == "pc", matrix }
+                let yuvj = pix_fmt == "yuvj420p";
+                DecodedLayout::Yuv420 { full_range: yuvj || color_range == "pc", matrix, yuvj }
             }
             _ => DecodedLayout::Rgb24,
         }
@@ -72,8 +75,8 @@ impl DecodedLayout {
     fn ffmpeg_pix_fmt(self) -> &'static str {
         match self {
             DecodedLayout::Rgb24 => "rgb24",
-            DecodedLayout::Yuv420 { full_range: true, .. } => "yuvj420p",
-            DecodedLayout::Yuv420 { full_range: false, .. } => "yuv420p",
+            DecodedLayout::Yuv420 { yuvj: true, .. } => "yuvj420p",
+            DecodedLayout::Yuv420 { yuvj: false, .. } => "yuv420p",
         }
     }
 
@@ -578,7 +581,7 @@ impl Source for VideoSource {
                     return Err(self.short_frame(filled));
                 }
             }
-            (DecoderOutput::ReadAhead(r), DecodedLayout::Yuv420 { full_range, matrix }) => {
+            (DecoderOutput::ReadAhead(r), DecodedLayout::Yuv420 { full_range, matrix, .. }) => {
                 let (planes, filled) = match r.frames.recv() {
                     Ok(frame) => frame.map_err(read_error)?,
                     Err(_) => (Vec::new(), 0), // the reader saw the end
@@ -716,28 +719,28 @@ mod tests {
             (
                 "601-tv.mkv",
                 &["-pix_fmt", "yuv420p"],
-                DecodedLayout::Yuv420 { full_range: false, matrix: YuvMatrix::Bt601 },
+                DecodedLayout::Yuv420 { full_range: false, matrix: YuvMatrix::Bt601, yuvj: false },
             ),
             (
                 "709-tv.mkv",
                 &["-pix_fmt", "yuv420p", "-colorspace", "bt709", "-color_range", "tv"],
-                DecodedLayout::Yuv420 { full_range: false, matrix: YuvMatrix::Bt709 },
+                DecodedLayout::Yuv420 { full_range: false, matrix: YuvMatrix::Bt709, yuvj: false },
             ),
             (
                 "601-pc.mkv",
                 &["-pix_fmt", "yuv420p", "-color_range", "pc"],
-                DecodedLayout::Yuv420 { full_range: true, matrix: YuvMatrix::Bt601 },
+                DecodedLayout::Yuv420 { full_range: true, matrix: YuvMatrix::Bt601, yuvj: false },
             ),
             // A camera's MJPEG: full-range planes of their own pixel format.
             (
                 "mjpeg.avi",
                 &["-c:v", "mjpeg", "-pix_fmt", "yuvj420p"],
-                DecodedLayout::Yuv420 { full_range: true, matrix: YuvMatrix::Bt601 },
+                DecodedLayout::Yuv420 { full_range: true, matrix: YuvMatrix::Bt601, yuvj: true },
             ),
             (
                 "2020-tv.mkv",
                 &["-pix_fmt", "yuv420p", "-colorspace", "bt2020nc", "-color_range", "tv"],
-                DecodedLayout::Yuv420 { full_range: false, matrix: YuvMatrix::Bt2020 },
+                DecodedLayout::Yuv420 { full_range: false, matrix: YuvMatrix::Bt2020, yuvj: false },
             ),
         ];
         let (w, h) = (320usize, 240usize);
@@ -748,7 +751,7 @@ mod tests {
             let video = make_video(dir.path(), name, "testsrc2=size=320x240:rate=10", 2, &codec);
             let mut src = VideoSource::open(&video, 1).unwrap();
             assert_eq!(src.info().layout, layout, "{name}");
-            let DecodedLayout::Yuv420 { full_range, matrix } = layout else { unreachable!() };
+            let DecodedLayout::Yuv420 { full_range, matrix, .. } = layout else { unreachable!() };
             let planes = ffmpeg_output(&video, layout.ffmpeg_pix_fmt());
             let ffmpeg_rgb = ffmpeg_output(&video, "rgb24");
             assert_eq!(ffmpeg_rgb.len(), 2 * frame_bytes, "{name}");
@@ -828,18 +831,27 @@ mod tests {
     fn layouts_follow_the_stream() {
         use DecodedLayout::*;
         let l = |f, r, c, w, h| DecodedLayout::for_stream(f, r, c, w, h);
-        assert_eq!(l("yuv420p", "tv", "bt470bg", 1280, 720), Yuv420 { full_range: false, matrix: YuvMatrix::Bt601 });
+        assert_eq!(
+            l("yuv420p", "tv", "bt470bg", 1280, 720),
+            Yuv420 { full_range: false, matrix: YuvMatrix::Bt601, yuvj: false }
+        );
         assert_eq!(
             l("yuv420p", "unknown", "unknown", 1280, 720),
-            Yuv420 { full_range: false, matrix: YuvMatrix::Bt601 }
+            Yuv420 { full_range: false, matrix: YuvMatrix::Bt601, yuvj: false }
         );
-        assert_eq!(l("yuv420p", "pc", "bt709", 1280, 720), Yuv420 { full_range: true, matrix: YuvMatrix::Bt709 });
-        assert_eq!(l("yuvj420p", "", "", 640, 480), Yuv420 { full_range: true, matrix: YuvMatrix::Bt601 });
+        assert_eq!(
+            l("yuv420p", "pc", "bt709", 1280, 720),
+            Yuv420 { full_range: true, matrix: YuvMatrix::Bt709, yuvj: false }
+        );
+        assert_eq!(l("yuvj420p", "", "", 640, 480), Yuv420 { full_range: true, matrix: YuvMatrix::Bt601, yuvj: true });
         assert_eq!(l("yuv420p", "tv", "bt709", 1279, 720), Rgb24, "odd width");
         assert_eq!(l("yuv420p", "tv", "smpte240m", 1280, 720), Rgb24, "a matrix left to ffmpeg");
         assert_eq!(l("yuv444p", "tv", "bt709", 1280, 720), Rgb24);
         assert_eq!(l("yuv420p10le", "tv", "bt709", 1280, 720), Rgb24);
-        assert_eq!(Yuv420 { full_range: false, matrix: YuvMatrix::Bt601 }.frame_bytes(1280, 720), 1280 * 720 * 3 / 2);
+        assert_eq!(
+            Yuv420 { full_range: false, matrix: YuvMatrix::Bt601, yuvj: false }.frame_bytes(1280, 720),
+            1280 * 720 * 3 / 2
+        );
     }
 
     #[test]
