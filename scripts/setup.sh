@@ -24,7 +24,7 @@ done
 say() { echo "setup: $*" >&2; }
 
 # 1. System packages (Debian names). ffmpeg: video files in capture (and its tests);
-#    libclang-dev: bindgen in iceoryx2's POSIX layer (and nokhwa's v4l2 with --features camera);
+#    libclang-dev: bindgen in iceoryx2's POSIX layer and nokhwa's V4L2 (the camera);
 #    python3-venv: the venv below; fonts-dejavu-core: text in evaluation plots; pkg-config, gcc:
 #    the C parts of zstd and libjpeg-turbo; nasm: libjpeg-turbo's SIMD (JPEG decode in capture and
 #    encode in the recorder 2-2.5x faster; without it the C code is built, same pixels).

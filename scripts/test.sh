@@ -7,7 +7,7 @@ scripts/setup.sh --test
 export MIMIC_PYTHON="$root/.venv/bin/python"
 status=0
 cargo test --workspace --no-fail-fast || status=$?
-# The camera path (nokhwa, behind the `camera` feature so that the default build needs no V4L2
-# headers): build it and run capture's unit tests with it, including the "no such camera" error.
-cargo test -p mimic-capture --features camera --lib
+# The build without the camera (`--no-default-features`: no nokhwa, no bindgen): capture's unit
+# tests, including the error that names the missing feature.
+cargo test -p mimic-capture --no-default-features --lib || status=$?
 exit $status
