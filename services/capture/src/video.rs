@@ -279,7 +279,7 @@ enum DecoderOutput {
     /// RGB8, read straight into the frame slot.
     Direct(ChildStdout),
     /// 4:2:0 planes, read ahead into buffers and converted into the frame slot.
-    ReadAhead(ReadAhead),
+    Yuv420 { reader: ReadAhead, full_range: bool, matrix: YuvMatrix },
 }
 
 /// One ffmpeg process decoding the file from its start, for every play left (its own
@@ -291,6 +291,8 @@ struct Decoder {
     /// Drains ffmpeg's stderr as it comes (a full pipe would stop it, e.g. one complaint per
     /// play of a looped file with a bad packet) and keeps the first lines.
     stderr: Option<std::thread::JoinHandle<String>>,
+    /// The value of `plays_done` at which its last play ends (None: it plays for ever).
+    last_play: Option<u32>,
 }
 
 impl Decoder {
@@ -330,9 +332,6 @@ pub struct VideoSource {
     /// Plays asked for (0: for ever), and plays finished.
     plays: u32,
     plays_done: u32,
-    /// Plays the running decoder was started for (0: for ever), counted from `decoder_first_play`.
-    decoder_plays: u32,
-    decoder_first_play: u32,
     frames_read: u64,
     ended: bool,
 }
@@ -343,17 +342,8 @@ impl VideoSource {
     /// ffmpeg's start-up).
     pub fn open(path: &Path, plays: u32) -> Result<Self> {
         let info = probe_video(path)?;
-        let mut s = Self {
-            path: path.to_path_buf(),
-            info,
-            decoder: None,
-            plays,
-            plays_done: 0,
-            decoder_plays: plays,
-            decoder_first_play: 0,
-            frames_read: 0,
-            ended: false,
-        };
+        let mut s =
+            Self { path: path.to_path_buf(), info, decoder: None, plays, plays_done: 0, frames_read: 0, ended: false };
         s.decoder = Some(s.spawn_decoder(plays, true)?);
         Ok(s)
     }
@@ -362,15 +352,15 @@ impl VideoSource {
         self.info
     }
 
-    /// The ffmpeg process running now (tests: one serves every play).
-    pub fn decoder_pid(&self) -> Option<u32> {
+    /// The ffmpeg process running now (one serves every play).
+    #[cfg(test)]
+    fn decoder_pid(&self) -> Option<u32> {
         self.decoder.as_ref().map(|d| d.child.id())
     }
 
     /// Whether the running decoder still has the next play to give.
     fn decoder_has_next_play(&self) -> bool {
-        self.decoder.is_some()
-            && (self.decoder_plays == 0 || self.plays_done < self.decoder_first_play + self.decoder_plays)
+        self.decoder.as_ref().is_some_and(|d| d.last_play.is_none_or(|last| self.plays_done < last))
     }
 
     /// Starts the next play: the running decoder goes on into it, or a new one starts for the
@@ -382,16 +372,14 @@ impl VideoSource {
             }
             let left = if self.plays == 0 { 0 } else { self.plays.saturating_sub(self.plays_done).max(1) };
             self.decoder = Some(self.spawn_decoder(left, false)?);
-            self.decoder_plays = left;
-            self.decoder_first_play = self.plays_done;
         }
         self.frames_read = 0;
         self.ended = false;
         Ok(())
     }
 
-    /// Starts ffmpeg for `plays` plays (0: for ever); with `wait_first`, returns once its first
-    /// output is there.
+    /// Starts ffmpeg for `plays` plays from the next one (0: for ever); with `wait_first`,
+    /// returns once its first output is there.
     fn spawn_decoder(&self, plays: u32, wait_first: bool) -> Result<Decoder> {
         use std::os::fd::AsRawFd;
         use std::os::unix::process::CommandExt;
@@ -437,15 +425,16 @@ impl VideoSource {
         }
         let output = match layout {
             DecodedLayout::Rgb24 => DecoderOutput::Direct(stdout),
-            DecodedLayout::Yuv420 { .. } => {
+            DecodedLayout::Yuv420 { full_range, matrix, .. } => {
                 let frame_bytes = layout.frame_bytes(self.info.width, self.info.height);
                 match ReadAhead::start(stdout, frame_bytes) {
-                    Ok(r) => DecoderOutput::ReadAhead(r),
+                    Ok(reader) => DecoderOutput::Yuv420 { reader, full_range, matrix },
                     Err(e) => return Err(failed(&mut child, format!("cannot start the reader thread: {e}"))),
                 }
             }
         };
-        Ok(Decoder { child, output, stderr: Some(stderr) })
+        let last_play = (plays != 0).then(|| self.plays_done + plays);
+        Ok(Decoder { child, output, stderr: Some(stderr), last_play })
     }
 
     /// After a play's last frame: the frames must cover the duration the container declares
@@ -477,13 +466,13 @@ impl VideoSource {
             const LIMIT: usize = 64 << 20;
             let drained = match &mut decoder.output {
                 DecoderOutput::Direct(stdout) => {
-                    stdout.take(LIMIT as u64).read_to_end(&mut Vec::new()).is_ok_and(|n| n < LIMIT)
+                    std::io::copy(&mut stdout.take(LIMIT as u64), &mut std::io::sink()).is_ok_and(|n| n < LIMIT as u64)
                 }
-                DecoderOutput::ReadAhead(r) => {
+                DecoderOutput::Yuv420 { reader, .. } => {
                     let mut left = LIMIT;
-                    while let Ok(Ok((buf, n))) = r.frames.recv() {
+                    while let Ok(Ok((buf, n))) = reader.frames.recv() {
                         left = left.saturating_sub(n);
-                        let _ = r.spare.send(buf);
+                        let _ = reader.spare.send(buf);
                         if left == 0 {
                             break;
                         }
@@ -574,15 +563,16 @@ impl Source for VideoSource {
             .as_mut()
             .ok_or_else(|| CaptureError::Video { path: path.clone(), reason: "decoder not running".into() })?;
         let (width, height) = (self.info.width, self.info.height);
-        match (&mut decoder.output, self.info.layout) {
-            (DecoderOutput::Direct(stdout), _) => {
+        match &mut decoder.output {
+            DecoderOutput::Direct(stdout) => {
                 let filled = read_full(stdout, dst).map_err(read_error)?;
                 if filled < dst.len() {
                     return Err(self.short_frame(filled));
                 }
             }
-            (DecoderOutput::ReadAhead(r), DecodedLayout::Yuv420 { full_range, matrix, .. }) => {
-                let (planes, filled) = match r.frames.recv() {
+            DecoderOutput::Yuv420 { reader, full_range, matrix } => {
+                let (full_range, matrix) = (*full_range, *matrix);
+                let (planes, filled) = match reader.frames.recv() {
                     Ok(frame) => frame.map_err(read_error)?,
                     Err(_) => (Vec::new(), 0), // the reader saw the end
                 };
@@ -590,11 +580,8 @@ impl Source for VideoSource {
                     return Err(self.short_frame(filled));
                 }
                 let converted = yuv420_to_rgb8(&planes, width, height, full_range, matrix, dst);
-                let _ = r.spare.send(planes);
+                let _ = reader.spare.send(planes);
                 converted.map_err(|reason| CaptureError::Video { path: path.clone(), reason })?;
-            }
-            (DecoderOutput::ReadAhead(_), DecodedLayout::Rgb24) => {
-                unreachable!("RGB24 decoders are read directly")
             }
         }
         self.frames_read += 1;
