@@ -44,6 +44,14 @@ if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
 export MIMIC_PYTHON="$root/.venv/bin/python"
+# The tests also run the int8 models as an AVX2 CPU without VNNI would, under QEMU user-mode
+# emulation (scripts/test.sh).
+if [ $want_test = 1 ] && ! command -v qemu-x86_64 >/dev/null 2>&1; then
+  say "installing qemu-user (the int8 tests as an AVX2-only CPU runs them)"
+  sudo=""; [ "$(id -u)" -ne 0 ] && sudo="sudo"
+  $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -q qemu-user >&2 \
+    || { $sudo env DEBIAN_FRONTEND=noninteractive apt-get update -q >&2 && $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -q qemu-user >&2; }
+fi
 if [ $want_test = 1 ] && ! .venv/bin/python -c "import dynamixel_sdk" 2>/dev/null; then
   say "installing dynamixel-sdk (ROBOTIS' SDK: the servo emulator's conformance client)"
   .venv/bin/python -m pip install -q --disable-pip-version-check "dynamixel-sdk==4.1.0" >&2

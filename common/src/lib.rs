@@ -4,9 +4,11 @@
 
 pub mod clock;
 pub mod config;
+pub mod cpu;
 pub mod cpu_latency;
 pub mod joints;
 pub mod landmarks_jsonl;
+pub mod precision;
 pub mod samples;
 pub mod service;
 pub mod transport;

@@ -43,8 +43,10 @@ enum Cmd {
         #[arg(long, value_delimiter = ',')]
         outputs: Option<Vec<usize>>,
     },
-    /// Inputs, outputs, operators and their counts.
-    Info { model: String },
+    /// Inputs, outputs, operators and their counts of MODEL (a file or a name from
+    /// config/models.toml), then this CPU, its features and the precision each landmark model
+    /// runs in here (config/pose.toml, hands.toml); without MODEL only the latter.
+    Info { model: Option<String> },
     /// Activation ranges for int8 models (`landmark_precision = "int8"`): runs the pose and hands
     /// stages in float32 over sample images (static mode, then video mode), records the inputs
     /// they feed each model, and writes one calibration file per model into config/models.toml's
@@ -109,7 +111,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Ok(())
         }
         Cmd::Info { model } => {
-            print!("{}", cli::info(&cli::resolve_model(&model)?)?);
+            if let Some(model) = model {
+                print!("{}", cli::info(&cli::resolve_model(&model)?)?);
+                println!();
+            }
+            print!("{}", precision_report()?);
             Ok(())
         }
         Cmd::Calibrate { inputs, max_inputs, out_dir, if_missing } => {
@@ -131,6 +137,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+/// This CPU and what each landmark model runs in on it, as configured.
+fn precision_report() -> anyhow::Result<String> {
+    let pose = mimic_pose::PoseConfig::load_default().context("pose configuration")?;
+    let hands = mimic_hands::HandsConfig::load_default().context("hands configuration")?;
+    Ok(mimic_vision::cli::precision_report(&[
+        ("pose", pose.landmark_precision, pose.mode == mimic_pose::RunMode::Video),
+        ("hands", hands.landmark_precision, hands.mode == mimic_hands::RunMode::Video),
+    ]))
 }
 
 /// The bundled sample's frames, in name order.

@@ -96,6 +96,14 @@ fn launch_records_every_channel_and_replay_through_reconstruct_is_bit_identical(
     assert_eq!(stats["dropped_frames"], "0");
     assert!(!stats.keys().any(|k| k.starts_with("gaps.")), "gaps: {stats:?}");
     assert!(rec.metadata["session"]["pipeline_config"].contains(&domain));
+    // The CPU and the arithmetic it made each landmark model run in.
+    let session = &rec.metadata["session"];
+    assert!(session["cpu"].contains(std::env::consts::ARCH), "{}", session["cpu"]);
+    let precision = &session["landmark_precision"];
+    assert!(
+        precision.contains("pose: ") && precision.contains("hands: ") && precision.contains("configured"),
+        "{precision}"
+    );
     // Stamps are ordered along the pipeline.
     for s in rec.of_kind(TopicKind::Goals) {
         let m = s.sample.meta();

@@ -51,9 +51,9 @@ pub struct HandsConfig {
     /// The landmark model also on the mirror image of each hand crop, the two averaged
     /// ([`FlipAverage`]); `off` (the default here) is MediaPipe's graph.
     pub flip_average: FlipAverage,
-    /// The hand landmark model's arithmetic by mode (its worker's too): float32 (MediaPipe's) or
-    /// int8 from calibrated ranges (`mimic models calibrate`). Palm detection and re-crop stay
-    /// float32.
+    /// The hand landmark model's arithmetic by mode (its worker's too): float32 (MediaPipe's),
+    /// int8 from calibrated ranges (`mimic models calibrate`), or `auto` (the default: chosen
+    /// from the CPU, see [`LandmarkPrecision::Auto`]). Palm detection and re-crop stay float32.
     pub landmark_precision: LandmarkPrecision,
 }
 
@@ -169,7 +169,7 @@ impl Default for HandsConfig {
             landmark_workers: LandmarkWorkers::Auto,
             from_pose: FromPoseConfig::default(),
             flip_average: FlipAverage::Off,
-            landmark_precision: LandmarkPrecision::Float32,
+            landmark_precision: LandmarkPrecision::Auto,
         }
     }
 }
@@ -249,7 +249,8 @@ mod tests {
             ("landmark_precision = \"int8\"", LandmarkPrecision::Int8),
             ("landmark_precision = \"int8_in_video\"", LandmarkPrecision::Int8InVideo),
             ("landmark_precision = \"float32\"", LandmarkPrecision::Float32),
-            ("", LandmarkPrecision::Float32),
+            ("landmark_precision = \"auto\"", LandmarkPrecision::Auto),
+            ("", LandmarkPrecision::Auto),
         ] {
             assert_eq!(parse_toml::<HandsConfig>(text, Path::new("hands.toml")).unwrap().landmark_precision, want);
         }
@@ -261,6 +262,15 @@ mod tests {
         assert_eq!(LandmarkPrecision::Int8InVideo.for_mode(false), mimic_vision::Precision::Float32);
         assert_eq!(LandmarkPrecision::Int8InVideo.for_mode(true), mimic_vision::Precision::Int8);
         assert_eq!(LandmarkPrecision::Int8.for_mode(false), mimic_vision::Precision::Int8);
+        // auto: int8 in video only where the CPU's integer dot products make it exact and fast.
+        use mimic_vision::cpu::Int8Arithmetic::*;
+        use mimic_vision::Precision::*;
+        assert_eq!(LandmarkPrecision::Auto.for_mode_on(true, DotProduct), Int8);
+        assert_eq!(LandmarkPrecision::Auto.for_mode_on(false, DotProduct), Float32);
+        assert_eq!(LandmarkPrecision::Auto.for_mode_on(true, SixteenBitPairs), Float32);
+        assert_eq!(LandmarkPrecision::Auto.for_mode_on(true, Generic), Float32);
+        // An explicit int8 stays int8 everywhere (the weights' form follows the CPU).
+        assert_eq!(LandmarkPrecision::Int8.for_mode_on(true, SixteenBitPairs), Int8);
     }
 
     #[test]

@@ -54,7 +54,8 @@ fn run(args: Args) -> Result<()> {
         from_pose,
         landmark_threads = estimator.landmark_threads(),
         cpus = mimic_hands::config::available_cpus(),
-        landmark_precision = hands_cfg.landmark_precision.for_mode(hands_cfg.mode == mimic_hands::RunMode::Video).name(),
+        landmark_precision = %hands_cfg.landmark_precision.describe(hands_cfg.mode == mimic_hands::RunMode::Video),
+        cpu = %mimic_vision::cpu::host().summary(),
         "hands ready"
     );
     let stats = serve_frames(

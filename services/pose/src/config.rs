@@ -47,8 +47,9 @@ pub struct PoseConfig {
     /// The landmark model also on the mirror image of its crop, the two averaged
     /// ([`FlipAverage`]); `off` (the default here) is MediaPipe's graph.
     pub flip_average: FlipAverage,
-    /// The landmark model's arithmetic by mode: float32 (MediaPipe's) or int8 from calibrated
-    /// ranges (`mimic models calibrate`). The person detector stays float32.
+    /// The landmark model's arithmetic by mode: float32 (MediaPipe's), int8 from calibrated
+    /// ranges (`mimic models calibrate`), or `auto` (the default: chosen from the CPU, see
+    /// [`LandmarkPrecision::Auto`]). The person detector stays float32.
     pub landmark_precision: LandmarkPrecision,
 }
 
@@ -64,7 +65,7 @@ impl Default for PoseConfig {
             heatmap_kernel: crate::pipeline::HEATMAP_KERNEL,
             intra_threads: 1,
             flip_average: FlipAverage::Off,
-            landmark_precision: LandmarkPrecision::Float32,
+            landmark_precision: LandmarkPrecision::Auto,
         }
     }
 }

@@ -32,7 +32,8 @@ fn run(args: Args) -> Result<()> {
     let transport = Transport::open(&cfg, "pose").context("joining the pipeline")?;
     tracing::info!(
         domain = %cfg.ipc.domain,
-        landmark_precision = pose_cfg.landmark_precision.for_mode(pose_cfg.mode == mimic_pose::RunMode::Video).name(),
+        landmark_precision = %pose_cfg.landmark_precision.describe(pose_cfg.mode == mimic_pose::RunMode::Video),
+        cpu = %mimic_vision::cpu::host().summary(),
         "pose ready"
     );
     let stats = serve_frames(

@@ -75,7 +75,32 @@ pub fn session_metadata(cfg: &PipelineConfig, config_path: &Path) -> BTreeMap<St
     for (name, text) in calibration_files(&models) {
         m.insert(format!("calibration/{name}"), text);
     }
+    // The CPU decides which arithmetic the landmark models ran in (landmark_precision "auto",
+    // the int8 weights' form).
+    let cpu = mimic_common::cpu::host();
+    m.insert("cpu".into(), cpu.summary());
+    let precision: Vec<String> = [("pose", "pose_toml"), ("hands", "hands_toml")]
+        .into_iter()
+        .map(|(stage, key)| format!("{stage}: {}", landmark_precision_of(m.get(key).map(String::as_str))))
+        .collect();
+    m.insert("landmark_precision".into(), precision.join("\n"));
     m
+}
+
+/// What a stage's landmark model ran in, from its config file's text: its `landmark_precision`
+/// (the stages' default, `auto`, when absent) resolved for its `mode` on this CPU.
+fn landmark_precision_of(stage_toml: Option<&str>) -> String {
+    use mimic_common::precision::LandmarkPrecision;
+    let table = stage_toml.and_then(|t| t.parse::<toml::Table>().ok()).unwrap_or_default();
+    let precision = match table.get("landmark_precision").cloned() {
+        Some(v) => match v.try_into::<LandmarkPrecision>() {
+            Ok(p) => p,
+            Err(e) => return format!("unknown ({e})"),
+        },
+        None => LandmarkPrecision::default(),
+    };
+    let video = table.get("mode").and_then(|v| v.as_str()).is_none_or(|m| m == "video");
+    format!("{} in {} mode", precision.describe(video), if video { "video" } else { "static" })
 }
 
 /// The calibration files in models.toml's `[runtime].calibration_dir`, by file name.
@@ -320,4 +345,21 @@ pub fn run(cfg: &PipelineConfig, config_path: &Path, output: Option<PathBuf>) ->
     let path = output.unwrap_or_else(|| default_session_path(cfg));
     let transport = Transport::open(cfg, "recorder").context("joining the pipeline")?;
     record_session(&transport, &path, session_metadata(cfg, config_path))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn landmark_precision_is_read_from_the_stage_file_and_resolved_for_its_mode() {
+        let d = landmark_precision_of(Some("mode = \"static\"\nlandmark_precision = \"int8_in_video\""));
+        assert_eq!(d, "float32 (configured \"int8_in_video\") in static mode");
+        let d = landmark_precision_of(Some("landmark_precision = \"float32\""));
+        assert_eq!(d, "float32 (configured \"float32\") in video mode");
+        // Absent: the stages' default, auto, as this CPU resolves it.
+        let d = landmark_precision_of(None);
+        assert!(d.contains("configured \"auto\"") && d.ends_with("in video mode"), "{d}");
+        assert!(landmark_precision_of(Some("landmark_precision = \"fp16\"")).starts_with("unknown ("));
+    }
 }

@@ -257,6 +257,28 @@ fn onnx_info(bytes: &[u8], label: &str, out: &mut String) -> Result<(), CliError
     Ok(())
 }
 
+/// `mimic models info`'s CPU section: the CPU, its features, how its integer kernels sum, and
+/// for each `(stage, configured precision, runs in video mode)` what its landmark model runs in.
+pub fn precision_report(stages: &[(&str, crate::LandmarkPrecision, bool)]) -> String {
+    let cpu = crate::cpu::host();
+    let mut out = String::new();
+    let _ = writeln!(out, "cpu: {} ({})", cpu.model, cpu.arch);
+    let _ = writeln!(out, "features: {}", cpu.features_text());
+    let _ = writeln!(out, "int8 arithmetic: {}; int8 graphs run {}", cpu.int8.name(), cpu.int8.weights().name());
+    let _ = writeln!(out, "landmark models on this CPU:");
+    for (stage, precision, video) in stages {
+        let mode = if *video { "video" } else { "static" };
+        let _ = writeln!(
+            out,
+            "  {stage:<6} {} in {mode} mode, {} in {} mode",
+            precision.describe(*video),
+            precision.for_mode(!*video).name(),
+            if *video { "static" } else { "video" }
+        );
+    }
+    out
+}
+
 /// `mimic models info`: inputs, outputs, operators and their counts (each inner model of a .task).
 pub fn info(path: &Path) -> Result<String, CliError> {
     let mut out = String::new();
@@ -548,7 +570,8 @@ pub fn bench(opts: &BenchOptions, out: &mut dyn std::io::Write) -> Result<(), Cl
                     crate::runtime::prune(&mut proto, name, o)?;
                 }
                 if let (true, Some(c)) = (*int8, &calibration) {
-                    quantised = crate::quantize::quantize(&mut proto, &c.ranges).is_ok();
+                    quantised =
+                        crate::quantize::quantize(&mut proto, &c.ranges, crate::cpu::host().int8.weights()).is_ok();
                 }
                 onnx_bytes = proto.to_bytes();
                 conv_ms.push(t0.elapsed().as_secs_f64() * 1e3);

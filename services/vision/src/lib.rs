@@ -8,6 +8,7 @@
 pub mod calibrate;
 pub mod catalog;
 pub mod convert;
+pub use mimic_common::cpu;
 pub mod densify;
 pub mod image_ops;
 pub mod onnx;

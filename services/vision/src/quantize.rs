@@ -3,7 +3,9 @@
 //! What is quantised: every convolution whose result does not reach a graph output through
 //! shape and element-wise operators only (the heads stay float: an 8-bit head would put the
 //! landmark coordinates on a 256-step grid). Such a convolution gets
-//! - its weights as int8, symmetric, one scale per output channel;
+//! - its weights as int8, symmetric, one scale per output channel: stored as int8 (u8 x s8
+//!   kernels) or, on a CPU whose u8 x s8 kernels add products in 16 bits and saturate, as the
+//!   same levels in uint8 around 128 (u8 x u8 kernels): [`Int8Weights`], chosen by [`crate::cpu`];
 //! - its bias as int32 at (input scale x weight scale), as ONNX Runtime's QLinearConv wants;
 //! - its data input and its result (after its fused Relu / Relu6) as uint8 with a calibrated
 //!   range: `QuantizeLinear` -> `DequantizeLinear` right after the tensor's producer.
@@ -44,6 +46,7 @@ use std::collections::{BTreeMap, HashMap, HashSet};
 use serde::{Deserialize, Serialize};
 
 use crate::onnx::{self, attr_int, data_type, node, ModelProto, NodeProto, TensorProto};
+use mimic_common::cpu::Int8Weights;
 
 /// Bumped whenever quantised graphs change for the same ranges (what is quantised, how), so
 /// that cached quantised graphs are not reused across versions.
@@ -385,6 +388,23 @@ pub fn int8_per_channel(w: &[f32], channels: usize) -> (Vec<i8>, Vec<f32>) {
     (q, scales)
 }
 
+/// The quantised weights and their zero points as `weights` stores them: int8 around 0, or the
+/// same levels as uint8 around 128.
+fn weight_tensors(name: &str, dims: &[i64], q: &[i8], weights: Int8Weights) -> (TensorProto, TensorProto) {
+    let channels = [dims.first().copied().unwrap_or(1)];
+    let zeros = channels[0].max(1) as usize;
+    let (q_name, zero_name) = (format!("{name}_q"), format!("{name}_zero"));
+    match weights {
+        Int8Weights::Signed => {
+            (onnx::tensor_i8(&q_name, dims, q), onnx::tensor_i8(&zero_name, &channels, &vec![0; zeros]))
+        }
+        Int8Weights::Unsigned => {
+            let u: Vec<u8> = q.iter().map(|&v| (i16::from(v) + 128) as u8).collect();
+            (onnx::tensor_u8(&q_name, dims, &u), onnx::tensor_u8(&zero_name, &channels, &vec![128; zeros]))
+        }
+    }
+}
+
 fn f32_values(t: &TensorProto) -> Result<Vec<f32>, QuantizeError> {
     if t.data_type != data_type::FLOAT {
         return Err(QuantizeError::Invalid { tensor: t.name.clone(), what: format!("data type {}", t.data_type) });
@@ -421,10 +441,12 @@ fn per_channel_dequantize(
     dq
 }
 
-/// Rewrites a float graph into QDQ form with the given activation ranges (see the module docs).
+/// Rewrites a float graph into QDQ form with the given activation ranges and weight range (see
+/// the module docs; [`Int8Weights`] for which range a CPU needs).
 pub fn quantize(
     model: &mut ModelProto,
     ranges: &BTreeMap<String, TensorRange>,
+    weights: Int8Weights,
 ) -> Result<QuantizeSummary, QuantizeError> {
     let Some(g) = model.graph.as_mut() else { return Err(QuantizeError::NothingToQuantize) };
     let whole = plan(g, usize::MAX);
@@ -466,13 +488,8 @@ pub fn quantize(
         })? as usize;
         let (wq, w_scales) = int8_per_channel(&f32_values(w)?, channels);
         let c = [channels as i64];
-        let mut dq = vec![per_channel_dequantize(
-            &w_name,
-            onnx::tensor_i8(&format!("{w_name}_q"), &w.dims.clone(), &wq),
-            &w_scales,
-            onnx::tensor_i8(&format!("{w_name}_zero"), &c, &vec![0; channels]),
-            &mut new_inits,
-        )];
+        let (w_q, w_zero) = weight_tensors(&w_name, &w.dims, &wq, weights);
+        let mut dq = vec![per_channel_dequantize(&w_name, w_q, &w_scales, w_zero, &mut new_inits)];
         dropped_inits.insert(w_name.clone());
 
         if let Some(b_name) = conv.input.get(2).filter(|b| !b.is_empty()).cloned() {
@@ -722,6 +739,13 @@ mod tests {
                 assert!((q[c * 3 + k] as f32 * s[c] - v).abs() <= s[c] / 2.0 + 1e-7);
             }
         }
+        // Unsigned weights hold the same levels around 128.
+        let (u, zero) = weight_tensors("w", &[3, 3], &q, Int8Weights::Unsigned);
+        assert_eq!(&u.raw_data[0..3], &[192, 1, 160]);
+        assert_eq!(zero.raw_data, vec![128; 3]);
+        let (i, zero) = weight_tensors("w", &[3, 3], &q, Int8Weights::Signed);
+        assert_eq!(i.raw_data[0..3], [64u8, (-127i8) as u8, 32]);
+        assert_eq!(zero.raw_data, vec![0; 3]);
     }
 
     #[test]

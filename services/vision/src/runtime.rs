@@ -17,6 +17,7 @@ use sha2::{Digest, Sha256};
 use crate::catalog::{CatalogError, ModelCatalog};
 use crate::convert::{self, ConvertError, CONVERTER_VERSION};
 use crate::quantize::Calibration;
+use mimic_common::cpu::Int8Weights;
 
 const FETCH_HINT: &str =
     "run scripts/fetch-models.sh (or `mimic models fetch`) to put it in place, or point ORT_DYLIB_PATH / \
@@ -58,51 +59,7 @@ pub enum RuntimeError {
     Quantize { model: String, source: crate::quantize::QuantizeError },
 }
 
-/// Arithmetic a model runs in.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Precision {
-    /// The converted float32 graph (what MediaPipe computes, to float rounding).
-    #[default]
-    Float32,
-    /// Convolutions in int8 with calibrated activation ranges ([`crate::quantize`]).
-    Int8,
-}
-
-impl Precision {
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Float32 => "float32",
-            Self::Int8 => "int8",
-        }
-    }
-}
-
-/// A stage's landmark model precision by mode, as config/pose.toml and hands.toml give it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum LandmarkPrecision {
-    /// MediaPipe's float32 model in both modes.
-    #[default]
-    Float32,
-    /// int8 in both modes.
-    Int8,
-    /// int8 in video mode (the live pipeline, where the time per frame is bounded), float32 in
-    /// static-image mode (`mimic eval`, `mimic landmarks`: accuracy first).
-    Int8InVideo,
-}
-
-impl LandmarkPrecision {
-    /// The precision for a stage running in video (`true`) or static-image mode.
-    pub fn for_mode(self, video: bool) -> Precision {
-        match self {
-            Self::Float32 => Precision::Float32,
-            Self::Int8 => Precision::Int8,
-            Self::Int8InVideo if video => Precision::Int8,
-            Self::Int8InVideo => Precision::Float32,
-        }
-    }
-}
+pub use mimic_common::precision::{LandmarkPrecision, Precision};
 
 /// Graph optimisation level (ONNX Runtime's).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -173,6 +130,9 @@ pub struct RuntimeOptions {
     /// Where `mimic models calibrate` wrote the ranges. None: config/models.toml
     /// `[runtime].calibration_dir`.
     pub calibration_dir: Option<PathBuf>,
+    /// The integer range of int8 weights; the default is the one this CPU computes exactly
+    /// ([`crate::cpu::Int8Arithmetic::weights`]).
+    pub int8_weights: Int8Weights,
 }
 
 impl Default for RuntimeOptions {
@@ -186,6 +146,7 @@ impl Default for RuntimeOptions {
             outputs: None,
             precision: Precision::Float32,
             calibration_dir: None,
+            int8_weights: crate::cpu::host().int8.weights(),
         }
     }
 }
@@ -289,12 +250,21 @@ pub fn save_calibration(dir: &Path, c: &Calibration) -> Result<PathBuf, RuntimeE
     Ok(path)
 }
 
+/// How a graph is quantised: activation ranges and the weights' integer range.
+#[derive(Debug, Clone, Copy)]
+pub struct Int8Graph<'a> {
+    pub calibration: &'a Calibration,
+    pub weights: Int8Weights,
+}
+
 /// Identifies a quantised graph in cache file names: the first 12 hex digits of the sha256 of
-/// the quantiser's version and the calibration's ranges (so neither re-calibrating nor a changed
-/// quantiser reuses an old graph; the converter's own version is in the name already).
-pub fn calibration_digest(c: &Calibration) -> String {
+/// the quantiser's version, the weights' range and the calibration's ranges (so neither
+/// re-calibrating, another weight range nor a changed quantiser reuses an old graph; the
+/// converter's own version is in the name already).
+pub fn calibration_digest(q: Int8Graph<'_>) -> String {
     let mut key = crate::quantize::QUANTIZER_VERSION.to_le_bytes().to_vec();
-    key.extend(serde_json::to_vec(&c.ranges).expect("ranges serialise"));
+    key.push(q.weights as u8);
+    key.extend(serde_json::to_vec(&q.calibration.ranges).expect("ranges serialise"));
     sha256_hex(&key)[..12].to_string()
 }
 
@@ -378,16 +348,16 @@ fn selection_error(label: &str, outputs: &[usize], message: String) -> RuntimeEr
     RuntimeError::OutputSelection { model: label.into(), outputs: outputs.to_vec(), message }
 }
 
-/// ONNX bytes for TFLite bytes, pruned to `outputs` (None: the full graph) and quantised with
-/// `calibration` when given, from the cache when present.
+/// ONNX bytes for TFLite bytes, pruned to `outputs` (None: the full graph) and quantised as
+/// `int8` says when given, from the cache when present.
 pub fn converted_onnx(
     tflite: &[u8],
     label: &str,
     cache_dir: Option<&Path>,
     outputs: Option<&[usize]>,
-    calibration: Option<&Calibration>,
+    int8: Option<Int8Graph<'_>>,
 ) -> Result<Vec<u8>, RuntimeError> {
-    converted_onnx_of(tflite, &sha256_hex(tflite), label, cache_dir, outputs, calibration)
+    converted_onnx_of(tflite, &sha256_hex(tflite), label, cache_dir, outputs, int8)
 }
 
 /// [`converted_onnx`] for a caller that has already hashed the TFLite bytes.
@@ -397,10 +367,10 @@ fn converted_onnx_of(
     label: &str,
     cache_dir: Option<&Path>,
     outputs: Option<&[usize]>,
-    calibration: Option<&Calibration>,
+    int8: Option<Int8Graph<'_>>,
 ) -> Result<Vec<u8>, RuntimeError> {
     let outputs = normalised_selection(outputs);
-    let digest = calibration.map(calibration_digest);
+    let digest = int8.map(calibration_digest);
     let cached = cache_dir.map(|d| cache_path_for(d, tflite_sha256, outputs.as_deref(), digest.as_deref()));
     if let Some(p) = &cached {
         if let Ok(b) = std::fs::read(p) {
@@ -413,10 +383,10 @@ fn converted_onnx_of(
     if let Some(o) = &outputs {
         prune(&mut proto, label, o)?;
     }
-    if let Some(c) = calibration {
-        let summary = crate::quantize::quantize(&mut proto, &c.ranges)
+    if let Some(q) = int8 {
+        let summary = crate::quantize::quantize(&mut proto, &q.calibration.ranges, q.weights)
             .map_err(|source| RuntimeError::Quantize { model: label.into(), source })?;
-        tracing::debug!(model = label, ?summary, "quantised to int8");
+        tracing::debug!(model = label, ?summary, weights = q.weights.name(), "quantised to int8");
     }
     let bytes = proto.to_bytes();
     tracing::debug!(model = label, ms = t0.elapsed().as_secs_f64() * 1e3, "converted TFLite to ONNX");
@@ -574,7 +544,7 @@ impl Model {
             label,
             resolve_cache_dir(opts).as_deref(),
             outputs.as_deref(),
-            calibration.as_ref(),
+            calibration.as_ref().map(|calibration| Int8Graph { calibration, weights: opts.int8_weights }),
         )?;
         let mut model = Self::session_from_onnx(&onnx, label, opts, outputs)?;
         model.recording_for = calibrating.then_some(sha);

@@ -4,9 +4,11 @@
 use std::path::{Path, PathBuf};
 
 use mimic_vision::calibrate::{self, RecordedModel};
+use mimic_vision::cpu::Int8Weights;
 use mimic_vision::quantize;
 use mimic_vision::runtime::{
     calibration_path, converted_onnx, load_calibration, optimized_operator_counts, save_calibration, sha256_hex,
+    Int8Graph,
 };
 use mimic_vision::{Model, ModelCatalog, Precision, RuntimeError, RuntimeOptions};
 
@@ -68,9 +70,13 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
 }
 
-#[test]
-fn int8_hand_model_runs_integer_convolutions_and_stays_near_float() {
-    let f = hand_fixture();
+/// The int8 hand model with `weights`: ranges from real crops, the QDQ plan, the integer graph
+/// ONNX Runtime runs, and outputs near the float model's on this CPU.
+fn check_int8_hand_model(weights: Int8Weights) {
+    let cpu = mimic_vision::cpu::host();
+    let mut f = hand_fixture();
+    f.opts.int8_weights = weights;
+    let on = format!("{} with {}", cpu.summary(), weights.name());
     let recorded = RecordedModel {
         label: "hand_landmark_full.tflite".into(),
         tflite: f.tflite.clone(),
@@ -97,11 +103,18 @@ fn int8_hand_model_runs_integer_convolutions_and_stays_near_float() {
     // multiply-adds) are quantised.
     let float_graph = converted_onnx(&f.tflite, "hand", None, None, None).unwrap();
     let mut proto = mimic_vision::onnx::ModelProto::from_bytes(&float_graph).unwrap();
-    let summary = quantize::quantize(&mut proto, &cal.ranges).unwrap();
+    let summary = quantize::quantize(&mut proto, &cal.ranges, f.opts.int8_weights).unwrap();
     assert_eq!((summary.convolutions, summary.tail_convolutions), (46, 1), "{summary:?}");
 
     // What ONNX Runtime runs: the quantised convolutions integer (QLinearConv), the tail's float.
-    let onnx = converted_onnx(&f.tflite, "hand", None, None, Some(&cal)).unwrap();
+    let onnx = converted_onnx(
+        &f.tflite,
+        "hand",
+        None,
+        None,
+        Some(Int8Graph { calibration: &cal, weights: f.opts.int8_weights }),
+    )
+    .unwrap();
     assert_eq!(onnx, proto.to_bytes(), "the runtime's int8 graph is the plan's");
     let ops = optimized_operator_counts(&onnx, "hand", &f.opts).unwrap();
     assert_eq!(ops.get("QLinearConv"), Some(&summary.convolutions), "{ops:?}");
@@ -115,6 +128,7 @@ fn int8_hand_model_runs_integer_convolutions_and_stays_near_float() {
     let mut float =
         Model::load(&ModelCatalog::load_default().unwrap().path("hand_landmark_full").unwrap(), &f.opts).unwrap();
     let int8_opts = RuntimeOptions { precision: Precision::Int8, ..f.opts.clone() };
+    assert_eq!(int8_opts.int8_weights, weights);
     let mut int8 = Model::from_tflite_bytes(&f.tflite, "hand_landmark_full.tflite", &int8_opts).unwrap();
     let crop = &hand_crops()[0];
     let upside_down: Vec<f32> = crop.chunks(224 * 3).rev().flatten().copied().collect();
@@ -123,10 +137,10 @@ fn int8_hand_model_runs_integer_convolutions_and_stays_near_float() {
         let b = int8.run(&[&x]).unwrap();
         // Output 0: 21 landmarks x (x, y, z) in crop pixels; 1: presence; 2: handedness.
         let px = max_abs_diff(&a[0], &b[0]);
-        assert!(px < 6.0, "{what}: landmarks moved {px} px of 224");
+        assert!(px < 6.0, "{what}: landmarks moved {px} px of 224 ({on})");
         assert!(px > 0.0, "{what}: int8 gave the float outputs bit for bit: not quantised?");
-        assert!(max_abs_diff(&a[1], &b[1]) < 0.1, "{what}: presence {:?} vs {:?}", a[1], b[1]);
-        assert!(max_abs_diff(&a[2], &b[2]) < 0.1, "{what}: handedness {:?} vs {:?}", a[2], b[2]);
+        assert!(max_abs_diff(&a[1], &b[1]) < 0.1, "{what}: presence {:?} vs {:?} ({on})", a[1], b[1]);
+        assert!(max_abs_diff(&a[2], &b[2]) < 0.1, "{what}: handedness {:?} vs {:?} ({on})", a[2], b[2]);
     }
     // The quantised conversion was cached apart from the float one, keyed by the ranges.
     let cached: Vec<String> = std::fs::read_dir(f.opts.cache_dir.as_ref().unwrap())
@@ -134,6 +148,23 @@ fn int8_hand_model_runs_integer_convolutions_and_stays_near_float() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     assert!(cached.iter().any(|n| n.starts_with(&f.sha) && n.contains("-q")), "{cached:?}");
+}
+
+/// The form the runtime picks for the CPU the test runs on (8-bit weights with VNNI or the
+/// dot-product extension, uint8 ones elsewhere). scripts/test.sh also runs this under
+/// `qemu-x86_64 -cpu Haswell`, an AVX2 CPU without VNNI, whatever CPU runs the suite.
+#[test]
+fn int8_hand_model_runs_integer_convolutions_and_stays_near_float() {
+    let cpu = mimic_vision::cpu::host();
+    assert_eq!(RuntimeOptions::default().int8_weights, cpu.int8.weights(), "{}", cpu.summary());
+    check_int8_hand_model(cpu.int8.weights());
+}
+
+/// The u8 x u8 form (what a CPU without VNNI runs) is exact on every CPU and stays as near the
+/// float model: checked natively on a VNNI CPU too, not only where the runtime picks it.
+#[test]
+fn int8_hand_model_with_unsigned_weights_stays_near_float() {
+    check_int8_hand_model(Int8Weights::Unsigned);
 }
 
 #[test]
