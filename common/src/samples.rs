@@ -364,7 +364,10 @@ pub struct HandLandmarks {
     pub image_height: u32,
     /// Number of leading slots of `hands` that are filled.
     pub hand_count: u32,
-    pub _reserved: u32,
+    /// The hands stage's stride when it published this: it runs the landmark models on every
+    /// `frame_stride`-th frame (the next one it takes has an id of at least frame_id +
+    /// frame_stride), shedding work when it cannot keep up; 0 and 1 mean every frame.
+    pub frame_stride: u32,
     pub hands: [Hand; MAX_HANDS],
 }
 
@@ -403,7 +406,10 @@ pub struct ArmAngleSet {
     pub valid: [u8; ARM_ANGLE_COUNT],
     /// An [`AngleSource`] discriminant.
     pub source: u8,
-    pub _reserved: u8,
+    /// With hand-substituted points: how many frames before this one the hand landmarks were
+    /// measured (0 = on this very frame; more = carried forward with the pose's wrist while the
+    /// hands stage skipped frames).
+    pub hand_age_frames: u8,
 }
 
 impl ArmAngleSet {
@@ -428,6 +434,37 @@ impl ArmAngleSet {
     pub fn source(&self) -> AngleSource {
         AngleSource::from_u8(self.source)
     }
+    /// How fresh the hand data behind this arm's angles is.
+    pub fn hand_data(&self) -> HandData {
+        match (self.source(), self.hand_age_frames) {
+            (AngleSource::PoseOnly, _) => HandData::None,
+            (AngleSource::HandSubstituted, 0) => HandData::Fresh,
+            (AngleSource::HandSubstituted, _) => HandData::Tracked,
+        }
+    }
+}
+
+/// How fresh the hand data behind an arm's angles (or a goal) is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u8)]
+pub enum HandData {
+    /// No hand landmarks: wrist and forearm from the pose alone.
+    None = 0,
+    /// Hand landmarks of an earlier frame, moved with the pose's wrist.
+    Tracked = 1,
+    /// Hand landmarks measured on this very frame.
+    Fresh = 2,
+}
+
+impl HandData {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Tracked => "tracked",
+            Self::Fresh => "fresh",
+        }
+    }
 }
 
 /// Both arms' angles for one frame; `arms[Arm::index()]`.
@@ -446,6 +483,10 @@ impl ArmAngles {
     pub fn arm_mut(&mut self, arm: Arm) -> &mut ArmAngleSet {
         &mut self.arms[arm.index()]
     }
+    /// The freshest hand data either arm used.
+    pub fn hand_data(&self) -> HandData {
+        self.arms.iter().map(ArmAngleSet::hand_data).max().unwrap_or(HandData::None)
+    }
 }
 
 /// The goal of one NICO arm servo.
@@ -460,7 +501,20 @@ pub struct MotorGoal {
     pub servo_id: u8,
     /// 1 when the goal was computed from a valid angle this frame; 0 when it is a held previous goal.
     pub fresh: u8,
-    pub _reserved: [u8; 2],
+    /// A [`HandData`] discriminant (0 none, 1 tracked, 2 fresh): the hand data behind the arm
+    /// this servo belongs to.
+    pub hand_data: u8,
+    pub _reserved: u8,
+}
+
+impl MotorGoal {
+    pub fn hand_data(&self) -> HandData {
+        match self.hand_data {
+            2 => HandData::Fresh,
+            1 => HandData::Tracked,
+            _ => HandData::None,
+        }
+    }
 }
 
 /// Goals for all twelve arm servos, indexed by [`NicoJoint::index`].

@@ -1,6 +1,7 @@
 //! `mimic`: the NICO Mimic command line. Each subcommand is a thin module over a library crate.
 
 mod cmd_angles;
+mod cmd_bench;
 mod cmd_eval;
 mod cmd_landmarks;
 mod cmd_launch;
@@ -24,6 +25,9 @@ struct Cli {
 enum Command {
     /// Joint angles and motor goals from MediaPipe-style landmark records (JSON lines).
     Angles(cmd_angles::Args),
+    /// This machine's speed: CPU, precision chosen, stage CPU per frame against MediaPipe
+    /// 0.10.14 alternating, pipeline capacity and latency at 30 fps against their targets.
+    Bench(cmd_bench::Args),
     /// The paper's experiment: reconstruct every image of a dataset and compare with ground truth.
     Eval(cmd_eval::Args),
     /// Pose and hand landmarks for images or a video, in the MediaPipe reference JSON-lines schema.
@@ -49,6 +53,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Angles(a) => cmd_angles::run(a),
+        Command::Bench(a) => cmd_bench::run(a),
         Command::Eval(a) => cmd_eval::run(a),
         Command::Landmarks(a) => cmd_landmarks::run(a),
         Command::Launch(a) => cmd_launch::run(a),

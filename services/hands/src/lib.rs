@@ -44,6 +44,7 @@
 
 pub mod config;
 pub mod estimator;
+pub mod frame_budget;
 pub mod from_pose;
 mod landmark_worker;
 pub mod models;

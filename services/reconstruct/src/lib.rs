@@ -16,6 +16,7 @@ pub mod config;
 pub mod filter;
 pub mod forward;
 pub mod geom;
+pub mod hand_carry;
 pub mod improved;
 pub mod mapping;
 pub mod paper;

@@ -74,7 +74,8 @@ impl GoalMapper {
                 goal_ticks: cfg.deg_to_ticks(deg),
                 servo_id: cfg.servo_id,
                 fresh: fresh_deg.is_some() as u8,
-                _reserved: [0; 2],
+                hand_data: angles.arm(joint.arm).hand_data() as u8,
+                _reserved: 0,
             };
         }
         out
