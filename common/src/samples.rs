@@ -1,4 +1,4 @@
-//! Fixed-layout samples exchanged over iceoryx2 shared memory.
+//! Fixed-layout samples exchanged over shared memory (`mimic-transport`).
 //!
 //! Every type is `#[repr(C)]`, `Copy`, holds no pointer and has its size pinned at compile time,
 //! so a publisher writes it in place in shared memory and every subscriber reads the same bytes.
@@ -7,7 +7,8 @@
 //! capture stamp and this stage's received/published stamps, all in ns of
 //! [`crate::clock::monotonic_ns`].
 
-use iceoryx2::prelude::*;
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 use serde_big_array::BigArray;
 

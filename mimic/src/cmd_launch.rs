@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use mimic_common::config::PipelineConfig;
-use mimic_common::transport::Stage;
 use mimic_recorder::launch::{default_bin_dir, launch, LaunchOptions};
+use mimic_transport::Stage;
 
 #[derive(clap::Args)]
 pub struct Args {

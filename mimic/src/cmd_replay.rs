@@ -5,9 +5,9 @@ use std::time::Duration;
 
 use anyhow::Context;
 use mimic_common::config::PipelineConfig;
-use mimic_common::transport::Transport;
 use mimic_recorder::reader::Recording;
 use mimic_recorder::replay::{replay, ReplayOptions, DEFAULT_TOPICS};
+use mimic_transport::Transport;
 
 #[derive(clap::Args)]
 pub struct Args {

@@ -49,7 +49,7 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    mimic_common::service::init_logging();
+    mimic_transport::service::init_logging();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Angles(a) => cmd_angles::run(a),
@@ -67,7 +67,7 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {}", mimic_common::service::error_report(e.as_ref()));
+            eprintln!("error: {}", mimic_transport::service::error_report(e.as_ref()));
             std::process::ExitCode::FAILURE
         }
     }

@@ -6,10 +6,10 @@ use std::path::Path;
 use std::time::Duration;
 
 use mimic_common::config::PipelineConfig;
-use mimic_common::transport::{Stage, StageEventKind, Transport};
 use mimic_recorder::reader::Recording;
 use mimic_recorder::{sample_bytes, AnySample, TopicKind};
 use mimic_tests::{pipeline_config, repo_root, unique_domain, Proc};
+use mimic_transport::{Stage, StageEventKind, Transport};
 
 const LANDMARKS: &str = "samples/gesture/mediapipe_reference_video.jsonl";
 
@@ -184,10 +184,7 @@ fn launch_records_every_channel_and_replay_through_reconstruct_is_bit_identical(
 }
 
 /// Frames as a polling probe takes them off the frame topic: header and whole payload.
-fn take_frames(
-    frames: &mimic_common::transport::FrameSubscriber,
-    count: usize,
-) -> Vec<(mimic_common::FrameHeader, Vec<u8>)> {
+fn take_frames(frames: &mimic_transport::FrameSubscriber, count: usize) -> Vec<(mimic_common::FrameHeader, Vec<u8>)> {
     let mut seen = Vec::new();
     let deadline = std::time::Instant::now() + Duration::from_secs(60);
     while seen.len() < count && std::time::Instant::now() < deadline {
@@ -313,10 +310,7 @@ fn jpeg_sources_are_recorded_as_they_are_and_replay_exactly() {
 }
 
 /// Waits for Ready events from every (stage, pid) on the control topic.
-fn wait_ready(
-    control: &mimic_common::transport::SampleSubscriber<mimic_common::transport::StageEvent>,
-    wanted: &[(Stage, u32)],
-) {
+fn wait_ready(control: &mimic_transport::SampleSubscriber<mimic_transport::StageEvent>, wanted: &[(Stage, u32)]) {
     let mut missing: BTreeSet<(Stage, u32)> = wanted.iter().copied().collect();
     let deadline = std::time::Instant::now() + Duration::from_secs(30);
     while !missing.is_empty() && std::time::Instant::now() < deadline {

@@ -9,9 +9,9 @@ use clap::Parser;
 use mimic_capture::{open_source, parse_source, CameraSettings, RatePacer, Source, SourceSpec};
 use mimic_common::clock::monotonic_ns;
 use mimic_common::config::{ImageEncoding, PipelineConfig};
-use mimic_common::service::PipelineArgs;
-use mimic_common::transport::{self, FramePublisher, SamplePublisher, Stage, StageEventKind, Transport};
 use mimic_common::{FrameHeader, HandLandmarks, PixelFormat, PoseLandmarks, SampleMeta};
+use mimic_transport::service::PipelineArgs;
+use mimic_transport::{FramePublisher, SamplePublisher, Stage, StageEventKind, Transport};
 
 #[derive(Parser)]
 #[command(
@@ -41,8 +41,8 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    mimic_common::service::init_logging();
-    mimic_common::service::exit_code(run(Args::parse()))
+    mimic_transport::service::init_logging();
+    mimic_transport::service::exit_code(run(Args::parse()))
 }
 
 struct Outputs {
@@ -120,7 +120,7 @@ fn run(args: Args) -> Result<()> {
         // Keep the publishers alive a moment so subscribers take what is queued.
         let linger = Duration::from_millis(cfg.capture.linger_after_end_ms);
         let until = std::time::Instant::now() + linger;
-        while std::time::Instant::now() < until && !transport::shutdown_requested() {
+        while std::time::Instant::now() < until && !mimic_transport::shutdown_requested() {
             std::thread::sleep(Duration::from_millis(10));
         }
     }
@@ -138,7 +138,7 @@ fn wait_for_subscribers(out: &Outputs, wanted: usize) -> Result<()> {
     };
     let start = std::time::Instant::now();
     while count() < wanted {
-        if transport::shutdown_requested() {
+        if mimic_transport::shutdown_requested() {
             return Ok(());
         }
         if start.elapsed() > Duration::from_secs(30) {
@@ -154,7 +154,7 @@ fn sleep_ns(ns: u64) {
     let until = std::time::Instant::now() + Duration::from_nanos(ns);
     loop {
         let now = std::time::Instant::now();
-        if now >= until || transport::shutdown_requested() {
+        if now >= until || mimic_transport::shutdown_requested() {
             return;
         }
         std::thread::sleep((until - now).min(Duration::from_millis(50)));
@@ -175,7 +175,7 @@ fn play(
     let per_play = source.frame_count();
     let mut in_play: u64 = 0;
     loop {
-        if transport::shutdown_requested() {
+        if mimic_transport::shutdown_requested() {
             tracing::info!("stopping on request");
             return Ok(last);
         }
@@ -190,7 +190,7 @@ fn play(
             continue;
         };
         sleep_ns(pacer.wait_ns(monotonic_ns()));
-        if transport::shutdown_requested() {
+        if mimic_transport::shutdown_requested() {
             return Ok(last);
         }
         let is_last_play = loop_count != 0 && play_index + 1 >= loop_count;

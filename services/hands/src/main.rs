@@ -13,11 +13,11 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use clap::Parser;
 use mimic_common::samples::PoseLandmarks;
-use mimic_common::service::PipelineArgs;
-use mimic_common::transport::SampleSubscriber;
-use mimic_common::transport::{serve_frames, Stage, Transport};
 use mimic_hands::pose_feed::PoseFeed;
 use mimic_hands::{HandEstimator, HandsConfig, ImageView, RunMode};
+use mimic_transport::service::PipelineArgs;
+use mimic_transport::SampleSubscriber;
+use mimic_transport::{serve_frames, Stage, Transport};
 
 #[derive(Parser)]
 #[command(name = "mimic-hands", version, about = "Hands stage: frames -> MediaPipe Hands landmarks")]
@@ -30,8 +30,8 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    mimic_common::service::init_logging();
-    mimic_common::service::exit_code(run(Args::parse()))
+    mimic_transport::service::init_logging();
+    mimic_transport::service::exit_code(run(Args::parse()))
 }
 
 fn run(args: Args) -> Result<()> {

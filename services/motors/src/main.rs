@@ -8,10 +8,10 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use mimic_common::clock::monotonic_ns;
 use mimic_common::config::NicoConfig;
-use mimic_common::service::PipelineArgs;
-use mimic_common::transport::{self, EndOfStreamWatch, Stage, Transport, Waiter, Wake};
 use mimic_common::{MotorGoals, RobotState, SampleMeta};
 use mimic_motors::{MotorController, MotorsConfig};
+use mimic_transport::service::PipelineArgs;
+use mimic_transport::{EndOfStreamWatch, Stage, Transport, Waiter, Wake};
 
 #[derive(Parser)]
 #[command(
@@ -31,8 +31,8 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    mimic_common::service::init_logging();
-    mimic_common::service::exit_code(run(Args::parse()))
+    mimic_transport::service::init_logging();
+    mimic_transport::service::exit_code(run(Args::parse()))
 }
 
 fn run(args: Args) -> Result<()> {
@@ -99,7 +99,7 @@ fn run(args: Args) -> Result<()> {
         let mut state = match motors.step(now) {
             Ok(s) => s,
             // A signal can interrupt a bus transfer (poll() is never restarted): that is the stop.
-            Err(_) if transport::shutdown_requested() => break Ok(()),
+            Err(_) if mimic_transport::shutdown_requested() => break Ok(()),
             Err(e) => break Err(anyhow::Error::from(e).context("servo bus failed")),
         };
         state.meta =

@@ -5,9 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use mimic_common::service::PipelineArgs;
-use mimic_common::transport::{serve_frames, Stage, Transport};
 use mimic_pose::{ImageView, PoseConfig, PoseEstimator};
+use mimic_transport::service::PipelineArgs;
+use mimic_transport::{serve_frames, Stage, Transport};
 
 #[derive(Parser)]
 #[command(name = "mimic-pose", version, about = "Pose stage: frames -> MediaPipe Pose landmarks")]
@@ -20,8 +20,8 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    mimic_common::service::init_logging();
-    mimic_common::service::exit_code(run(Args::parse()))
+    mimic_transport::service::init_logging();
+    mimic_transport::service::exit_code(run(Args::parse()))
 }
 
 fn run(args: Args) -> Result<()> {

@@ -9,11 +9,11 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use mimic_common::clock::monotonic_ns;
 use mimic_common::config::NicoConfig;
-use mimic_common::service::PipelineArgs;
-use mimic_common::transport::{EndOfStreamWatch, Stage, Transport, Waiter, Wake};
 use mimic_common::{ArmAngles, HandLandmarks, MotorGoals, PoseLandmarks};
 use mimic_reconstruct::improved::CalibrationEvent;
 use mimic_reconstruct::{GoalMapper, ReconstructConfig};
+use mimic_transport::service::PipelineArgs;
+use mimic_transport::{EndOfStreamWatch, Stage, Transport, Waiter, Wake};
 
 #[derive(Parser)]
 #[command(
@@ -36,8 +36,8 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    mimic_common::service::init_logging();
-    mimic_common::service::exit_code(run(Args::parse()))
+    mimic_transport::service::init_logging();
+    mimic_transport::service::exit_code(run(Args::parse()))
 }
 
 /// A frame ready for reconstruction: its pose, its hands if they came in time, and when the

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use mimic_common::config::PipelineConfig;
-use mimic_common::transport::{self, Stage, StageEventKind, Transport};
+use mimic_transport::{Stage, StageEventKind, Transport};
 
 #[derive(Debug, Clone)]
 pub struct LaunchOptions {
@@ -203,7 +203,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
         let mut capture_started = false;
         let ready_deadline = Instant::now() + Duration::from_millis(cfg.launch.ready_timeout_ms);
         loop {
-            if transport::shutdown_requested() {
+            if mimic_transport::shutdown_requested() {
                 tracing::info!("stopping on request");
                 return Ok(());
             }
@@ -273,7 +273,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
 }
 
 fn handle_event(
-    ev: &mimic_common::transport::StageEvent,
+    ev: &mimic_transport::StageEvent,
     ready: &mut BTreeSet<Stage>,
     drained: &mut BTreeSet<Stage>,
     end_frame: &mut Option<u64>,

@@ -21,8 +21,8 @@ pub mod replay;
 pub mod views;
 pub mod writer;
 
-use mimic_common::transport::{MetaSample, StageEvent};
 use mimic_common::{ArmAngles, FrameHeader, HandLandmarks, MotorGoals, PoseLandmarks, RobotState};
+use mimic_transport::{MetaSample, StageEvent};
 
 /// Message encoding of the raw channels: the sample's `#[repr(C)]` bytes (little endian, as in
 /// shared memory).

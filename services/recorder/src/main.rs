@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Parser;
-use mimic_common::service::PipelineArgs;
+use mimic_transport::service::PipelineArgs;
 
 #[derive(Parser)]
 #[command(name = "mimic-recorder", version, about = "Recorder stage: every topic -> one MCAP file per session")]
@@ -21,8 +21,8 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    mimic_common::service::init_logging();
-    mimic_common::service::exit_code(run(Args::parse()))
+    mimic_transport::service::init_logging();
+    mimic_transport::service::exit_code(run(Args::parse()))
 }
 
 fn run(args: Args) -> Result<()> {

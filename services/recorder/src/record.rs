@@ -10,8 +10,8 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use mimic_common::config::{ImageEncoding, PipelineConfig};
-use mimic_common::transport::{MetaSample, SampleSubscriber, Stage, StageEventKind, Transport, Waiter, Wake};
 use mimic_common::FrameHeader;
+use mimic_transport::{MetaSample, SampleSubscriber, Stage, StageEventKind, Transport, Waiter, Wake};
 
 use crate::writer::{SessionWriter, WriterOptions};
 use crate::{AnySample, TopicKind};

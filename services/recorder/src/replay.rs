@@ -10,10 +10,8 @@ use std::time::Duration;
 use anyhow::{bail, Context, Result};
 use mimic_common::clock::monotonic_ns;
 use mimic_common::config::ImageEncoding;
-use mimic_common::transport::{
-    self, Delivery, FramePublisher, MetaSample, SamplePublisher, Stage, StageEventKind, Transport,
-};
 use mimic_common::{ArmAngles, FrameHeader, HandLandmarks, MotorGoals, PoseLandmarks, RobotState};
+use mimic_transport::{self, Delivery, FramePublisher, MetaSample, SamplePublisher, Stage, StageEventKind, Transport};
 
 use crate::reader::{RecordedImage, Recording};
 use crate::{AnySample, TopicKind};
@@ -161,7 +159,7 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
                 .unwrap_or(opts.wait_subscribers)
         };
         let start = std::time::Instant::now();
-        while count() < opts.wait_subscribers && !transport::shutdown_requested() {
+        while count() < opts.wait_subscribers && !mimic_transport::shutdown_requested() {
             if start.elapsed() > Duration::from_secs(30) {
                 bail!("only {} of {} subscribers appeared within 30 s", count(), opts.wait_subscribers);
             }
@@ -192,7 +190,7 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
     let mut bump = |k: TopicKind| *summary.published.entry(k.name().to_string()).or_default() += 1;
     let mut last_frame = None;
     for s in &selected {
-        if transport::shutdown_requested() {
+        if mimic_transport::shutdown_requested() {
             tracing::info!("replay stopped on request");
             break;
         }
@@ -200,7 +198,7 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
             let due = start_ns + ((s.log_time - t0) as f64 / speed) as u64;
             loop {
                 let now = monotonic_ns();
-                if now >= due || transport::shutdown_requested() {
+                if now >= due || mimic_transport::shutdown_requested() {
                     break;
                 }
                 std::thread::sleep(Duration::from_nanos((due - now).min(50_000_000)));
@@ -281,7 +279,7 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
         control.send(StageEventKind::EndOfStream, last)?;
     }
     let until = std::time::Instant::now() + opts.linger;
-    while std::time::Instant::now() < until && !transport::shutdown_requested() {
+    while std::time::Instant::now() < until && !mimic_transport::shutdown_requested() {
         std::thread::sleep(Duration::from_millis(10));
     }
     Ok(summary)

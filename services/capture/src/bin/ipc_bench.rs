@@ -21,9 +21,9 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use mimic_common::clock::monotonic_ns;
 use mimic_common::config::PipelineConfig;
-use mimic_common::cpu_latency;
-use mimic_common::transport::{Transport, Waiter, Wake};
 use mimic_common::{FrameHeader, PixelFormat, PoseLandmarks};
+use mimic_transport::cpu_latency;
+use mimic_transport::{Transport, Waiter, Wake};
 
 #[derive(Parser)]
 #[command(name = "mimic-ipc-bench", about = "One-way IPC latency of a landmark sample and a 1280x720 frame")]

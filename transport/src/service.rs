@@ -1,9 +1,10 @@
-//! Process entry points: one logging set-up and one error report shared by every binary.
+//! What every pipeline binary shares: its `--config`/`--domain` options, one logging set-up and
+//! one error report. (Binaries' side only: no stage library uses this module.)
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use crate::config::{ConfigError, PipelineConfig};
+use mimic_common::config::{ConfigError, PipelineConfig};
 
 /// The options every pipeline process takes (`#[command(flatten)]`): which pipeline config and
 /// which iceoryx2 domain, so that two pipelines on one machine never see each other.
@@ -66,6 +67,7 @@ pub fn exit_code<E: AsRef<dyn std::error::Error + 'static>>(result: Result<(), E
 #[cfg(test)]
 mod tests {
     use super::*;
+    use clap::Parser;
 
     #[derive(Debug, thiserror::Error)]
     #[error("cannot read config file x.toml: {source}")]
@@ -85,8 +87,6 @@ mod tests {
         let e = Context { inner: Outer { source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file") } };
         assert_eq!(error_report(&e), "loading the pipeline: cannot read config file x.toml: no such file");
     }
-
-    use clap::Parser;
 
     #[derive(Parser)]
     struct Cli {
