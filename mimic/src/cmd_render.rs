@@ -6,8 +6,8 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use mimic_common::config::NicoConfig;
 use mimic_common::landmarks_jsonl::read_records;
+use mimic_nico::NicoConfig;
 
 #[derive(clap::Args)]
 pub struct Args {

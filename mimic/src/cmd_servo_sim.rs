@@ -5,8 +5,8 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use mimic_common::config::{NicoConfig, Protocol};
 use mimic_motors::emulator::{Emulator, EmulatorConfig, Fault};
+use mimic_nico::{NicoConfig, Protocol};
 
 #[derive(clap::Args)]
 pub struct Args {

@@ -1,10 +1,8 @@
 //! Configuration: TOML files under `config/`, one per concern, validated on load. Every error
 //! names the file and the field, so a user can fix the file without reading code.
 
-mod nico;
 mod pipeline;
 
-pub use nico::*;
 pub use pipeline::*;
 
 use serde::de::DeserializeOwned;

@@ -10,10 +10,10 @@ use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use mimic_common::clock::monotonic_ns;
-use mimic_common::config::{NicoConfig, Protocol};
 use mimic_common::MotorGoals;
 use mimic_motors::emulator::{Emulator, EmulatorConfig};
 use mimic_motors::{MotorController, MotorsConfig};
+use mimic_nico::{NicoConfig, Protocol};
 
 fn controller(protocol: Protocol, wire: bool) -> MotorController {
     let mut nico = NicoConfig::load_default().expect("config/nico.toml");

@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use mimic_common::config::Protocol;
+use mimic_nico::Protocol;
 use serial2::SerialPort;
 
 use crate::protocol::{instruction as inst, v1, v2, PacketError, Scan, StatusPacket, BROADCAST_ID};

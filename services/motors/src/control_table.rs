@@ -1,7 +1,7 @@
 //! Control-table addresses and units of MX servos under both firmwares (nico.md, ROBOTIS
 //! e-manual: MX-28/64 for Protocol 1.0, MX-28/64 (2.0) for Protocol 2.0).
 
-use mimic_common::config::Protocol;
+use mimic_nico::Protocol;
 
 /// One register: address and size in bytes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -3,8 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use mimic_common::config::{JointConfig, NicoConfig, Protocol};
 use mimic_common::{fault, robot_mode, MotorGoals, NicoJoint, RobotState, SampleMeta, ServoState};
+use mimic_nico::{JointConfig, NicoConfig, Protocol};
 
 use crate::bus::{open_bus_with_timeout, BusError, ServoBus};
 use crate::config::{ExitAction, MotionMode, MotorsConfig, WatchdogAction};

@@ -1,11 +1,16 @@
 //! The motors stage of NICO Mimic: NICO's Dynamixel MX servos through Protocol 1.0 or 2.0, the
-//! paper's motion sequence and a live tracking mode, safety, a servo emulator and the robot
-//! view (forward kinematics).
+//! paper's motion sequence and a live tracking mode, safety, a servo emulator, and the figure
+//! of a person beside NICO's arm pose ([`render`], `mimic render`).
+//!
+//! What belongs here: everything that drives or imitates the servos (packets, the bus, the
+//! control table, motion and safety, the controller, the emulator). What does not: NICO's model
+//! itself (joints, `config/nico.toml`'s types, forward kinematics: `mimic-nico`, which the
+//! recorder and the reconstruction use without pulling in this driver).
 //!
 //! # API used by the motors service (`src/main.rs`)
 //!
 //! ```no_run
-//! use mimic_common::config::NicoConfig;
+//! use mimic_nico::NicoConfig;
 //! use mimic_motors::{MotorController, MotorsConfig};
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let nico = NicoConfig::load_default()?;
@@ -28,9 +33,8 @@
 //! `hardware_error`) and logged, and does not stop the others. `step` only errs when the port
 //! itself fails; the service should then call `shutdown` and exit.
 //!
-//! The robot view for the recorder: [`kinematics::arm_points`] (shoulder/elbow/wrist/hand in
-//! metres, torso frame) and [`kinematics::arm_frames`] (parent/child transforms per joint, for
-//! `foxglove.FrameTransforms`), both from NICO joint degrees (e.g. `ServoState::present_position_deg`).
+//! NICO's forward kinematics (the recorder's robot view, [`render`]) is `mimic_nico::kinematics`,
+//! fed NICO joint degrees (e.g. [`controller::present_positions_deg`]).
 //!
 //! Protocol 2.0 uses `dynamixel2` 0.9.1 for the bus, ping, write and sync write, but parses
 //! Read/Sync Read replies (and encodes writes whose parameters need byte stuffing) with
@@ -48,7 +52,6 @@ pub mod config;
 pub mod control_table;
 pub mod controller;
 pub mod emulator;
-pub mod kinematics;
 pub mod motion;
 pub mod protocol;
 pub mod render;

@@ -7,9 +7,9 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Parser;
 use mimic_common::clock::monotonic_ns;
-use mimic_common::config::NicoConfig;
 use mimic_common::{MotorGoals, RobotState, SampleMeta};
 use mimic_motors::{MotorController, MotorsConfig};
+use mimic_nico::NicoConfig;
 use mimic_transport::service::PipelineArgs;
 use mimic_transport::{EndOfStreamWatch, Stage, Transport, Waiter, Wake};
 

@@ -1,8 +1,8 @@
 //! Pure motion logic: goal sanitising, joint limits, per-joint velocity limits, the watchdog and
 //! the paper's motion sequence. No I/O, so every safety property is tested directly.
 
-use mimic_common::config::JointConfig;
 use mimic_common::{NicoJoint, NICO_ARM_JOINT_COUNT};
+use mimic_nico::JointConfig;
 
 use crate::config::SequenceConfig;
 
@@ -222,7 +222,7 @@ impl SequenceRunner {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mimic_common::config::NicoConfig;
+    use mimic_nico::NicoConfig;
     use proptest::prelude::*;
 
     fn limits() -> [JointLimits; N] {

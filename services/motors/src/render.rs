@@ -5,7 +5,7 @@
 use image::{Rgb, RgbImage};
 use mimic_common::{Arm, HandLandmarks, PoseLandmarks};
 
-use crate::kinematics::{arm_points, arm_slice, chain, ArmPoints};
+use mimic_nico::kinematics::{arm_points, arm_slice, chain, ArmPoints};
 
 pub const PANEL_PX: u32 = 480;
 const BACKGROUND: Rgb<u8> = Rgb([250, 250, 250]);

@@ -5,10 +5,10 @@
 use std::time::Duration;
 
 use mimic_common::clock::monotonic_ns;
-use mimic_common::config::{NicoConfig, Protocol};
 use mimic_common::{fault, robot_mode, MotorGoals, NicoJoint, RobotState};
 use mimic_motors::emulator::Fault;
 use mimic_motors::{ExitAction, MotionMode, MotorController, MotorsConfig, WatchdogAction};
+use mimic_nico::{NicoConfig, Protocol};
 
 fn nico(protocol: Protocol) -> NicoConfig {
     let mut n = NicoConfig::load_default().unwrap();

@@ -9,11 +9,11 @@
 
 use std::time::Duration;
 
-use mimic_common::config::{NicoConfig, Protocol, ServoModel};
 use mimic_motors::bus::{open_bus_with_timeout, BusError};
 use mimic_motors::control_table::{le_value, ControlTable};
 use mimic_motors::emulator::{Emulator, EmulatorConfig, Fault, ServoSpec};
 use mimic_motors::{MotorController, MotorError, MotorsConfig};
+use mimic_nico::{NicoConfig, Protocol, ServoModel};
 
 /// Reply timeout where replies are expected (the absent or silent servos' timeouts cost this).
 const REPLY_TIMEOUT: Duration = Duration::from_millis(500);

@@ -3,8 +3,8 @@
 
 use std::time::Instant;
 
-use mimic_common::config::{Protocol, ServoModel};
 use mimic_motors::emulator::{Fault, SimBus, SimServo};
+use mimic_nico::{Protocol, ServoModel};
 
 fn bus(protocol: Protocol, servos: &[(u8, u32)]) -> SimBus {
     SimBus::new(

@@ -7,8 +7,8 @@
 
 use std::process::Command;
 
-use mimic_common::config::{NicoConfig, Protocol};
 use mimic_motors::emulator::{Emulator, EmulatorConfig};
+use mimic_nico::{NicoConfig, Protocol};
 
 fn python() -> String {
     std::env::var("MIMIC_PYTHON").ok().filter(|p| !p.is_empty()).unwrap_or_else(|| "python3".to_string())

@@ -6,7 +6,7 @@
 
 use criterion::measurement::{Measurement, ValueFormatter};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use mimic_common::config::NicoConfig;
+use mimic_nico::NicoConfig;
 use mimic_reconstruct::forward::{synthesize, ArmTarget, BodyModel, Placement};
 use mimic_reconstruct::{reconstruct, GoalMapper, LandmarkSource, ReconstructOptions};
 use std::hint::black_box;

@@ -1,10 +1,11 @@
 //! `mimic angles`: the geometry and the NICO mapping on MediaPipe-style landmark records
 //! (JSON lines), one output line (or table) per record.
 
-use mimic_common::config::{ConfigError, NicoConfig};
+use mimic_common::config::ConfigError;
 use mimic_common::landmarks_jsonl::{read_records, JsonlError, LandmarkRecord};
 use mimic_common::samples::{ArmAngles, MotorGoals};
 use mimic_common::{AngleSource, Arm, ArmJoint, NicoJoint};
+use mimic_nico::NicoConfig;
 use serde::ser::SerializeMap;
 use serde::{Serialize, Serializer};
 use std::io::Write;

@@ -2,9 +2,9 @@
 //! clamp to the analytic interval, map linearly onto [m(theta_min), m(theta_max)], round to an
 //! integer degree, clamp to the joint limits, convert to servo ticks.
 
-use mimic_common::config::{JointConfig, NicoConfig};
 use mimic_common::samples::{ArmAngles, MotorGoal, MotorGoals};
 use mimic_common::NicoJoint;
+use mimic_nico::{JointConfig, NicoConfig};
 
 /// NICO joint degrees for a reconstructed angle (degrees), before rounding: clamped to
 /// `analytic_deg`, then linear onto `motor_deg` (reversed endpoints reverse the map).
@@ -85,8 +85,8 @@ impl GoalMapper {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mimic_common::config::{Orientation, ServoModel};
     use mimic_common::{Arm, ArmJoint};
+    use mimic_nico::{Orientation, ServoModel};
 
     fn joint(analytic: [f64; 2], motor: [f64; 2], limits: [f64; 2]) -> JointConfig {
         JointConfig {

@@ -1,7 +1,8 @@
 //! `mimic angles`' logic on the dev set's MediaPipe records and on hand-made ones.
 
-use mimic_common::config::{shared_dir, NicoConfig};
+use mimic_common::config::shared_dir;
 use mimic_common::{Arm, ArmJoint, NicoJoint};
+use mimic_nico::NicoConfig;
 use mimic_reconstruct::cli::{run_angles, AnglesRequest, OutputFormat};
 use mimic_reconstruct::mapping::goal_deg;
 use serde_json::Value;

@@ -8,7 +8,7 @@ use foxglove::messages::{
 };
 use mimic_common::{Arm, HAND_EDGES, POSE_EDGES};
 use mimic_common::{ArmAngles, ArmJoint, FrameHeader, HandLandmarks, MotorGoals, NicoJoint, PoseLandmarks, RobotState};
-use mimic_motors::kinematics;
+use mimic_nico::kinematics;
 use serde_json::{json, Value};
 
 /// Foxglove timestamp of a monotonic ns stamp (Foxglove only needs a consistent time base).

@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use mimic_common::config::Protocol;
+use mimic_nico::Protocol;
 
 use super::servo::SimServo;
 use crate::protocol::{instruction as inst, v1, v2, InstructionPacket, Scan, BROADCAST_ID};

@@ -16,7 +16,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use mimic_common::config::{NicoConfig, Protocol, ServoModel};
+use mimic_nico::{NicoConfig, Protocol, ServoModel};
 use serial2::SerialPort;
 
 pub use bus::{BusStats, SimBus};

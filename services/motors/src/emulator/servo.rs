@@ -1,7 +1,7 @@
 //! One emulated MX servo: its control table, first-order motion towards the goal limited by the
 //! profile velocity, and injected faults.
 
-use mimic_common::config::{Protocol, ServoModel};
+use mimic_nico::{Protocol, ServoModel};
 
 use crate::control_table::{le_bytes, le_value, ControlTable, Register};
 

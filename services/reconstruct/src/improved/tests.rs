@@ -159,7 +159,7 @@ fn unobserved_wrist_reports_neutral_and_observed_wrist_is_exact() {
 /// joint's `neutral_deg`.
 #[test]
 fn unobserved_neutral_angles_map_to_nicos_neutral_wrist() {
-    let nico = mimic_common::config::NicoConfig::load_default().expect("config/nico.toml");
+    let nico = mimic_nico::NicoConfig::load_default().expect("config/nico.toml");
     for (name, neutral_rad) in [
         ("l_wrist_z", UNOBSERVED_FOREARM_ROTATION_RAD),
         ("r_wrist_z", UNOBSERVED_FOREARM_ROTATION_RAD),

@@ -4,8 +4,8 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
 use std::path::Path;
 
-use super::{finite, load_toml, ConfigError, FieldError, Validate};
-use crate::joints::NicoJoint;
+use mimic_common::config::{config_dir, finite, load_toml, ConfigError, FieldError, Validate};
+use mimic_common::NicoJoint;
 
 /// Dynamixel protocol of a bus.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -144,7 +144,7 @@ impl NicoConfig {
 
     /// `config/nico.toml` of this repository.
     pub fn load_default() -> Result<Self, ConfigError> {
-        Self::load(&super::config_dir().join("nico.toml"))
+        Self::load(&config_dir().join("nico.toml"))
     }
 
     pub fn joint(&self, joint: NicoJoint) -> Option<&JointConfig> {
@@ -238,7 +238,7 @@ impl Validate for NicoConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{config_dir, parse_toml};
+    use mimic_common::config::parse_toml;
 
     fn default_text() -> String {
         std::fs::read_to_string(config_dir().join("nico.toml")).unwrap()
