@@ -8,12 +8,9 @@
 //!   sh services/hands/benches/run.sh           (= services/pose/benches/run.sh hands)
 //! Prints figures; nothing is asserted (timings are not tests).
 
-#[path = "../../pose/benches/support/mod.rs"]
-mod support;
-
 use mimic_hands::config::LandmarkWorkers;
 use mimic_hands::{HandEstimator, HandsConfig, RunMode};
-use support::{load_frame_sets, repeats, stats, timed};
+use mimic_vision::testing::{load_frame_sets, repeats, stats, timed};
 
 fn main() {
     let frames = load_frame_sets();

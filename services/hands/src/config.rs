@@ -7,13 +7,8 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::path::{Path, PathBuf};
 
 /// Static-image mode detects palms every frame; video mode tracks hands from the previous
-/// frame's landmarks (MediaPipe's `static_image_mode` False).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RunMode {
-    Static,
-    Video,
-}
+/// frame's landmarks (MediaPipe's `static_image_mode` False). The same type as the pose stage's.
+pub use mimic_vision::stage::RunMode;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -8,26 +8,28 @@ use mimic_vision::image_ops::{
     crop_to_tensor, letterbox, mirror_tensor, rect_iou, ImageError, ImageView, NormRect, TensorSpec,
 };
 use mimic_vision::ssd::{generate_anchors, Anchor, AnchorOptions};
+use mimic_vision::stage::ModelError;
 
 use crate::config::{HandsConfig, RunMode};
 use crate::from_pose;
 use crate::landmark_worker::LandmarkWorker;
 use crate::pipeline::{self, DecodeError, HandLandmarkResult};
 
-/// Runs one model: float32 NHWC inputs, outputs in MediaPipe's (interpreter) order.
-pub type ModelRunner = Box<dyn FnMut(&[&[f32]]) -> Result<Vec<Vec<f32>>, String> + Send>;
+pub use mimic_vision::stage::ModelRunner;
 
 #[derive(Debug, thiserror::Error)]
 pub enum HandsError {
-    #[error("cannot load the {what} model from {path}: {message}")]
-    ModelLoad { what: &'static str, path: String, message: String },
-    #[error("{what} model failed: {message}")]
-    Inference { what: &'static str, message: String },
+    /// Loading or running one of the models.
+    #[error(transparent)]
+    Model(#[from] ModelError),
     #[error(transparent)]
     Decode(#[from] DecodeError),
     #[error(transparent)]
     Image(#[from] ImageError),
-    /// The landmark worker thread (`landmark_workers = 2`) could not start or has stopped.
+    /// The landmark worker thread (`landmark_workers = 2`) could not start.
+    #[error("hand landmark worker: cannot start the landmark thread: {source}")]
+    WorkerStart { source: std::io::Error },
+    /// The landmark worker thread has stopped, or holds the input buffer.
     #[error("hand landmark worker: {message}")]
     Worker { message: String },
 }
@@ -235,12 +237,9 @@ impl HandEstimator {
     pub fn detect_palms(&mut self, image: ImageView<'_>) -> Result<Vec<NormRect>, HandsError> {
         let pad = letterbox(image, &pipeline::PALM_INPUT, &mut self.palm_buf)?;
         let out = (self.palm_model)(&[&self.palm_buf])
-            .map_err(|message| HandsError::Inference { what: "palm detection", message })?;
+            .map_err(|source| ModelError::Inference { what: "palm detection", source })?;
         if out.len() < 2 {
-            return Err(HandsError::Inference {
-                what: "palm detection",
-                message: format!("{} outputs, expected 2", out.len()),
-            });
+            return Err(ModelError::Outputs { what: "palm detection", got: out.len(), expected: 2 }.into());
         }
         let palms = pipeline::decode_palms(
             &out[0],
@@ -258,11 +257,11 @@ impl HandEstimator {
     pub fn landmarks_in_roi(&mut self, image: ImageView<'_>, roi: &NormRect) -> Result<HandLandmarkResult, HandsError> {
         let pad = crop_to_tensor(image, Some(roi), &self.landmark_input, &mut self.landmark_buf)?;
         let mut out = (self.landmark_model)(&[&self.landmark_buf])
-            .map_err(|message| HandsError::Inference { what: "hand landmark", message })?;
+            .map_err(|source| ModelError::Inference { what: "hand landmark", source })?;
         if self.flip_average() {
             mirror_tensor(&self.landmark_buf, &self.landmark_input, &mut self.mirrored_buf);
             let mirrored = (self.landmark_model)(&[&self.mirrored_buf])
-                .map_err(|message| HandsError::Inference { what: "hand landmark (mirrored)", message })?;
+                .map_err(|source| ModelError::Inference { what: "hand landmark (mirrored)", source })?;
             out = pipeline::average_outputs(&out, &pipeline::unmirror_outputs(&mirrored, self.landmark_input.width));
         }
         Ok(pipeline::decode_hand_landmarks(&out, self.landmark_input.width, roi, &pad)?)
@@ -325,7 +324,7 @@ impl HandEstimator {
         let out_b = match worker.take_back() {
             Some(input) => {
                 let out = (self.landmark_model)(&[&input])
-                    .map_err(|message| HandsError::Inference { what: "hand landmark", message });
+                    .map_err(|source| HandsError::from(ModelError::Inference { what: "hand landmark", source }));
                 worker.give_back(input);
                 out
             }
@@ -395,11 +394,11 @@ impl HandEstimator {
     /// `HandRecropByRoiCpu`: the refined hand ROI within `roi` (a ROI from the pose).
     pub fn recrop_roi(&mut self, image: ImageView<'_>, roi: &NormRect) -> Result<NormRect, HandsError> {
         let Some(model) = self.recrop_model.as_mut() else {
-            return Err(HandsError::Inference { what: "hand re-crop", message: "model not loaded".into() });
+            return Err(ModelError::NotLoaded { what: "hand re-crop" }.into());
         };
         let pad = crop_to_tensor(image, Some(roi), &from_pose::RECROP_INPUT, &mut self.recrop_buf)?;
         let out =
-            model(&[&self.recrop_buf]).map_err(|message| HandsError::Inference { what: "hand re-crop", message })?;
+            model(&[&self.recrop_buf]).map_err(|source| ModelError::Inference { what: "hand re-crop", source })?;
         let first = out.first().map(Vec::as_slice).unwrap_or(&[]);
         Ok(from_pose::decode_recrop(first, roi, &pad, image.width(), image.height())?)
     }

@@ -99,7 +99,12 @@ pub fn decode_recrop(
     image_height: u32,
 ) -> Result<NormRect, DecodeError> {
     if output.len() != RECROP_OUTPUT_LEN {
-        return Err(DecodeError::OutputSize { index: 0, len: output.len(), expected: RECROP_OUTPUT_LEN });
+        return Err(DecodeError::OutputSize {
+            model: crate::pipeline::MODEL,
+            index: 0,
+            len: output.len(),
+            expected: RECROP_OUTPUT_LEN,
+        });
     }
     let s = RECROP_INPUT.width as f32;
     let p0 = project_from_crop(output[0] / s, output[1] / s, 0.0, padding, roi);

@@ -11,12 +11,14 @@ use std::sync::mpsc::{self, Receiver, Sender};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 
+use mimic_vision::stage::{ModelError, ModelRunError};
+
 use crate::estimator::{HandsError, ModelRunner};
 
 /// The worker's answer: the input buffer back, and the model's outputs or its error.
 struct Done {
     input: Vec<f32>,
-    output: Result<Vec<Vec<f32>>, String>,
+    output: Result<Vec<Vec<f32>>, ModelRunError>,
 }
 
 /// The job's input until the worker or the caller (taking it back) takes it.
@@ -58,7 +60,7 @@ impl LandmarkWorker {
                     }
                 }
             })
-            .map_err(|e| HandsError::Worker { message: format!("cannot start the landmark thread: {e}") })?;
+            .map_err(|source| HandsError::WorkerStart { source })?;
         Ok(Self { jobs: Some(jobs), slot, done, thread: Some(thread), spare: Some(vec![0.0; input_len]) })
     }
 
@@ -94,7 +96,7 @@ impl LandmarkWorker {
         let done =
             self.done.recv().map_err(|_| HandsError::Worker { message: "the landmark thread has stopped".into() })?;
         self.spare = Some(done.input);
-        done.output.map_err(|message| HandsError::Inference { what: "hand landmark", message })
+        done.output.map_err(|source| ModelError::Inference { what: "hand landmark", source }.into())
     }
 }
 
@@ -159,7 +161,7 @@ mod tests {
         // A model error is an inference error; the worker keeps running.
         w.input_buffer().unwrap()[0] = -1.0;
         w.submit().unwrap();
-        assert!(matches!(w.collect(), Err(HandsError::Inference { .. })));
+        assert!(matches!(w.collect(), Err(HandsError::Model(ModelError::Inference { .. }))));
         // A panicking model ends the thread: an error, then every later call errors too.
         w.input_buffer().unwrap()[0] = 1000.0;
         w.submit().unwrap();

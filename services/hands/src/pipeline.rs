@@ -30,13 +30,10 @@ pub const PALM_ROI_TRANSFORM: RectTransform =
 pub const LANDMARKS_ROI_TRANSFORM: RectTransform =
     RectTransform { scale_x: 2.0, scale_y: 2.0, shift_x: 0.0, shift_y: -0.1, square_long: true };
 
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum DecodeError {
-    #[error("hand model output {index} has {len} values, expected {expected}")]
-    OutputSize { index: usize, len: usize, expected: usize },
-    #[error(transparent)]
-    Ssd(#[from] ssd::SsdError),
-}
+pub use mimic_vision::stage::DecodeError;
+
+/// The model name in this stage's decode errors.
+pub(crate) const MODEL: &str = "hand";
 
 /// Palm detector outputs -> up to `max_hands` palms after weighted NMS, best first, in image
 /// coordinates.
@@ -92,10 +89,7 @@ impl HandLandmarkResult {
 }
 
 fn check_len(index: usize, v: &[f32], expected: usize) -> Result<(), DecodeError> {
-    if v.len() != expected {
-        return Err(DecodeError::OutputSize { index, len: v.len(), expected });
-    }
-    Ok(())
+    mimic_vision::stage::check_len(MODEL, index, v, expected)
 }
 
 /// The landmark model's outputs on the mirror image of its crop (landmarks 63 in input pixels,
@@ -132,7 +126,7 @@ pub fn decode_hand_landmarks(
     padding: &Padding,
 ) -> Result<HandLandmarkResult, DecodeError> {
     if outputs.len() < 4 {
-        return Err(DecodeError::OutputSize { index: outputs.len(), len: 0, expected: 4 });
+        return Err(DecodeError::OutputSize { model: MODEL, index: outputs.len(), len: 0, expected: 4 });
     }
     check_len(0, &outputs[0], HAND_LANDMARK_COUNT * 3)?;
     check_len(1, &outputs[1], 1)?;

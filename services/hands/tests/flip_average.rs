@@ -4,7 +4,7 @@
 //! stays the hand's, and the landmarks stay near the one-pass ones. Needs models/
 //! (scripts/fetch-models.sh).
 
-mod support;
+use mimic_vision::testing as support;
 
 use mimic_hands::pipeline::HandLandmarkResult;
 use mimic_hands::{HandEstimator, HandsConfig, ImageView, RunMode};

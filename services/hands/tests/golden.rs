@@ -2,8 +2,6 @@
 //! (shared/golden/models): palm anchors, letterbox and ROI crops vs MediaPipe's crop tensors,
 //! palm detection / ROI / landmarks / handedness / next ROI vs the wheel. No runtime needed.
 
-mod support;
-
 use std::sync::{Arc, Mutex};
 
 use mimic_common::Handedness;
@@ -11,7 +9,7 @@ use mimic_hands::pipeline;
 use mimic_hands::{HandEstimator, HandsConfig, ModelRunner, RunMode};
 use mimic_vision::image_ops::{crop_to_tensor, letterbox, ImageView, NormRect, Padding};
 use mimic_vision::ssd::{generate_anchors, AnchorOptions};
-use support::*;
+use mimic_vision::testing::*;
 
 fn hand_image() -> (Vec<u8>, u32, u32) {
     load_rgb(&golden_dir().join("images/synth_hand_480.png"))
@@ -92,7 +90,7 @@ fn replay(model: &'static str, names: &'static [&'static str], calls: Arc<Mutex<
     Box::new(move |inputs: &[&[f32]]| {
         let (worst, frac) = level_diff(inputs[0], &expected_input, 0.0, 1.0);
         if worst > 1.01 || frac > 0.005 {
-            return Err(format!("{model}: input differs from MediaPipe's crop by {worst} levels ({frac})"));
+            return Err(format!("{model}: input differs from MediaPipe's crop by {worst} levels ({frac})").into());
         }
         *calls.lock().unwrap() += 1;
         Ok(outputs.clone())

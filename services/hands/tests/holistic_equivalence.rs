@@ -10,7 +10,7 @@
 //!
 //! Needs models/ (scripts/fetch-models.sh); fails with a message saying so when it is missing.
 
-mod support;
+use mimic_vision::testing as support;
 
 use std::collections::HashMap;
 

@@ -31,7 +31,7 @@
 //!
 //! Needs models/ (scripts/fetch-models.sh); fails with a message saying so when it is missing.
 
-mod support;
+use mimic_vision::testing as support;
 
 use mimic_common::landmarks_jsonl::{read_records, HandRecord, LandmarkRecord};
 use mimic_hands::pipeline::roi_from_landmarks;

@@ -7,7 +7,7 @@
 //!
 //! Needs models/ (scripts/fetch-models.sh); fails with a message saying so when it is missing.
 
-mod support;
+use mimic_vision::testing as support;
 
 use std::path::Path;
 

@@ -8,11 +8,9 @@
 //!   sh services/pose/benches/run.sh            (pose and hands; `run.sh pose` for pose alone)
 //! Prints figures; nothing is asserted (timings are not tests).
 
-mod support;
-
 use mimic_pose::{PoseConfig, PoseEstimator, RunMode};
 use mimic_vision::image_ops::{crop_to_tensor, letterbox, NormRect, RgbImage};
-use support::{load_frame_sets, repeats, stats, timed};
+use mimic_vision::testing::{load_frame_sets, repeats, stats, timed};
 
 /// The hot-path image operations alone, on a 1280x720 frame.
 fn image_ops(img: &RgbImage) {

@@ -6,14 +6,7 @@ use mimic_vision::LandmarkPrecision;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// Static-image mode detects every frame; video mode tracks from the previous frame's
-/// landmarks and (pose) smooths them, like MediaPipe's `static_image_mode` False.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RunMode {
-    Static,
-    Video,
-}
+pub use mimic_vision::stage::RunMode;
 
 /// Which models run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

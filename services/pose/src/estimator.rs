@@ -5,23 +5,19 @@ use std::time::Instant;
 use mimic_common::samples::{Landmark, PoseLandmarks, POSE_LANDMARK_COUNT};
 use mimic_vision::image_ops::{crop_to_tensor, letterbox, mirror_tensor, ImageError, ImageView, NormRect, TensorSpec};
 use mimic_vision::ssd::{generate_anchors, Anchor, AnchorOptions};
+use mimic_vision::stage::ModelError;
 
 use crate::config::{PoseConfig, RunMode};
 use crate::filters::{LandmarksSmoother, OneEuroParams, VisibilitySmoother};
 use crate::pipeline::{self, DecodeError, PoseLandmark, PoseModelOutputs, AUX_CENTER, AUX_SCALE, BODY_LANDMARK_COUNT};
 
-/// Runs one model: float32 NHWC inputs, outputs in MediaPipe's (interpreter) order (an output
-/// the pipeline never reads may be empty: the landmark session skips the segmentation mask). The
-/// seam between the pipeline and the model runtime, so the pipeline can be tested on recorded
-/// tensors.
-pub type ModelRunner = Box<dyn FnMut(&[&[f32]]) -> Result<Vec<Vec<f32>>, String> + Send>;
+pub use mimic_vision::stage::ModelRunner;
 
 #[derive(Debug, thiserror::Error)]
 pub enum PoseError {
-    #[error("cannot load the {what} model from {path}: {message}")]
-    ModelLoad { what: &'static str, path: String, message: String },
-    #[error("{what} model failed: {message}")]
-    Inference { what: &'static str, message: String },
+    /// Loading or running one of the models.
+    #[error(transparent)]
+    Model(#[from] ModelError),
     #[error(transparent)]
     Decode(#[from] DecodeError),
     #[error(transparent)]
@@ -135,12 +131,9 @@ impl PoseEstimator {
     pub fn detect(&mut self, image: ImageView<'_>) -> Result<Option<(NormRect, f32)>, PoseError> {
         let pad = letterbox(image, &pipeline::DETECTOR_INPUT, &mut self.detector_buf)?;
         let out = (self.detector)(&[&self.detector_buf])
-            .map_err(|message| PoseError::Inference { what: "pose detection", message })?;
+            .map_err(|source| ModelError::Inference { what: "pose detection", source })?;
         if out.len() < 2 {
-            return Err(PoseError::Inference {
-                what: "pose detection",
-                message: format!("{} outputs, expected 2", out.len()),
-            });
+            return Err(ModelError::Outputs { what: "pose detection", got: out.len(), expected: 2 }.into());
         }
         let det = pipeline::decode_person_detection(
             &out[0],
@@ -244,12 +237,12 @@ impl PoseEstimator {
         let kernel = (self.cfg.heatmap_kernel > 0).then_some(self.cfg.heatmap_kernel);
         let size = self.landmark_input.width;
         let out = (self.landmark_model)(&[&self.landmark_buf])
-            .map_err(|message| PoseError::Inference { what: "pose landmark", message })?;
+            .map_err(|source| ModelError::Inference { what: "pose landmark", source })?;
         let mut crop = pipeline::decode_in_crop(&PoseModelOutputs::from_outputs(&out)?, size, kernel)?;
         if self.cfg.flip_average.applies(self.cfg.mode == RunMode::Video) {
             mirror_tensor(&self.landmark_buf, &self.landmark_input, &mut self.mirrored_buf);
             let out = (self.landmark_model)(&[&self.mirrored_buf])
-                .map_err(|message| PoseError::Inference { what: "pose landmark (mirrored)", message })?;
+                .map_err(|source| ModelError::Inference { what: "pose landmark (mirrored)", source })?;
             let mirrored = pipeline::decode_in_crop(&PoseModelOutputs::from_outputs(&out)?, size, kernel)?;
             crop = crop.average(&mirrored.unmirrored());
         }

@@ -35,19 +35,13 @@ pub const NMS_MIN_SUPPRESSION_THRESHOLD: f32 = 0.3;
 pub const ROI_TRANSFORM: RectTransform =
     RectTransform { scale_x: 1.25, scale_y: 1.25, shift_x: 0.0, shift_y: 0.0, square_long: true };
 
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum DecodeError {
-    #[error("pose model output {index} has {len} values, expected {expected}")]
-    OutputSize { index: usize, len: usize, expected: usize },
-    #[error(transparent)]
-    Ssd(#[from] ssd::SsdError),
-}
+pub use mimic_vision::stage::DecodeError;
+
+/// The model name in this stage's decode errors.
+const MODEL: &str = "pose";
 
 fn check_len(index: usize, v: &[f32], expected: usize) -> Result<(), DecodeError> {
-    if v.len() != expected {
-        return Err(DecodeError::OutputSize { index, len: v.len(), expected });
-    }
-    Ok(())
+    mimic_vision::stage::check_len(MODEL, index, v, expected)
 }
 
 /// Detector outputs (boxes, score logits) -> the best person detection after weighted NMS, in
@@ -150,7 +144,7 @@ impl<'a> PoseModelOutputs<'a> {
     /// From the model's outputs in interpreter order.
     pub fn from_outputs(outputs: &'a [Vec<f32>]) -> Result<Self, DecodeError> {
         if outputs.len() < 5 {
-            return Err(DecodeError::OutputSize { index: outputs.len(), len: 0, expected: 5 });
+            return Err(DecodeError::OutputSize { model: MODEL, index: outputs.len(), len: 0, expected: 5 });
         }
         Ok(Self { landmarks: &outputs[0], flag: &outputs[1], heatmap: &outputs[3], world: &outputs[4] })
     }

@@ -3,7 +3,7 @@
 //! of a mirrored image is the mirror of the pose, up to the crops' resampling) where one pass is
 //! not, and stays close to the one-pass pose. Needs models/ (scripts/fetch-models.sh).
 
-mod support;
+use mimic_vision::testing as support;
 
 use mimic_pose::pipeline::PoseLandmarkResult;
 use mimic_pose::{ImageView, PoseConfig, PoseEstimator, RunMode};

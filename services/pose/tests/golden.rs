@@ -3,28 +3,16 @@
 //! detection/ROI decoding vs the wheel's detection, and the whole estimator (models replaced
 //! by their recorded TFLite outputs) vs the wheel's landmarks. Needs no model runtime.
 
-mod support;
-
 use std::sync::{Arc, Mutex};
 
 use mimic_pose::pipeline::{self, PoseModelOutputs};
 use mimic_pose::{ModelRunner, PoseConfig, PoseEstimator, RunMode};
 use mimic_vision::image_ops::{crop_to_tensor, letterbox, ImageView, NormRect, Padding};
 use mimic_vision::ssd::{generate_anchors, AnchorOptions};
-use support::*;
+use mimic_vision::testing::*;
 
 fn person() -> (Vec<u8>, u32, u32) {
     load_rgb(&golden_dir().join("images/person_384x512.png"))
-}
-
-fn rect(v: &serde_json::Value) -> NormRect {
-    NormRect {
-        x_center: f(&v["x_center"]),
-        y_center: f(&v["y_center"]),
-        width: f(&v["width"]),
-        height: f(&v["height"]),
-        rotation: f(&v["rotation"]),
-    }
 }
 
 fn assert_rect_close(a: &NormRect, b: &NormRect, tol: f32) {
@@ -110,7 +98,7 @@ fn replay(
     Box::new(move |inputs: &[&[f32]]| {
         let (worst, frac) = level_diff(inputs[0], &expected_input, lo, hi);
         if worst > 3.01 || frac > 0.10 {
-            return Err(format!("{model}: input differs from MediaPipe's crop by {worst} levels ({frac})"));
+            return Err(format!("{model}: input differs from MediaPipe's crop by {worst} levels ({frac})").into());
         }
         *calls.lock().unwrap() += 1;
         Ok(outputs.clone())

@@ -3,7 +3,7 @@
 //! (shared/data/dev, 1280x720) and the golden image; video mode on the 49-frame dev sequence.
 //! Needs models/ (scripts/fetch-models.sh); fails with a message saying so when it is missing.
 
-mod support;
+use mimic_vision::testing as support;
 
 use std::path::{Path, PathBuf};
 
