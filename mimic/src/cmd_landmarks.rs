@@ -1,11 +1,11 @@
 //! `mimic landmarks`: pose and hand landmarks for images or videos, in the JSON-lines schema of
-//! `shared/tools/mediapipe_reference.py` (logic: `mimic_pose::landmarks_run`).
+//! `shared/tools/mediapipe_reference.py` (logic: `mimic_perception::landmarks`).
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use mimic_hands::HandsConfig;
-use mimic_pose::landmarks_run::{self, median_p95, RunOptions};
+use mimic_perception::landmarks::{self, median_p95, RunOptions};
 use mimic_pose::{PoseConfig, RunMode};
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -86,9 +86,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(path) => {
             let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
             let mut w = std::io::BufWriter::new(file);
-            landmarks_run::run(&opts, &mut w)?
+            landmarks::run(&opts, &mut w)?
         }
-        None => landmarks_run::run(&opts, &mut std::io::stdout().lock())?,
+        None => landmarks::run(&opts, &mut std::io::stdout().lock())?,
     };
     tracing::info!(
         "{} frames ({} unreadable); person detector ran on {}, palm detector on {}",

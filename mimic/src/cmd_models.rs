@@ -168,7 +168,7 @@ fn calibrate(
     out_dir: Option<PathBuf>,
     if_missing: bool,
 ) -> anyhow::Result<()> {
-    use mimic_pose::landmarks_run::{self, RunOptions};
+    use mimic_perception::landmarks::{self, RunOptions};
     use mimic_vision::calibrate as cal;
     use mimic_vision::runtime::{load_calibration, sha256_hex};
     use mimic_vision::LandmarkPrecision;
@@ -209,7 +209,7 @@ fn calibrate(
             flip_for_handedness: false,
             hands_from_pose,
         };
-        match landmarks_run::run(&opts, &mut std::io::sink()) {
+        match landmarks::run(&opts, &mut std::io::sink()) {
             Ok(summary) => frames += summary.frames,
             Err(e) => {
                 cal::stop_recording();

@@ -13,7 +13,8 @@
 //!
 //! Models run through `mimic_vision`'s runtime ([`PoseEstimator::new`]);
 //! [`PoseEstimator::with_models`] takes any model runners (tests replay recorded tensors).
-//! [`landmarks_run`] is the logic of `mimic landmarks` (reference JSON-lines output).
+//! `mimic landmarks` (this estimator beside the hands estimator over files) is
+//! `mimic_perception::landmarks`.
 //!
 //! Equivalence with MediaPipe 0.10.14 (tests/golden.rs needs no runtime; tests/
 //! mediapipe_equivalence.rs runs the real models):
@@ -27,14 +28,13 @@
 //!   same input pixels: JPEGs are decoded with libjpeg-turbo like OpenCV
 //!   ([`mimic_vision::image_ops::decode_image_file`]); another decoder moved visibilities by
 //!   up to 0.18. Smoothing is fed the caller's timestamps; MediaPipe's legacy API uses
-//!   33 333 us per frame, which `landmarks_run` reproduces.
+//!   33 333 us per frame, which `mimic_perception::landmarks` reproduces.
 //! - With a user's `.task` the legacy pipeline parameters are kept (NMS 0.3, heatmap kernel 9,
 //!   aux-landmark tracking), not the Tasks API's.
 
 pub mod config;
 pub mod estimator;
 pub mod filters;
-pub mod landmarks_run;
 pub mod models;
 pub mod pipeline;
 

@@ -1,12 +1,13 @@
 //! `mimic landmarks` logic end to end: JSON lines in the reference schema that read back with
-//! `mimic_common::landmarks_jsonl` and agree with MediaPipe's own file; a video through ffmpeg.
+//! `mimic_common::landmarks_jsonl` and agree with MediaPipe's own file; a video through capture's
+//! decoder (ffmpeg).
 //! Needs models/ (scripts/fetch-models.sh) and, for the video case, `ffmpeg` on PATH.
 
 use std::path::PathBuf;
 
 use mimic_common::landmarks_jsonl::read_records;
 use mimic_hands::HandsConfig;
-use mimic_pose::landmarks_run::{run, RunOptions};
+use mimic_perception::{run, RunOptions};
 use mimic_pose::{PoseConfig, RunMode};
 
 fn options(inputs: Vec<PathBuf>, mode: RunMode) -> RunOptions {
@@ -106,7 +107,7 @@ fn tempfile_dir(name: &str) -> PathBuf {
 }
 
 #[test]
-fn video_file_is_decoded_with_ffmpeg_and_tracked() {
+fn video_file_is_decoded_by_capture_and_tracked() {
     let seq = mimic_common::config::shared_dir().join("data/dev-sequence");
     let dir = tempfile_dir("video");
     let video = dir.join("clip.mp4");

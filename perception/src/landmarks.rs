@@ -4,19 +4,21 @@
 //!
 //! Frames are numbered in input order across all inputs; like MediaPipe's legacy Python API the
 //! clock advances 33 333 us per frame (the smoothing filters see 30 Hz). Images are decoded like
-//! OpenCV (JPEG through libjpeg-turbo); videos through an `ffmpeg` subprocess (RGB24), whose
-//! YUV -> RGB conversion may differ by a level from OpenCV's `VideoCapture`.
+//! OpenCV (JPEG through libjpeg-turbo); videos through the capture stage's decoder
+//! ([`mimic_capture::VideoSource`]: an `ffmpeg` subprocess, 4:2:0 planes converted to RGB with the
+//! stream's own matrix and range), whose YUV -> RGB conversion may differ by a level from
+//! OpenCV's `VideoCapture`.
 
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::time::Instant;
 
+use mimic_capture::{CaptureError, Source, VideoSource};
 use mimic_common::landmarks_jsonl::{write_record, HandRecord, HandednessRecord, LandmarkRecord, PoseRecord};
 use mimic_hands::{HandEstimator, HandsConfig, HandsError};
+use mimic_pose::{PoseConfig, PoseError, PoseEstimator};
 use mimic_vision::image_ops::{decode_image_file, ImageView, RgbImage};
-
-use crate::{PoseConfig, PoseError, PoseEstimator, RunMode};
+use mimic_vision::stage::RunMode;
 
 /// Frame clock of MediaPipe's legacy Python API (`SolutionBase`).
 pub const FRAME_INTERVAL_US: u64 = 33_333;
@@ -27,8 +29,8 @@ pub enum RunError {
     Pose(#[from] PoseError),
     #[error(transparent)]
     Hands(#[from] HandsError),
-    #[error("video {path}: {message}")]
-    Video { path: String, message: String },
+    #[error(transparent)]
+    Video(#[from] CaptureError),
     #[error("writing the output: {0}")]
     Output(#[from] std::io::Error),
     #[error("options: {0}")]
@@ -84,66 +86,21 @@ fn is_video(p: &Path) -> bool {
     )
 }
 
-/// Decoded frames of a video, read from `ffmpeg` as raw RGB24.
+/// The frames of a video file, decoded by the capture stage's decoder, played once.
 struct VideoFrames {
-    path: String,
-    child: Child,
-    width: u32,
-    height: u32,
+    source: VideoSource,
 }
 
 impl VideoFrames {
     fn open(path: &Path) -> Result<Self, RunError> {
-        let p = path.display().to_string();
-        let err = |message: String| RunError::Video { path: p.clone(), message };
-        let probe = Command::new("ffprobe")
-            .args(["-v", "error", "-select_streams", "v:0", "-show_entries", "stream=width,height", "-of", "csv=p=0"])
-            .arg(path)
-            .output()
-            .map_err(|e| err(format!("cannot run ffprobe (install ffmpeg): {e}")))?;
-        let text = String::from_utf8_lossy(&probe.stdout);
-        let dims: Vec<u32> = text.trim().split(',').filter_map(|s| s.trim().parse().ok()).collect();
-        if !probe.status.success() || dims.len() != 2 || dims[0] == 0 || dims[1] == 0 {
-            return Err(err(format!(
-                "ffprobe found no video stream: {}",
-                String::from_utf8_lossy(&probe.stderr).trim()
-            )));
-        }
-        let child = Command::new("ffmpeg")
-            .args(["-loglevel", "error", "-i"])
-            .arg(path)
-            .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
-            .stdout(Stdio::piped())
-            .stdin(Stdio::null())
-            .spawn()
-            .map_err(|e| err(format!("cannot run ffmpeg: {e}")))?;
-        Ok(Self { path: p, child, width: dims[0], height: dims[1] })
+        Ok(Self { source: VideoSource::open(path, 1)? })
     }
 
     fn next_frame(&mut self) -> Result<Option<RgbImage>, RunError> {
-        let mut data = vec![0u8; self.width as usize * self.height as usize * 3];
-        let out = self.child.stdout.as_mut().expect("piped stdout");
-        let mut filled = 0;
-        while filled < data.len() {
-            match out.read(&mut data[filled..]) {
-                Ok(0) => break,
-                Ok(n) => filled += n,
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(RunError::Video { path: self.path.clone(), message: e.to_string() }),
-            }
-        }
-        if filled < data.len() {
-            let _ = self.child.wait();
-            return Ok(None);
-        }
-        Ok(Some(RgbImage { data, width: self.width, height: self.height }))
-    }
-}
-
-impl Drop for VideoFrames {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        let Some((width, height)) = self.source.peek_size()? else { return Ok(None) };
+        let mut data = vec![0u8; width as usize * height as usize * 3];
+        self.source.read_into(&mut data)?;
+        Ok(Some(RgbImage { data, width, height }))
     }
 }
 
@@ -153,12 +110,8 @@ pub fn run<W: Write>(opts: &RunOptions, out: &mut W) -> Result<RunSummary, RunEr
         Some(c) => Some(PoseEstimator::new(&PoseConfig { mode: opts.mode, ..c.clone() })?),
         None => None,
     };
-    let hands_mode = match opts.mode {
-        RunMode::Static => mimic_hands::RunMode::Static,
-        RunMode::Video => mimic_hands::RunMode::Video,
-    };
     let mut hands = match &opts.hands {
-        Some(c) => Some(HandEstimator::new(&HandsConfig { mode: hands_mode, ..c.clone() })?),
+        Some(c) => Some(HandEstimator::new(&HandsConfig { mode: opts.mode, ..c.clone() })?),
         None => None,
     };
     if opts.hands_from_pose && !opts.hands.as_ref().is_some_and(|c| c.from_pose.enabled) {

@@ -6,7 +6,7 @@
 //! as the services; `landmark_workers = 1`). Last, the hands stage's wall time per frame with
 //! `landmark_workers = 1` vs `2` (the second ROI on a worker thread), alternating, and its CPU
 //! per frame with the hand landmark model in float32 vs int8 (`landmark_precision`).
-//!   cargo run --release -p mimic-pose --example stage_profile [-- LOOPS]
+//!   cargo run --release -p mimic-perception --example stage_profile [-- LOOPS]
 //! Prints figures; nothing is asserted.
 
 use std::path::PathBuf;
