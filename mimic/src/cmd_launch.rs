@@ -2,8 +2,8 @@
 
 use std::path::PathBuf;
 
+use crate::launch::{default_bin_dir, launch, LaunchOptions};
 use mimic_common::config::PipelineConfig;
-use mimic_recorder::launch::{default_bin_dir, launch, LaunchOptions};
 use mimic_transport::Stage;
 
 #[derive(clap::Args)]

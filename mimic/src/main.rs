@@ -11,6 +11,7 @@ mod cmd_record;
 mod cmd_render;
 mod cmd_replay;
 mod cmd_servo_sim;
+mod launch;
 
 use clap::{Parser, Subcommand};
 

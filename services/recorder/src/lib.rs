@@ -13,7 +13,6 @@
 //! Session metadata: the pipeline config, versions, the models' pinned sha256, and at the end
 //! the recorder's counts (received, written, dropped).
 
-pub mod launch;
 pub mod profile;
 pub mod reader;
 pub mod record;

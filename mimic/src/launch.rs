@@ -1,7 +1,9 @@
-//! `mimic launch`: starts the pipeline's service processes, prefixes their logs, waits until
-//! each reports ready, starts the source, and with a finite source stops everything once the
-//! stages have drained (the recording is then complete). A service that dies is reported and
-//! stops the whole pipeline (nothing is restarted silently); Ctrl-C stops all.
+//! The launcher behind `mimic launch`: starts the pipeline's service processes, prefixes their
+//! logs, waits until each reports ready, starts the source, and with a finite source stops
+//! everything once the stages have drained (the recording is then complete). A service that dies
+//! is reported and stops the whole pipeline (nothing is restarted silently); Ctrl-C stops all.
+//! It belongs to the command line: it knows every service binary and their flags, and no stage
+//! library needs it.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::{BufRead, BufReader, Write};
@@ -165,9 +167,7 @@ fn stop_all(services: &mut [Service], order: &[Stage], timeout: Duration) {
 /// What a launch ended with.
 #[derive(Debug, Clone)]
 pub struct LaunchOutcome {
-    pub started: Vec<Stage>,
-    pub end_frame: Option<u64>,
-    pub drained: BTreeSet<Stage>,
+    /// Each started service's exit code, by stage name (None: ended by a signal).
     pub exit_codes: BTreeMap<String, Option<i32>>,
 }
 
@@ -269,7 +269,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
     if !failed.is_empty() {
         bail!("services failed while stopping: {}", failed.join(", "));
     }
-    Ok(LaunchOutcome { started: stages, end_frame, drained, exit_codes })
+    Ok(LaunchOutcome { exit_codes })
 }
 
 fn handle_event(
