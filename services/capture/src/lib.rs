@@ -5,7 +5,8 @@
 //! file (an `ffmpeg` subprocess, see [`video`]), an image folder or glob, or a landmark
 //! JSON-lines file (MediaPipe's reference format) whose records are published as landmarks in
 //! place of the pose and hands stages, with their images as frames when the paths resolve.
-//! No IPC here: the binary wires a source to the transport.
+//! The stage's loop ([`stage`]: pacing, plays, end of stream) is written against a port; no IPC
+//! here: the binary implements the port with the transport.
 
 use std::path::{Path, PathBuf};
 
@@ -14,6 +15,7 @@ use mimic_common::{HandLandmarks, PoseLandmarks};
 
 #[cfg(feature = "camera")]
 mod camera;
+pub mod stage;
 mod video;
 
 pub use video::{probe_video, yuv420_to_rgb8, DecodedLayout, VideoInfo, VideoSource, YuvMatrix};

@@ -1,17 +1,21 @@
 //! `mimic-capture`: publishes frames from a camera, video file, image folder/glob or a landmark
-//! JSON-lines file (then also the recorded landmarks, in place of pose and hands).
+//! JSON-lines file (then also the recorded landmarks, in place of pose and hands). The loop is
+//! `mimic_capture::stage`; this binary parses the flags, opens the source and the transport and
+//! implements the stage's port with the transport.
 
 use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use mimic_capture::{open_source, parse_source, CameraSettings, RatePacer, Source, SourceSpec};
-use mimic_common::clock::monotonic_ns;
+use mimic_capture::stage::{self, CapturePort, PlaySettings};
+use mimic_capture::{open_source, parse_source, CameraSettings, CaptureError, SourceSpec};
 use mimic_common::config::{ImageEncoding, PipelineConfig};
-use mimic_common::{FrameHeader, HandLandmarks, PixelFormat, PoseLandmarks, SampleMeta};
+use mimic_common::{FrameHeader, HandLandmarks, PoseLandmarks};
 use mimic_transport::service::PipelineArgs;
-use mimic_transport::{FramePublisher, SamplePublisher, Stage, StageEventKind, Transport};
+use mimic_transport::{
+    ControlPublisher, FramePublisher, SamplePublisher, Stage, StageEventKind, Transport, TransportError,
+};
 
 #[derive(Parser)]
 #[command(
@@ -45,11 +49,53 @@ fn main() -> std::process::ExitCode {
     mimic_transport::service::exit_code(run(Args::parse()))
 }
 
-struct Outputs {
+/// The stage's port on the pipeline's topics.
+struct Pipeline {
+    control: ControlPublisher,
     frames: Option<FramePublisher>,
-    /// Whether frames carry the source's own JPEG after their pixels (the recorder stores JPEG).
-    source_jpeg: bool,
     landmarks: Option<(SamplePublisher<PoseLandmarks>, SamplePublisher<HandLandmarks>)>,
+}
+
+impl CapturePort for Pipeline {
+    type Error = TransportError;
+    fn frame_capacity(&self) -> Option<usize> {
+        self.frames.as_ref().map(FramePublisher::max_frame_bytes)
+    }
+    fn publish_frame<F>(&mut self, header: FrameHeader, fill: F) -> Result<Result<(), CaptureError>, TransportError>
+    where
+        F: FnOnce(&mut [u8]) -> Result<(), CaptureError>,
+    {
+        match &self.frames {
+            Some(frames) => frames.publish_with(header, fill).map(|sent| sent.map(|_| ())),
+            None => Err(TransportError::Invalid("this capture publishes no frames".into())),
+        }
+    }
+    fn publishes_landmarks(&self) -> bool {
+        self.landmarks.is_some()
+    }
+    fn publish_landmarks(&mut self, pose: &PoseLandmarks, hands: &HandLandmarks) -> Result<(), TransportError> {
+        if let Some((pose_pub, hands_pub)) = &self.landmarks {
+            pose_pub.publish(pose)?;
+            hands_pub.publish(hands)?;
+        }
+        Ok(())
+    }
+    fn subscriber_count(&self) -> usize {
+        match (&self.frames, &self.landmarks) {
+            (Some(f), _) => f.subscriber_count(),
+            (None, Some((p, _))) => p.subscriber_count(),
+            (None, None) => 0,
+        }
+    }
+    fn ready(&mut self) -> Result<(), TransportError> {
+        self.control.send(StageEventKind::Ready, 0)
+    }
+    fn end_of_stream(&mut self, last_frame: u64) -> Result<(), TransportError> {
+        self.control.send(StageEventKind::EndOfStream, last_frame)
+    }
+    fn stop_requested(&self) -> bool {
+        mimic_transport::shutdown_requested()
+    }
 }
 
 fn run(args: Args) -> Result<()> {
@@ -99,162 +145,18 @@ fn run(args: Args) -> Result<()> {
     } else {
         None
     };
-    let out = Outputs { frames, source_jpeg, landmarks };
+    let mut port = Pipeline { control, frames, landmarks };
     tracing::info!(
-        source = %source_name, rate_fps, loop_count, frames = out.frames.is_some(), source_jpeg,
-        landmarks = out.landmarks.is_some(), domain = %cfg.ipc.domain, "capture ready"
+        source = %source_name, rate_fps, loop_count, frames = port.frames.is_some(), source_jpeg,
+        landmarks = port.landmarks.is_some(), domain = %cfg.ipc.domain, "capture ready"
     );
-    control.send(StageEventKind::Ready, 0)?;
-    wait_for_subscribers(&out, args.wait_subscribers)?;
-
-    let result = play(&mut *source, &out, rate_fps, loop_count);
-    let last_frame = match &result {
-        Ok(last) => *last,
-        Err((last, _)) => *last,
+    let settings = PlaySettings {
+        rate_fps,
+        loop_count,
+        source_jpeg,
+        wait_subscribers: args.wait_subscribers,
+        linger: Duration::from_millis(cfg.capture.linger_after_end_ms),
     };
-    if source.is_finite() || result.is_err() {
-        if let Some(last) = last_frame {
-            control.send(StageEventKind::EndOfStream, last)?;
-            tracing::info!(last_frame = last, "end of stream");
-        }
-        // Keep the publishers alive a moment so subscribers take what is queued.
-        let linger = Duration::from_millis(cfg.capture.linger_after_end_ms);
-        let until = std::time::Instant::now() + linger;
-        while std::time::Instant::now() < until && !mimic_transport::shutdown_requested() {
-            std::thread::sleep(Duration::from_millis(10));
-        }
-    }
-    result.map(|_| ()).map_err(|(_, e)| e)
-}
-
-fn wait_for_subscribers(out: &Outputs, wanted: usize) -> Result<()> {
-    if wanted == 0 {
-        return Ok(());
-    }
-    let count = || match (&out.frames, &out.landmarks) {
-        (Some(f), _) => f.subscriber_count(),
-        (None, Some((p, _))) => p.subscriber_count(),
-        (None, None) => wanted,
-    };
-    let start = std::time::Instant::now();
-    while count() < wanted {
-        if mimic_transport::shutdown_requested() {
-            return Ok(());
-        }
-        if start.elapsed() > Duration::from_secs(30) {
-            anyhow::bail!("only {} of {wanted} subscribers appeared within 30 s", count());
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    stage::run(&mut *source, &mut port, &settings)?;
     Ok(())
-}
-
-/// Sleeps `ns` in slices so that a shutdown request is seen promptly.
-fn sleep_ns(ns: u64) {
-    let until = std::time::Instant::now() + Duration::from_nanos(ns);
-    loop {
-        let now = std::time::Instant::now();
-        if now >= until || mimic_transport::shutdown_requested() {
-            return;
-        }
-        std::thread::sleep((until - now).min(Duration::from_millis(50)));
-    }
-}
-
-/// Plays the source; returns the last frame id published (or it with the error that stopped it).
-fn play(
-    source: &mut dyn Source,
-    out: &Outputs,
-    rate_fps: f64,
-    loop_count: u32,
-) -> std::result::Result<Option<u64>, (Option<u64>, anyhow::Error)> {
-    let mut pacer = RatePacer::new(if source.is_finite() { rate_fps } else { 0.0 });
-    let mut frame_id: u64 = 0;
-    let mut last: Option<u64> = None;
-    let mut play_index: u32 = 0;
-    let per_play = source.frame_count();
-    let mut in_play: u64 = 0;
-    loop {
-        if mimic_transport::shutdown_requested() {
-            tracing::info!("stopping on request");
-            return Ok(last);
-        }
-        let size = source.peek_size().map_err(|e| (last, e.into()))?;
-        let Some((width, height)) = size else {
-            play_index += 1;
-            if !source.is_finite() || (loop_count != 0 && play_index >= loop_count) {
-                return Ok(last);
-            }
-            source.rewind().map_err(|e| (last, e.into()))?;
-            in_play = 0;
-            continue;
-        };
-        sleep_ns(pacer.wait_ns(monotonic_ns()));
-        if mimic_transport::shutdown_requested() {
-            return Ok(last);
-        }
-        let is_last_play = loop_count != 0 && play_index + 1 >= loop_count;
-        let end_of_stream = source.is_finite() && is_last_play && per_play.is_some_and(|n| in_play + 1 >= n);
-        let capture_ns = monotonic_ns();
-        let header = FrameHeader {
-            frame_id,
-            capture_ns,
-            width,
-            height,
-            stride: width * 3,
-            pixel_format: PixelFormat::Rgb8 as u32,
-            end_of_stream: end_of_stream as u8,
-            ..FrameHeader::default()
-        };
-        let frames = out.frames.as_ref().filter(|_| source.next_has_pixels());
-        let info = if let Some(frames) = frames {
-            let pixels_len = header.pixels_len();
-            let jpeg_len = if out.source_jpeg {
-                match source.next_source_jpeg().map_err(|e| (last, e.into()))? {
-                    Some(jpeg) if pixels_len + jpeg.len() <= frames.max_frame_bytes() => jpeg.len(),
-                    _ => 0,
-                }
-            } else {
-                0
-            };
-            let header = FrameHeader { source_jpeg_len: jpeg_len as u32, ..header };
-            let mut info = None;
-            let sent = frames.publish_with(header, |dst| {
-                let (pixels, jpeg_slot) = dst.split_at_mut(pixels_len);
-                if jpeg_len > 0 {
-                    // The same bytes as above: the source holds them until read_into.
-                    match source.next_source_jpeg()? {
-                        Some(jpeg) if jpeg.len() == jpeg_len => jpeg_slot.copy_from_slice(jpeg),
-                        _ => {
-                            return Err(mimic_capture::CaptureError::Invalid {
-                                source_name: "capture".into(),
-                                reason: format!("frame {frame_id}: the source's JPEG changed before it was sent"),
-                            })
-                        }
-                    }
-                }
-                source.read_into(pixels).map(|i| info = Some(i))
-            });
-            match sent {
-                Ok(Ok(_)) => {}
-                Ok(Err(e)) => return Err((last, anyhow::Error::from(e).context(format!("frame {frame_id}")))),
-                Err(e) => return Err((last, e.into())),
-            }
-            info
-        } else {
-            Some(source.read_without_pixels().map_err(|e| (last, e.into()))?)
-        };
-        if let (Some((pose_pub, hands_pub)), Some(landmarks)) = (&out.landmarks, info.and_then(|i| i.landmarks)) {
-            let meta = SampleMeta { frame_id, capture_ns, received_ns: capture_ns, published_ns: 0 };
-            let mut pose = landmarks.pose;
-            pose.meta = meta;
-            let mut hands = landmarks.hands;
-            hands.meta = meta;
-            pose_pub.publish(&pose).map_err(|e| (last, e.into()))?;
-            hands_pub.publish(&hands).map_err(|e| (last, e.into()))?;
-        }
-        last = Some(frame_id);
-        frame_id += 1;
-        in_play += 1;
-    }
 }

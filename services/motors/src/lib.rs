@@ -45,7 +45,8 @@
 //! Layers: [`protocol`] (packets, both protocols, both directions), [`bus`] (the
 //! [`bus::ServoBus`] trait: 2.0 via `dynamixel2`, 1.0 via our packets over `serial2`),
 //! [`control_table`], [`motion`] (pure safety and motion logic), [`controller`],
-//! [`emulator`] (simulated servos on a pty; `mimic servo-sim`).
+//! [`emulator`] (simulated servos on a pty; `mimic servo-sim`), [`stage`] (the service's control
+//! loop behind a port: goals in, robot state out; the binary wires it to the transport).
 
 pub mod bus;
 pub mod config;
@@ -55,6 +56,7 @@ pub mod emulator;
 pub mod motion;
 pub mod protocol;
 pub mod render;
+pub mod stage;
 
 pub use config::{ExitAction, MotionMode, MotorsConfig, SequenceConfig, SequenceGroup, WatchdogAction};
 pub use controller::{MotorController, MotorError};

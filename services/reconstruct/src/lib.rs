@@ -7,7 +7,9 @@
 //! - [`paper`]: the paper's formulas, one public function per angle;
 //! - [`forward`]: the forward model (target angles -> synthetic landmarks) used by the tests;
 //! - [`mapping`]: angle -> NICO degrees -> servo ticks;
-//! - [`config`]: `config/reconstruct.toml`; [`cli`]: `mimic angles`.
+//! - [`config`]: `config/reconstruct.toml`; [`cli`]: `mimic angles`;
+//! - [`join`], [`stage`]: the reconstruct service's loop behind a port (poses and hands in, angles
+//!   and goals out), which the `mimic-reconstruct` binary wires to the transport.
 //!
 //! A new method adds a [`Method`] variant and one arm in the `match` of [`reconstruct`].
 
@@ -18,9 +20,11 @@ pub mod forward;
 pub mod geom;
 pub mod hand_carry;
 pub mod improved;
+pub mod join;
 pub mod mapping;
 pub mod paper;
 pub mod prepare;
+pub mod stage;
 
 use mimic_common::samples::{ArmAngles, HandLandmarks, PoseLandmarks, SampleMeta};
 use mimic_common::Arm;

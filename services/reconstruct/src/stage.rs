@@ -1,0 +1,311 @@
+//! The reconstruct stage's loop as library code, behind a small port: poses and hands in
+//! ([`ReconstructPort::next_pose`], [`ReconstructPort::next_hands`]), angles and motor goals out.
+//! The `mimic-reconstruct` binary implements the port with the transport (subscribers, publishers,
+//! the end-of-stream watch, a wait set); the tests below implement it in process.
+//!
+//! Per frame, in frame order ([`Joiner`]): the stream reconstruction (the improved method's
+//! temporal depth-sign consistency and T-pose calibration, timed by capture stamps so that a
+//! replay with shifted stamps reconstructs identically), the angle filter (`[filter]`; a
+//! pass-through when off), the goal mapper (which holds each joint's previous goal).
+
+use std::time::{Duration, Instant};
+
+use mimic_common::clock::monotonic_ns;
+use mimic_common::port::Wake;
+use mimic_common::{ArmAngles, HandLandmarks, MotorGoals, PoseLandmarks};
+use mimic_nico::NicoConfig;
+
+use crate::filter::AngleFilter;
+use crate::improved::CalibrationEvent;
+use crate::join::{Joined, Joiner};
+use crate::mapping::{GoalMapper, MissingJoint};
+use crate::{ReconstructConfig, ReconstructOptions, StreamReconstructor};
+
+/// Longest the loop waits for input before it looks again (end of stream, shutdown).
+const MAX_WAIT: Duration = Duration::from_millis(200);
+
+/// What the reconstruct stage's loop takes from and gives to the pipeline.
+pub trait ReconstructPort {
+    type Error;
+    /// Blocks until an input may have arrived, `timeout` passed, or the stage is to stop.
+    fn wait(&mut self, timeout: Duration) -> Result<Wake, Self::Error>;
+    /// The next queued hand sample, if any.
+    fn next_hands(&mut self) -> Result<Option<HandLandmarks>, Self::Error>;
+    /// The next queued pose, if any.
+    fn next_pose(&mut self) -> Result<Option<PoseLandmarks>, Self::Error>;
+    /// Publishes a frame's angles; returns their publish stamp.
+    fn publish_angles(&mut self, angles: &ArmAngles) -> Result<u64, Self::Error>;
+    /// Publishes a frame's motor goals.
+    fn publish_goals(&mut self, goals: &MotorGoals) -> Result<(), Self::Error>;
+    /// The outputs of frame `frame_id` are out (a finite source's last frame drains the stage).
+    fn frame_done(&mut self, frame_id: u64) -> Result<(), Self::Error>;
+    /// A wait timed out and no frame was ready.
+    fn idle(&mut self) -> Result<(), Self::Error>;
+}
+
+/// Counts of a [`ReconstructStage::run`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StageSummary {
+    /// Frames whose angles and goals were published.
+    pub frames: u64,
+    /// Hand samples that came after their pose had left (dropped).
+    pub late_hands: u64,
+}
+
+/// The reconstruct stage: joiner, stream reconstruction, filter and goal mapper.
+pub struct ReconstructStage {
+    options: ReconstructOptions,
+    stream: StreamReconstructor,
+    filter: AngleFilter,
+    mapper: GoalMapper,
+    joiner: Joiner,
+}
+
+impl ReconstructStage {
+    /// The stage as `cfg` (config/reconstruct.toml) and `nico` say; a pose waits at most
+    /// `hands_wait` for its hands, at most `max_pending_frames` poses wait at a time.
+    pub fn new(
+        cfg: &ReconstructConfig,
+        nico: &NicoConfig,
+        hands_wait: Duration,
+        max_pending_frames: usize,
+    ) -> Result<Self, MissingJoint> {
+        Ok(Self {
+            options: cfg.options(),
+            stream: StreamReconstructor::from_config(cfg),
+            filter: AngleFilter::new(cfg.filter),
+            mapper: GoalMapper::new(nico)?,
+            joiner: Joiner::new(hands_wait, max_pending_frames),
+        })
+    }
+
+    /// How long a pose waits for its hands.
+    pub fn hands_wait(&self) -> Duration {
+        self.joiner.wait()
+    }
+
+    /// Runs until the port says stop ([`Wake::Shutdown`]) or fails.
+    pub fn run<P: ReconstructPort>(&mut self, port: &mut P) -> Result<StageSummary, P::Error> {
+        let mut frames = 0u64;
+        loop {
+            let timeout = self
+                .joiner
+                .next_deadline()
+                .map(|d| d.saturating_duration_since(Instant::now()))
+                .unwrap_or(MAX_WAIT)
+                .min(MAX_WAIT);
+            let wake = port.wait(timeout)?;
+            if wake == Wake::Shutdown {
+                break;
+            }
+            // Hands first: a pose that arrives in this same wake-up then finds its hands at once.
+            while let Some(h) = port.next_hands()? {
+                self.joiner.push_hands(h, monotonic_ns());
+            }
+            while let Some(p) = port.next_pose()? {
+                self.joiner.push_pose(p, monotonic_ns(), Instant::now());
+            }
+            while let Some(h) = port.next_hands()? {
+                self.joiner.push_hands(h, monotonic_ns());
+            }
+            let ready = self.joiner.ready(Instant::now());
+            if ready.is_empty() && wake == Wake::Timeout {
+                port.idle()?;
+            }
+            for joined in ready {
+                let goals = self.frame(&joined, |angles| port.publish_angles(angles))?;
+                port.publish_goals(&goals)?;
+                frames += 1;
+                port.frame_done(joined.pose.meta.frame_id)?;
+            }
+        }
+        Ok(StageSummary { frames, late_hands: self.joiner.late_hands() })
+    }
+
+    /// One joined frame: its angles, published through `publish` (which returns the stamp),
+    /// and the goals mapped from them.
+    fn frame<E>(
+        &mut self,
+        joined: &Joined,
+        publish: impl FnOnce(&ArmAngles) -> Result<u64, E>,
+    ) -> Result<MotorGoals, E> {
+        let frame_id = joined.pose.meta.frame_id;
+        let (mut angles, event) =
+            self.stream.reconstruct_with_events(&joined.pose, joined.hands.as_ref(), &self.options);
+        match event {
+            Some(CalibrationEvent::Calibrated(c)) => tracing::info!(
+                frame = frame_id,
+                shoulder_drop_per_torso = c.shoulder_drop_per_torso,
+                "calibrated on the person's T-pose"
+            ),
+            Some(CalibrationEvent::Forgotten) => tracing::info!(frame = frame_id, "person gone: calibration cleared"),
+            None => {}
+        }
+        angles.meta = joined.pose.meta;
+        let mut angles = self.filter.apply(&angles);
+        angles.meta.received_ns = joined.received_ns;
+        angles.meta.published_ns = publish(&angles)?;
+        let mut goals = self.mapper.map(&angles);
+        goals.meta.received_ns = joined.received_ns;
+        Ok(goals)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::VecDeque;
+
+    use mimic_common::landmarks_jsonl::read_records;
+    use mimic_common::{ArmJoint, SampleMeta};
+
+    /// What the pipeline delivers at one wake-up: samples, or nothing (time passes).
+    enum Step {
+        Deliver(Vec<PoseLandmarks>, Vec<HandLandmarks>),
+        Quiet,
+    }
+
+    /// An in-process port: each wait takes the next step of a script; the outputs are kept.
+    #[derive(Default)]
+    struct ScriptedPort {
+        script: VecDeque<Step>,
+        poses: VecDeque<PoseLandmarks>,
+        hands: VecDeque<HandLandmarks>,
+        angles: Vec<ArmAngles>,
+        goals: Vec<MotorGoals>,
+        done: Vec<u64>,
+        idles: usize,
+    }
+
+    impl ReconstructPort for ScriptedPort {
+        type Error = std::convert::Infallible;
+        fn wait(&mut self, timeout: Duration) -> Result<Wake, Self::Error> {
+            Ok(match self.script.pop_front() {
+                None => Wake::Shutdown,
+                Some(Step::Deliver(p, h)) => {
+                    self.poses.extend(p);
+                    self.hands.extend(h);
+                    Wake::Notified
+                }
+                Some(Step::Quiet) => {
+                    std::thread::sleep(timeout);
+                    Wake::Timeout
+                }
+            })
+        }
+        fn next_hands(&mut self) -> Result<Option<HandLandmarks>, Self::Error> {
+            Ok(self.hands.pop_front())
+        }
+        fn next_pose(&mut self) -> Result<Option<PoseLandmarks>, Self::Error> {
+            Ok(self.poses.pop_front())
+        }
+        /// Stamps the sample as the transport does (the stamp is the publish time).
+        fn publish_angles(&mut self, angles: &ArmAngles) -> Result<u64, Self::Error> {
+            let stamp = 1_001 + self.angles.len() as u64;
+            self.angles.push(ArmAngles { meta: SampleMeta { published_ns: stamp, ..angles.meta }, ..*angles });
+            Ok(stamp)
+        }
+        fn publish_goals(&mut self, goals: &MotorGoals) -> Result<(), Self::Error> {
+            self.goals.push(*goals);
+            Ok(())
+        }
+        fn frame_done(&mut self, frame_id: u64) -> Result<(), Self::Error> {
+            self.done.push(frame_id);
+            Ok(())
+        }
+        fn idle(&mut self) -> Result<(), Self::Error> {
+            self.idles += 1;
+            Ok(())
+        }
+    }
+
+    /// The bundled gesture's first `n` records as the pose and hands stages would publish them.
+    fn gesture(n: usize) -> Vec<(PoseLandmarks, HandLandmarks)> {
+        let path = mimic_common::config::repo_root().join("samples/gesture/mediapipe_reference_video.jsonl");
+        read_records(&path)
+            .unwrap()
+            .iter()
+            .take(n)
+            .enumerate()
+            .map(|(i, r)| {
+                let (mut p, mut h) = (r.pose_landmarks().unwrap(), r.hand_landmarks().unwrap());
+                for meta in [&mut p.meta, &mut h.meta] {
+                    meta.frame_id = i as u64;
+                    meta.capture_ns = 1_000_000_000 + i as u64 * 33_333_333;
+                }
+                (p, h)
+            })
+            .collect()
+    }
+
+    fn stage(hands_wait: Duration) -> ReconstructStage {
+        let cfg = ReconstructConfig::load_default().unwrap();
+        ReconstructStage::new(&cfg, &NicoConfig::load_default().unwrap(), hands_wait, 8).unwrap()
+    }
+
+    /// Every angle of a sample as bits (NaN = invalid compares equal to itself).
+    fn bits(a: &ArmAngles) -> Vec<Option<u32>> {
+        a.arms.iter().flat_map(|arm| ArmJoint::ALL.map(|j| arm.get_rad(j).map(f32::to_bits))).collect()
+    }
+
+    #[test]
+    fn frames_leave_in_order_with_their_hands_as_the_library_reconstructs_them() {
+        let frames = gesture(4);
+        let (p, h): (Vec<_>, Vec<_>) = frames.iter().copied().unzip();
+        // Frame 0 complete; frame 1's pose before its hands; frame 2's hands never come (the
+        // hands stage skipped it: frame 3's hands let it go at once); frame 3 last.
+        let script = VecDeque::from([
+            Step::Deliver(vec![p[0]], vec![h[0]]),
+            Step::Deliver(vec![p[1]], vec![]),
+            Step::Deliver(vec![], vec![h[1]]),
+            Step::Deliver(vec![p[2]], vec![]),
+            Step::Deliver(vec![p[3]], vec![h[3]]),
+        ]);
+        let mut port = ScriptedPort { script, ..ScriptedPort::default() };
+        let summary = stage(Duration::from_secs(10)).run(&mut port).unwrap();
+        assert_eq!(summary, StageSummary { frames: 4, late_hands: 0 });
+        assert_eq!(port.done, vec![0, 1, 2, 3]);
+
+        // The same frames through the library directly: the same angles and goals, bit for bit.
+        let cfg = ReconstructConfig::load_default().unwrap();
+        let mut stream = StreamReconstructor::from_config(&cfg);
+        let mut filter = AngleFilter::new(cfg.filter);
+        let mut mapper = GoalMapper::new(&NicoConfig::load_default().unwrap()).unwrap();
+        let joined = [(p[0], Some(h[0])), (p[1], Some(h[1])), (p[2], None), (p[3], Some(h[3]))];
+        for (k, (pose, hands)) in joined.iter().enumerate() {
+            let mut want = stream.reconstruct(pose, hands.as_ref(), &cfg.options());
+            want.meta = pose.meta;
+            let want = filter.apply(&want);
+            let got = &port.angles[k];
+            assert_eq!(bits(got), bits(&want), "frame {k}");
+            assert_eq!(got.meta.frame_id, k as u64);
+            assert_eq!(got.meta.capture_ns, pose.meta.capture_ns);
+            let goals = mapper.map(&want);
+            assert_eq!(port.goals[k].goals, goals.goals, "frame {k}");
+            assert_eq!(port.goals[k].meta.frame_id, k as u64);
+        }
+        // Frame 2 left without hands: its hand-substituted points are the pose's.
+        assert_ne!(bits(&port.angles[2]), bits(&stream.reconstruct(&p[2], Some(&h[2]), &cfg.options())));
+    }
+
+    #[test]
+    fn a_pose_whose_hands_never_come_leaves_after_the_wait_and_quiet_waits_report_idle() {
+        let frames = gesture(2);
+        let script = VecDeque::from([
+            Step::Deliver(vec![frames[0].0], vec![]),
+            Step::Quiet,                              // the wait runs out: frame 0 leaves without hands
+            Step::Quiet,                              // nothing pending: idle
+            Step::Deliver(vec![], vec![frames[0].1]), // too late: dropped
+        ]);
+        let mut port = ScriptedPort { script, ..ScriptedPort::default() };
+        let summary = stage(Duration::from_millis(20)).run(&mut port).unwrap();
+        assert_eq!(summary, StageSummary { frames: 1, late_hands: 1 });
+        assert_eq!(port.done, vec![0]);
+        assert_eq!(port.idles, 1);
+        let (angles, goals) = (&port.angles[0].meta, &port.goals[0].meta);
+        assert_eq!((angles.frame_id, angles.published_ns), (0, 1_001));
+        // The goals derive from the angles: same frame, capture and received stamps.
+        assert_eq!((goals.frame_id, goals.capture_ns, goals.received_ns), (0, angles.capture_ns, angles.received_ns));
+        assert!(angles.received_ns > 0);
+    }
+}
