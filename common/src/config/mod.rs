@@ -12,8 +12,8 @@ use std::path::{Path, PathBuf};
 pub enum ConfigError {
     #[error("cannot read config file {path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
-    #[error("config file {path}: {message}")]
-    Parse { path: PathBuf, message: String },
+    #[error("config file {path}: {source}")]
+    Parse { path: PathBuf, source: toml::de::Error },
     #[error("config file {path}: field `{field}`: {reason}")]
     Invalid { path: PathBuf, field: String, reason: String },
 }
@@ -39,8 +39,7 @@ pub trait Validate {
 /// Parses a TOML string (unknown fields are rejected by the types' `deny_unknown_fields`) and
 /// validates it. `origin` names the source in errors.
 pub fn parse_toml<T: DeserializeOwned + Validate>(text: &str, origin: &Path) -> Result<T, ConfigError> {
-    let value: T =
-        toml::from_str(text).map_err(|e| ConfigError::Parse { path: origin.to_path_buf(), message: e.to_string() })?;
+    let value: T = toml::from_str(text).map_err(|source| ConfigError::Parse { path: origin.to_path_buf(), source })?;
     value.validate().map_err(|e| ConfigError::Invalid {
         path: origin.to_path_buf(),
         field: e.field,

@@ -26,10 +26,20 @@ pub enum CaptureError {
     NotFound(String),
     #[error("source {source_name:?}: {reason}")]
     Invalid { source_name: String, reason: String },
+    #[error("source {dir:?}: cannot list folder: {source}")]
+    ListFolder { dir: String, source: std::io::Error },
     #[error("image {path}: {reason}")]
     Image { path: PathBuf, reason: String },
+    /// Reading an image file, or libjpeg-turbo's report on its JPEG.
+    #[error("image {path}: {what}: {source}")]
+    ImageIo { path: PathBuf, what: &'static str, source: std::io::Error },
+    #[error("image {path}: {what}: {source}")]
+    ImageFormat { path: PathBuf, what: &'static str, source: image::ImageError },
     #[error("video {path}: {reason}")]
     Video { path: PathBuf, reason: String },
+    /// Starting ffprobe or ffmpeg, or reading the decoder's output.
+    #[error("video {path}: {what}: {source}")]
+    VideoIo { path: PathBuf, what: String, source: std::io::Error },
     #[error("camera: {0}")]
     Camera(String),
     #[error(transparent)]
@@ -84,10 +94,8 @@ pub fn wildcard_match(pattern: &str, name: &str) -> bool {
 }
 
 fn sorted_images(dir: &Path, pattern: Option<&str>) -> Result<Vec<PathBuf>> {
-    let entries = std::fs::read_dir(dir).map_err(|e| CaptureError::Invalid {
-        source_name: dir.display().to_string(),
-        reason: format!("cannot list folder: {e}"),
-    })?;
+    let entries =
+        std::fs::read_dir(dir).map_err(|source| CaptureError::ListFolder { dir: dir.display().to_string(), source })?;
     let mut out: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.is_file())
@@ -238,17 +246,18 @@ fn open_camera(index: u32, _settings: &CameraSettings) -> Result<Box<dyn Source>
 /// perception stages were checked against.
 fn decode_jpeg_into(path: &Path, bytes: &[u8], dst: &mut [u8]) -> Result<(u32, u32)> {
     let err = |reason: String| CaptureError::Image { path: path.to_path_buf(), reason };
+    let io = |what: &'static str| move |source| CaptureError::ImageIo { path: path.to_path_buf(), what, source };
     // libjpeg reports errors by unwinding out of its C code: catch that here.
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> Result<(u32, u32)> {
-        let d = mozjpeg::Decompress::new_mem(bytes).map_err(|e| err(format!("not a readable image: {e}")))?;
-        let mut started = d.rgb().map_err(|e| err(format!("not a readable image: {e}")))?;
+        let d = mozjpeg::Decompress::new_mem(bytes).map_err(io("not a readable image"))?;
+        let mut started = d.rgb().map_err(io("not a readable image"))?;
         let (w, h) = (started.width() as u32, started.height() as u32);
         let needed = w as usize * h as usize * 3;
         if dst.len() != needed {
             return Err(err(format!("is {w}x{h} ({needed} bytes RGB), the frame slot has {} bytes", dst.len())));
         }
-        started.read_scanlines_into::<u8>(dst).map_err(|e| err(format!("decode failed: {e}")))?;
-        started.finish().map_err(|e| err(format!("decode failed: {e}")))?;
+        started.read_scanlines_into::<u8>(dst).map_err(io("decode failed"))?;
+        started.finish().map_err(io("decode failed"))?;
         Ok((w, h))
     }))
     .unwrap_or_else(|_| Err(err("not a readable image: corrupt JPEG data".into())))
@@ -259,8 +268,11 @@ fn is_jpeg(bytes: &[u8]) -> bool {
 }
 
 fn read_image_file(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path)
-        .map_err(|e| CaptureError::Image { path: path.to_path_buf(), reason: format!("cannot open: {e}") })
+    std::fs::read(path).map_err(|source| CaptureError::ImageIo {
+        path: path.to_path_buf(),
+        what: "cannot open",
+        source,
+    })
 }
 
 /// Decodes the image file `path`, read into `bytes`, as RGB8 into `dst` (which must be
@@ -269,22 +281,24 @@ fn read_image_file(path: &Path) -> Result<Vec<u8>> {
 fn decode_image_bytes(path: &Path, bytes: &[u8], dst: &mut [u8]) -> Result<(u32, u32)> {
     use image::ImageDecoder;
     let err = |reason: String| CaptureError::Image { path: path.to_path_buf(), reason };
+    let format =
+        |what: &'static str| move |source| CaptureError::ImageFormat { path: path.to_path_buf(), what, source };
     if is_jpeg(bytes) {
         return decode_jpeg_into(path, bytes, dst);
     }
     let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
-        .map_err(|e| err(format!("cannot read: {e}")))?;
-    let decoder = reader.into_decoder().map_err(|e| err(format!("not a readable image: {e}")))?;
+        .map_err(|source| CaptureError::ImageIo { path: path.to_path_buf(), what: "cannot read", source })?;
+    let decoder = reader.into_decoder().map_err(format("not a readable image"))?;
     let (w, h) = decoder.dimensions();
     let needed = w as usize * h as usize * 3;
     if dst.len() != needed {
         return Err(err(format!("is {w}x{h} ({needed} bytes RGB), the frame slot has {} bytes", dst.len())));
     }
     if decoder.color_type() == image::ColorType::Rgb8 {
-        decoder.read_image(dst).map_err(|e| err(format!("decode failed: {e}")))?;
+        decoder.read_image(dst).map_err(format("decode failed"))?;
     } else {
-        let img = image::DynamicImage::from_decoder(decoder).map_err(|e| err(format!("decode failed: {e}")))?;
+        let img = image::DynamicImage::from_decoder(decoder).map_err(format("decode failed"))?;
         dst.copy_from_slice(img.to_rgb8().as_raw());
     }
     Ok((w, h))
@@ -293,12 +307,15 @@ fn decode_image_bytes(path: &Path, bytes: &[u8], dst: &mut [u8]) -> Result<(u32,
 /// An image file's dimensions from its header, and its length in bytes when it is a JPEG (what
 /// its frame would carry as its source JPEG; 0 otherwise).
 fn image_file_info(path: &Path) -> Result<((u32, u32), usize)> {
-    let err = |reason: String| CaptureError::Image { path: path.to_path_buf(), reason };
     let reader = image::ImageReader::open(path)
         .and_then(|r| r.with_guessed_format())
-        .map_err(|e| err(format!("cannot open: {e}")))?;
+        .map_err(|source| CaptureError::ImageIo { path: path.to_path_buf(), what: "cannot open", source })?;
     let jpeg = reader.format() == Some(image::ImageFormat::Jpeg);
-    let size = reader.into_dimensions().map_err(|e| err(format!("not a readable image: {e}")))?;
+    let size = reader.into_dimensions().map_err(|source| CaptureError::ImageFormat {
+        path: path.to_path_buf(),
+        what: "not a readable image",
+        source,
+    })?;
     let jpeg_len = if jpeg { std::fs::metadata(path).map_or(0, |m| m.len() as usize) } else { 0 };
     Ok((size, jpeg_len))
 }

@@ -135,12 +135,14 @@ pub fn yuv420_to_rgb8(
 }
 
 fn tool_error(path: &Path, tool: &str, e: std::io::Error) -> CaptureError {
-    let reason = if e.kind() == std::io::ErrorKind::NotFound {
-        format!("`{tool}` is not installed (apt-get install ffmpeg)")
+    if e.kind() == std::io::ErrorKind::NotFound {
+        CaptureError::Video {
+            path: path.to_path_buf(),
+            reason: format!("`{tool}` is not installed (apt-get install ffmpeg)"),
+        }
     } else {
-        format!("cannot run `{tool}`: {e}")
-    };
-    CaptureError::Video { path: path.to_path_buf(), reason }
+        CaptureError::VideoIo { path: path.to_path_buf(), what: format!("cannot run `{tool}`"), source: e }
+    }
 }
 
 /// Asks ffprobe for the first video stream's size, rate, frame count and pixel format.
@@ -554,9 +556,10 @@ impl Source for VideoSource {
     }
     fn read_into(&mut self, dst: &mut [u8]) -> Result<FrameInfo> {
         let path = self.path.clone();
-        let read_error = |e: std::io::Error| CaptureError::Video {
+        let read_error = |source: std::io::Error| CaptureError::VideoIo {
             path: path.clone(),
-            reason: format!("reading ffmpeg output: {e}"),
+            what: "reading ffmpeg output".into(),
+            source,
         };
         let decoder = self
             .decoder

@@ -21,7 +21,7 @@ pub mod views;
 pub mod writer;
 
 use mimic_common::{ArmAngles, FrameHeader, HandLandmarks, MotorGoals, PoseLandmarks, RobotState};
-use mimic_transport::{MetaSample, StageEvent};
+use mimic_transport::{MetaSample, StageEvent, TransportError};
 
 /// Message encoding of the raw channels: the sample's `#[repr(C)]` bytes (little endian, as in
 /// shared memory).
@@ -29,16 +29,61 @@ pub const RAW_ENCODING: &str = "mimic.sample.v1";
 /// MCAP profile string of our recordings.
 pub const MCAP_PROFILE: &str = "mimic";
 
+/// What failed reading, writing, recording or replaying a session; the underlying error (the MCAP
+/// layer's, the file system's, the transport's, protobuf's, libjpeg's) is the source.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
     #[error("cannot open recording {path}: {source}")]
     Io { path: String, source: std::io::Error },
+    /// The MCAP layer cannot read on.
+    #[error("recording {path} is truncated or corrupt (after {messages} readable messages): {source}")]
+    Corrupt { path: String, messages: usize, source: mcap::McapError },
+    /// A message reads, but its bytes are not what its channel says.
     #[error("recording {path} is truncated or corrupt (after {messages} readable messages): {reason}")]
-    Corrupt { path: String, messages: usize, reason: String },
+    BadMessage { path: String, messages: usize, reason: String },
+    #[error("recording {path} is truncated or corrupt (after {messages} readable messages): {topic}: {source}")]
+    Decode { path: String, messages: usize, topic: String, source: prost::DecodeError },
     #[error("recording {path}: {reason}")]
     Invalid { path: String, reason: String },
+    #[error("recorded JPEG does not decode: {source}")]
+    JpegDecode { source: std::io::Error },
+    /// The MCAP layer cannot write.
+    #[error("writing recording {path}: {source}")]
+    Write { path: String, source: mcap::McapError },
+    #[error("writing recording {path}: cannot create folder {dir}: {source}")]
+    CreateDir { path: String, dir: String, source: std::io::Error },
+    #[error("writing recording {path}: cannot create: {source}")]
+    Create { path: String, source: std::io::Error },
+    /// Flushing or syncing the finished file.
+    #[error("writing recording {path}: {source}")]
+    Flush { path: String, source: std::io::Error },
+    #[error("writing recording {path}: encoding {topic}: {source}")]
+    Encode { path: String, topic: &'static str, source: prost::EncodeError },
+    #[error("writing recording {path}: {source}")]
+    Json { path: String, source: serde_json::Error },
+    #[error("writing recording {path}: JPEG encoding of frame {frame_id}: {source}")]
+    JpegEncode { path: String, frame_id: u64, source: std::io::Error },
+    /// What the writer was given does not fit (a frame's bytes against its header).
     #[error("writing recording {path}: {reason}")]
-    Write { path: String, reason: String },
+    Rejected { path: String, reason: String },
+    #[error("joining the pipeline")]
+    Join(#[source] TransportError),
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error("starting the writer thread")]
+    WriterThread(#[source] std::io::Error),
+    #[error("the writer thread panicked")]
+    WriterPanicked,
+    #[error("the control topic is not replayed (replay announces its own start and end)")]
+    ControlNotReplayed,
+    #[error("the recording has frame headers but no images to replay")]
+    NoImages,
+    #[error("frame topic")]
+    FrameTopic(#[source] TransportError),
+    #[error("the recording holds none of the topics {wanted:?} (it has {has:?})")]
+    NoTopics { wanted: Vec<String>, has: Vec<String> },
+    #[error("only {got} of {wanted} subscribers appeared within 30 s")]
+    Subscribers { got: usize, wanted: usize },
 }
 
 /// The pipeline topics a session records.

@@ -28,7 +28,7 @@ pub enum RecordedImage {
 
 impl RecordedImage {
     /// RGB8 pixels, tightly packed.
-    pub fn to_rgb8(&self) -> Result<(u32, u32, Vec<u8>), String> {
+    pub fn to_rgb8(&self) -> Result<(u32, u32, Vec<u8>), RecordingError> {
         match self {
             RecordedImage::Raw { width, height, step, data } => {
                 let row = *width as usize * 3;
@@ -41,16 +41,16 @@ impl RecordedImage {
                 }
             }
             // libjpeg-turbo, like capture and the perception stages.
-            RecordedImage::Jpeg(bytes) => std::panic::catch_unwind(|| -> Result<(u32, u32, Vec<u8>), String> {
-                let d =
-                    mozjpeg::Decompress::new_mem(bytes).map_err(|e| format!("recorded JPEG does not decode: {e}"))?;
-                let mut started = d.rgb().map_err(|e| format!("recorded JPEG does not decode: {e}"))?;
+            RecordedImage::Jpeg(bytes) => std::panic::catch_unwind(|| -> std::io::Result<(u32, u32, Vec<u8>)> {
+                let d = mozjpeg::Decompress::new_mem(bytes)?;
+                let mut started = d.rgb()?;
                 let (w, h) = (started.width() as u32, started.height() as u32);
-                let data = started.read_scanlines::<u8>().map_err(|e| format!("recorded JPEG does not decode: {e}"))?;
-                started.finish().map_err(|e| format!("recorded JPEG does not decode: {e}"))?;
+                let data = started.read_scanlines::<u8>()?;
+                started.finish()?;
                 Ok((w, h, data))
             })
-            .unwrap_or_else(|_| Err("recorded JPEG does not decode: corrupt data".into())),
+            .unwrap_or_else(|_| Err(std::io::Error::new(std::io::ErrorKind::InvalidData, "corrupt data")))
+            .map_err(|source| RecordingError::JpegDecode { source }),
         }
     }
 }
@@ -78,16 +78,24 @@ impl Recording {
     }
 
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Self, RecordingError> {
+        let path = || origin.to_string();
         let corrupt =
-            |messages: usize, reason: String| RecordingError::Corrupt { path: origin.to_string(), messages, reason };
-        let stream = mcap::MessageStream::new(bytes).map_err(|e| corrupt(0, e.to_string()))?;
+            |messages: usize, source: mcap::McapError| RecordingError::Corrupt { path: path(), messages, source };
+        let bad = |messages: usize, reason: String| RecordingError::BadMessage { path: path(), messages, reason };
+        let decode = |messages: usize, topic: &str, source: prost::DecodeError| RecordingError::Decode {
+            path: path(),
+            messages,
+            topic: topic.to_string(),
+            source,
+        };
+        let stream = mcap::MessageStream::new(bytes).map_err(|e| corrupt(0, e))?;
         let mut samples = Vec::new();
         let mut images = Vec::new();
         let mut image_capture_ns = Vec::new();
         let mut channel_counts: BTreeMap<String, u64> = BTreeMap::new();
         let mut read = 0usize;
         for message in stream {
-            let message = message.map_err(|e| corrupt(read, e.to_string()))?;
+            let message = message.map_err(|e| corrupt(read, e))?;
             read += 1;
             let topic = message.channel.topic.as_str();
             *channel_counts.entry(topic.to_string()).or_default() += 1;
@@ -95,9 +103,9 @@ impl Recording {
                 let kind = topic
                     .strip_prefix("/raw/")
                     .and_then(TopicKind::from_name)
-                    .ok_or_else(|| corrupt(read, format!("unknown raw channel {topic:?}")))?;
+                    .ok_or_else(|| bad(read, format!("unknown raw channel {topic:?}")))?;
                 let sample = AnySample::from_bytes(kind, &message.data).ok_or_else(|| {
-                    corrupt(
+                    bad(
                         read,
                         format!(
                             "{topic}: sample of {} bytes, {} expects {} (recorded by an incompatible version?)",
@@ -114,8 +122,8 @@ impl Recording {
                     t.map(|t| t.sec() as u64 * 1_000_000_000 + t.nsec() as u64).unwrap_or(0)
                 };
                 let (image, stamp) = if schema == "foxglove.RawImage" {
-                    let m = foxglove::messages::RawImage::decode(&message.data[..])
-                        .map_err(|e| corrupt(read, format!("{topic}: {e}")))?;
+                    let m =
+                        foxglove::messages::RawImage::decode(&message.data[..]).map_err(|e| decode(read, topic, e))?;
                     let stamp = ns(m.timestamp);
                     (
                         RecordedImage::Raw { width: m.width, height: m.height, step: m.step, data: m.data.to_vec() },
@@ -123,7 +131,7 @@ impl Recording {
                     )
                 } else {
                     let m = foxglove::messages::CompressedImage::decode(&message.data[..])
-                        .map_err(|e| corrupt(read, format!("{topic}: {e}")))?;
+                        .map_err(|e| decode(read, topic, e))?;
                     let stamp = ns(m.timestamp);
                     (RecordedImage::Jpeg(m.data.to_vec()), stamp)
                 };

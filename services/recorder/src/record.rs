@@ -8,13 +8,14 @@ use std::sync::mpsc;
 use std::sync::Arc;
 use std::time::Duration;
 
-use anyhow::{Context, Result};
 use mimic_common::config::{ImageEncoding, PipelineConfig};
 use mimic_common::FrameHeader;
 use mimic_transport::{MetaSample, SampleSubscriber, Stage, StageEventKind, Transport, Waiter, Wake};
 
 use crate::writer::{SessionWriter, WriterOptions};
-use crate::{AnySample, TopicKind};
+use crate::{AnySample, RecordingError, TopicKind};
+
+type Result<T, E = RecordingError> = std::result::Result<T, E>;
 
 // Samples are fixed-size copies of shared memory, moved once through the channel: boxing them
 // would cost an allocation per sample for no gain.
@@ -226,7 +227,7 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
             }
             Ok(session)
         })
-        .context("starting the writer thread")?;
+        .map_err(RecordingError::WriterThread)?;
 
     let waiter = Waiter::new()?;
     let _guards = [
@@ -317,7 +318,7 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
     // Whatever was queued when the stop came is taken too.
     drain(&mut received, &mut gaps, &mut dropped_frames)?;
     drop(tx);
-    let session = writer_thread.join().map_err(|_| anyhow::anyhow!("the writer thread panicked"))??;
+    let session = writer_thread.join().map_err(|_| RecordingError::WriterPanicked)??;
 
     let mut stats = BTreeMap::new();
     for (k, v) in &received {
@@ -343,7 +344,7 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
 /// `mimic record` both call this).
 pub fn run(cfg: &PipelineConfig, config_path: &Path, output: Option<PathBuf>) -> Result<RecordSummary> {
     let path = output.unwrap_or_else(|| default_session_path(cfg));
-    let transport = Transport::open(cfg, "recorder").context("joining the pipeline")?;
+    let transport = Transport::open(cfg, "recorder").map_err(RecordingError::Join)?;
     record_session(&transport, &path, session_metadata(cfg, config_path))
 }
 

@@ -7,14 +7,15 @@
 
 use std::time::Duration;
 
-use anyhow::{bail, Context, Result};
 use mimic_common::clock::monotonic_ns;
 use mimic_common::config::ImageEncoding;
 use mimic_common::{ArmAngles, FrameHeader, HandLandmarks, MotorGoals, PoseLandmarks, RobotState};
 use mimic_transport::{self, Delivery, FramePublisher, MetaSample, SamplePublisher, Stage, StageEventKind, Transport};
 
 use crate::reader::{RecordedImage, Recording};
-use crate::{AnySample, TopicKind};
+use crate::{AnySample, RecordingError, TopicKind};
+
+type Result<T, E = RecordingError> = std::result::Result<T, E>;
 
 #[derive(Debug, Clone)]
 pub struct ReplayOptions {
@@ -75,11 +76,11 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
     let cfg = transport.config();
     let wanted = |k: TopicKind| opts.topics.contains(&k) && rec.of_kind(k).next().is_some();
     if opts.topics.contains(&TopicKind::Control) {
-        bail!("the control topic is not replayed (replay announces its own start and end)");
+        return Err(RecordingError::ControlNotReplayed);
     }
     let frames_wanted = wanted(TopicKind::Frames);
     if frames_wanted && rec.images.is_empty() {
-        bail!("the recording has frame headers but no images to replay");
+        return Err(RecordingError::NoImages);
     }
     // Decoded once up front, by capture stamp (a frame whose image was not recorded is skipped).
     // A recorded JPEG goes out after the pixels as the frame's source JPEG when a recorder
@@ -103,8 +104,7 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
                     (t, ReplayImage { width, height, payload, jpeg_len })
                 })
             })
-            .collect::<Result<_, String>>()
-            .map_err(|e| anyhow::anyhow!(e))?
+            .collect::<Result<_>>()?
     } else {
         Default::default()
     };
@@ -113,7 +113,11 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
     // as possible then means as fast as the slowest subscriber), one that stalls fails it.
     let delivery = Delivery::WaitWhenFull { stall_timeout: opts.stall_timeout };
     let pubs = Publishers {
-        frames: if frames_wanted { Some(transport.frame_publisher(max_bytes).context("frame topic")?) } else { None },
+        frames: if frames_wanted {
+            Some(transport.frame_publisher(max_bytes).map_err(RecordingError::FrameTopic)?)
+        } else {
+            None
+        },
         pose: if wanted(TopicKind::Pose) {
             Some(transport.sample_publisher_with(&cfg.topics.pose, delivery)?)
         } else {
@@ -143,11 +147,10 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
     let control = transport.control_publisher(Stage::Replay)?;
     let selected: Vec<_> = rec.samples.iter().filter(|s| opts.topics.contains(&s.sample.kind())).collect();
     if selected.is_empty() {
-        bail!(
-            "the recording holds none of the topics {:?} (it has {:?})",
-            opts.topics.iter().map(|t| t.name()).collect::<Vec<_>>(),
-            rec.channel_counts.keys().collect::<Vec<_>>()
-        );
+        return Err(RecordingError::NoTopics {
+            wanted: opts.topics.iter().map(|t| t.name().to_string()).collect(),
+            has: rec.channel_counts.keys().cloned().collect(),
+        });
     }
     control.send(StageEventKind::Ready, 0)?;
     if opts.wait_subscribers > 0 {
@@ -161,7 +164,7 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
         let start = std::time::Instant::now();
         while count() < opts.wait_subscribers && !mimic_transport::shutdown_requested() {
             if start.elapsed() > Duration::from_secs(30) {
-                bail!("only {} of {} subscribers appeared within 30 s", count(), opts.wait_subscribers);
+                return Err(RecordingError::Subscribers { got: count(), wanted: opts.wait_subscribers });
             }
             std::thread::sleep(Duration::from_millis(5));
         }

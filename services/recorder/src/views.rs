@@ -37,7 +37,7 @@ pub fn raw_image(header: &FrameHeader, pixels: &[u8]) -> RawImage {
 }
 
 /// JPEG of an RGB8 frame.
-pub fn compressed_image(header: &FrameHeader, pixels: &[u8], quality: u8) -> Result<CompressedImage, String> {
+pub fn compressed_image(header: &FrameHeader, pixels: &[u8], quality: u8) -> std::io::Result<CompressedImage> {
     let mut jpeg = Vec::with_capacity(pixels.len() / 8);
     let rows = header.height as usize;
     let row_bytes = header.width as usize * 3;
@@ -60,9 +60,8 @@ pub fn compressed_image(header: &FrameHeader, pixels: &[u8], quality: u8) -> Res
         started.finish()
     }));
     jpeg = match encoded {
-        Ok(Ok(bytes)) => bytes,
-        Ok(Err(e)) => return Err(format!("JPEG encoding of frame {}: {e}", header.frame_id)),
-        Err(_) => return Err(format!("JPEG encoding of frame {}: libjpeg failed", header.frame_id)),
+        Ok(result) => result?,
+        Err(_) => return Err(std::io::Error::other("libjpeg failed")),
     };
     Ok(jpeg_image(header, jpeg))
 }

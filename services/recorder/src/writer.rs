@@ -58,29 +58,33 @@ impl SessionWriter {
         opts: WriterOptions,
         metadata: BTreeMap<String, String>,
     ) -> Result<Self, RecordingError> {
-        let err = |reason: String| RecordingError::Write { path: path.display().to_string(), reason };
+        let name = || path.display().to_string();
+        let err = |source: mcap::McapError| RecordingError::Write { path: name(), source };
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| err(format!("cannot create folder {}: {e}", dir.display())))?;
+            std::fs::create_dir_all(dir).map_err(|source| RecordingError::CreateDir {
+                path: name(),
+                dir: dir.display().to_string(),
+                source,
+            })?;
         }
-        let file = File::create(path).map_err(|e| err(format!("cannot create: {e}")))?;
+        let file = File::create(path).map_err(|source| RecordingError::Create { path: name(), source })?;
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(Some(opts.chunk_size_bytes))
             .profile(MCAP_PROFILE)
             .library(format!("mimic-recorder {}", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::with_capacity(1 << 20, file))
-            .map_err(|e| err(e.to_string()))?;
+            .map_err(err)?;
 
         let mut raw = HashMap::new();
         for kind in TopicKind::ALL {
-            let schema = writer.add_schema(kind.type_name(), "", &[]).map_err(|e| err(e.to_string()))?;
+            let schema = writer.add_schema(kind.type_name(), "", &[]).map_err(err)?;
             let meta = BTreeMap::from([
                 ("type_name".to_string(), kind.type_name().to_string()),
                 ("size".to_string(), kind.sample_size().to_string()),
                 ("layout".to_string(), "repr(C), little endian, as in shared memory".to_string()),
             ]);
-            let id =
-                writer.add_channel(schema, &kind.raw_channel(), RAW_ENCODING, &meta).map_err(|e| err(e.to_string()))?;
+            let id = writer.add_channel(schema, &kind.raw_channel(), RAW_ENCODING, &meta).map_err(err)?;
             raw.insert(kind, id);
         }
 
@@ -90,10 +94,10 @@ impl SessionWriter {
                                 schema: Option<foxglove::Schema>,
                                 encoding: String|
          -> Result<(), RecordingError> {
-            let schema = schema.ok_or_else(|| err(format!("no schema for {topic}")))?;
-            let sid =
-                writer.add_schema(&schema.name, &schema.encoding, &schema.data).map_err(|e| err(e.to_string()))?;
-            let cid = writer.add_channel(sid, topic, &encoding, &BTreeMap::new()).map_err(|e| err(e.to_string()))?;
+            let schema = schema
+                .ok_or_else(|| RecordingError::Rejected { path: name(), reason: format!("no schema for {topic}") })?;
+            let sid = writer.add_schema(&schema.name, &schema.encoding, &schema.data).map_err(err)?;
+            let cid = writer.add_channel(sid, topic, &encoding, &BTreeMap::new()).map_err(err)?;
             views_ch.insert(topic, cid);
             Ok(())
         };
@@ -139,12 +143,12 @@ impl SessionWriter {
             (topics::ROBOT_STATE, views::robot_state_schema()),
         ] {
             let title = schema["title"].as_str().unwrap_or(topic).to_string();
-            let bytes = serde_json::to_vec(&schema).map_err(|e| err(e.to_string()))?;
-            let sid = writer.add_schema(&title, "jsonschema", &bytes).map_err(|e| err(e.to_string()))?;
-            let cid = writer.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(|e| err(e.to_string()))?;
+            let bytes = serde_json::to_vec(&schema).map_err(|source| RecordingError::Json { path: name(), source })?;
+            let sid = writer.add_schema(&title, "jsonschema", &bytes).map_err(err)?;
+            let cid = writer.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(err)?;
             views_ch.insert(topic, cid);
         }
-        writer.write_metadata(&Metadata { name: "session".into(), metadata }).map_err(|e| err(e.to_string()))?;
+        writer.write_metadata(&Metadata { name: "session".into(), metadata }).map_err(err)?;
         Ok(Self {
             path: path.to_path_buf(),
             writer,
@@ -159,8 +163,16 @@ impl SessionWriter {
         })
     }
 
-    fn err(&self, reason: impl std::fmt::Display) -> RecordingError {
-        RecordingError::Write { path: self.path.display().to_string(), reason: reason.to_string() }
+    fn name(&self) -> String {
+        self.path.display().to_string()
+    }
+
+    fn err(&self, source: mcap::McapError) -> RecordingError {
+        RecordingError::Write { path: self.name(), source }
+    }
+
+    fn rejected(&self, reason: String) -> RecordingError {
+        RecordingError::Rejected { path: self.name(), reason }
     }
 
     fn put(&mut self, channel_id: u16, log_time: u64, data: &[u8], counter: &str) -> Result<(), RecordingError> {
@@ -171,10 +183,15 @@ impl SessionWriter {
         Ok(())
     }
 
-    fn put_foxglove<M: Encode>(&mut self, topic: &'static str, log_time: u64, msg: &M) -> Result<(), RecordingError> {
+    fn put_foxglove<M: Encode<Error = prost::EncodeError>>(
+        &mut self,
+        topic: &'static str,
+        log_time: u64,
+        msg: &M,
+    ) -> Result<(), RecordingError> {
         let mut buf = std::mem::take(&mut self.buf);
         buf.clear();
-        msg.encode(&mut buf).map_err(|e| self.err(format!("encoding {topic}: {e}")))?;
+        msg.encode(&mut buf).map_err(|source| RecordingError::Encode { path: self.name(), topic, source })?;
         let id = self.views[topic];
         let r = self.put(id, log_time, &buf, topic);
         self.buf = buf;
@@ -182,7 +199,7 @@ impl SessionWriter {
     }
 
     fn put_json(&mut self, topic: &'static str, log_time: u64, v: &serde_json::Value) -> Result<(), RecordingError> {
-        let bytes = serde_json::to_vec(v).map_err(|e| self.err(e))?;
+        let bytes = serde_json::to_vec(v).map_err(|source| RecordingError::Json { path: self.name(), source })?;
         let id = self.views[topic];
         self.put(id, log_time, &bytes, topic)
     }
@@ -227,7 +244,7 @@ impl SessionWriter {
     /// Writes a frame: its header on the raw channel, its pixels as an image.
     pub fn write_frame(&mut self, header: &FrameHeader, pixels: &[u8]) -> Result<(), RecordingError> {
         if pixels.len() < header.pixels_len() {
-            return Err(self.err(format!(
+            return Err(self.rejected(format!(
                 "frame {} has {} bytes of pixels, its header says {}",
                 header.frame_id,
                 pixels.len(),
@@ -239,7 +256,9 @@ impl SessionWriter {
         match self.opts.image_encoding {
             ImageEncoding::Raw => self.put_foxglove(topics::IMAGE, log_time, &views::raw_image(header, pixels)),
             ImageEncoding::Jpeg => {
-                let img = views::compressed_image(header, pixels, self.opts.jpeg_quality).map_err(|e| self.err(e))?;
+                let img = views::compressed_image(header, pixels, self.opts.jpeg_quality).map_err(|source| {
+                    RecordingError::JpegEncode { path: self.name(), frame_id: header.frame_id, source }
+                })?;
                 self.put_foxglove(topics::IMAGE, log_time, &img)
             }
         }
@@ -250,7 +269,7 @@ impl SessionWriter {
     /// recorder sends only JPEG-mode frames here).
     pub fn write_source_jpeg(&mut self, header: &FrameHeader, jpeg: Vec<u8>) -> Result<(), RecordingError> {
         if jpeg.len() != header.source_jpeg_len as usize {
-            return Err(self.err(format!(
+            return Err(self.rejected(format!(
                 "frame {} has {} bytes of source JPEG, its header says {}",
                 header.frame_id,
                 jpeg.len(),
@@ -274,9 +293,9 @@ impl SessionWriter {
             .map_err(|e| self.err(e))?;
         self.writer.finish().map_err(|e| self.err(e))?;
         let path = self.path;
-        let err = |reason: String| RecordingError::Write { path: path.display().to_string(), reason };
-        let file = self.writer.into_inner().into_inner().map_err(|e| err(e.error().to_string()))?;
-        file.sync_all().map_err(|e| err(e.to_string()))?;
+        let flush = |source: std::io::Error| RecordingError::Flush { path: path.display().to_string(), source };
+        let file = self.writer.into_inner().into_inner().map_err(|e| flush(e.into_error()))?;
+        file.sync_all().map_err(flush)?;
         Ok(path)
     }
 }

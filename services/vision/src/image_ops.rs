@@ -598,53 +598,61 @@ impl RgbImage {
     }
 }
 
-#[derive(Debug)]
+/// An image file that cannot be read or decoded.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot decode image {path}: {source}")]
 pub struct DecodeError {
     pub path: String,
-    pub message: String,
+    pub source: ImageDecodeError,
 }
 
-impl fmt::Display for DecodeError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "cannot decode image {}: {}", self.path, self.message)
-    }
+/// Why image bytes do not decode.
+#[derive(Debug, thiserror::Error)]
+pub enum ImageDecodeError {
+    /// Reading the file, or libjpeg-turbo's report on the JPEG.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    #[error(transparent)]
+    Image(#[from] image::ImageError),
+    #[error("corrupt JPEG data")]
+    CorruptJpeg,
+    #[error("decoded {len} bytes for {width}x{height} RGB")]
+    Size { len: usize, width: u32, height: u32 },
 }
-
-impl std::error::Error for DecodeError {}
 
 /// Decodes an image file to RGB8. JPEGs go through libjpeg-turbo's decoder (islow IDCT, fancy
 /// upsampling), which gives exactly the pixels of OpenCV's `cv2.imread` that MediaPipe's
 /// reference runs saw; other formats (PNG, ...) through the `image` crate.
 pub fn decode_image_file(path: &std::path::Path) -> Result<RgbImage, DecodeError> {
-    let bytes =
-        std::fs::read(path).map_err(|e| DecodeError { path: path.display().to_string(), message: e.to_string() })?;
-    decode_image_bytes(&bytes).map_err(|message| DecodeError { path: path.display().to_string(), message })
+    let error = |source: ImageDecodeError| DecodeError { path: path.display().to_string(), source };
+    let bytes = std::fs::read(path).map_err(|e| error(e.into()))?;
+    decode_image_bytes(&bytes).map_err(error)
 }
 
 /// [`decode_image_file`] on bytes in memory.
-pub fn decode_image_bytes(bytes: &[u8]) -> Result<RgbImage, String> {
+pub fn decode_image_bytes(bytes: &[u8]) -> Result<RgbImage, ImageDecodeError> {
     if bytes.starts_with(&[0xFF, 0xD8, 0xFF]) {
         return decode_jpeg(bytes);
     }
-    let img = image::load_from_memory(bytes).map_err(|e| e.to_string())?.to_rgb8();
+    let img = image::load_from_memory(bytes)?.to_rgb8();
     let (width, height) = img.dimensions();
     Ok(RgbImage { data: img.into_raw(), width, height })
 }
 
-fn decode_jpeg(bytes: &[u8]) -> Result<RgbImage, String> {
+fn decode_jpeg(bytes: &[u8]) -> Result<RgbImage, ImageDecodeError> {
     // libjpeg reports errors by unwinding out of its C code: catch that here.
-    std::panic::catch_unwind(|| -> Result<RgbImage, String> {
-        let d = mozjpeg::Decompress::new_mem(bytes).map_err(|e| e.to_string())?;
-        let mut started = d.rgb().map_err(|e| e.to_string())?;
+    std::panic::catch_unwind(|| -> Result<RgbImage, ImageDecodeError> {
+        let d = mozjpeg::Decompress::new_mem(bytes)?;
+        let mut started = d.rgb()?;
         let (width, height) = (started.width() as u32, started.height() as u32);
-        let data = started.read_scanlines::<u8>().map_err(|e| e.to_string())?;
-        started.finish().map_err(|e| e.to_string())?;
+        let data = started.read_scanlines::<u8>()?;
+        started.finish()?;
         if data.len() != width as usize * height as usize * 3 {
-            return Err(format!("decoded {} bytes for {width}x{height} RGB", data.len()));
+            return Err(ImageDecodeError::Size { len: data.len(), width, height });
         }
         Ok(RgbImage { data, width, height })
     })
-    .unwrap_or_else(|_| Err("corrupt JPEG data".to_string()))
+    .unwrap_or(Err(ImageDecodeError::CorruptJpeg))
 }
 
 // ---------------------------------------------------------------------------------------------
