@@ -1,5 +1,5 @@
 //! `config/pipeline.toml`: how the pipeline's processes find each other (iceoryx2 domain and
-//! topic names), how deep their queues are, and the per-service settings of the IPC stages.
+//! topic names), how deep their queues are, and the capture, recorder and launch settings.
 
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -15,7 +15,6 @@ pub struct PipelineConfig {
     pub ipc: IpcConfig,
     pub topics: TopicsConfig,
     pub capture: CaptureConfig,
-    pub reconstruct: ReconstructStageConfig,
     pub recorder: RecorderConfig,
     pub launch: LaunchConfig,
 }
@@ -93,16 +92,6 @@ pub struct CaptureConfig {
     /// After the last frame of a finite source, keep the publisher alive this long so that every
     /// subscriber can still take the queued samples.
     pub linger_after_end_ms: u64,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ReconstructStageConfig {
-    /// How long a pose waits for the hand sample of its frame before angles are computed from
-    /// the pose alone (hands may be missing or late; never wait forever).
-    pub hands_wait_ms: u64,
-    /// Poses waiting for hands at most; beyond it the oldest is computed at once.
-    pub max_pending_frames: usize,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -214,10 +203,6 @@ impl Validate for PipelineConfig {
         if self.capture.max_frame_bytes < 64 || self.capture.max_frame_bytes > 64 << 20 {
             return Err(FieldError::new("capture.max_frame_bytes", "must be within 64 B..=64 MiB"));
         }
-        if self.reconstruct.hands_wait_ms > 10_000 {
-            return Err(FieldError::new("reconstruct.hands_wait_ms", "at most 10000 ms"));
-        }
-        positive("reconstruct.max_pending_frames", self.reconstruct.max_pending_frames)?;
         if self.recorder.output_dir.trim().is_empty() {
             return Err(FieldError::new("recorder.output_dir", "must not be empty"));
         }
@@ -285,7 +270,6 @@ mod tests {
     fn repository_pipeline_config_is_valid() {
         let cfg: PipelineConfig = parse_toml(&repo_file(), Path::new("pipeline.toml")).unwrap();
         assert!(cfg.ipc.max_subscribers >= 4, "pose, hands, recorder and a spare need a frame slot each");
-        assert!(cfg.reconstruct.hands_wait_ms > 0);
     }
 
     #[test]

@@ -27,6 +27,27 @@ pub struct ReconstructConfig {
     /// The per-person T-pose calibration of a stream; the defaults when absent.
     #[serde(default)]
     pub calibration: CalibrationConfig,
+    /// How the service joins a frame's pose with its hands; the defaults when absent.
+    #[serde(default)]
+    pub join: JoinConfig,
+}
+
+/// `[join]`: how the reconstruct service joins each frame's pose with its hands
+/// ([`crate::join::Joiner`]); the library's reconstruction does not use it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JoinConfig {
+    /// How long a pose waits for the hand sample of its frame before angles are computed from
+    /// the pose alone (hands may be missing or late; never wait forever).
+    pub hands_wait_ms: u64,
+    /// Poses waiting for hands at most; beyond it the oldest is computed at once.
+    pub max_pending_frames: usize,
+}
+
+impl Default for JoinConfig {
+    fn default() -> Self {
+        Self { hands_wait_ms: 40, max_pending_frames: 8 }
+    }
 }
 
 /// `[calibration]`: how a stream calibrates on the person's T-pose ([`crate::StreamReconstructor`]).
@@ -58,6 +79,7 @@ impl Default for ReconstructConfig {
             focal_px: 0.0,
             filter: crate::filter::FilterConfig::default(),
             calibration: CalibrationConfig::default(),
+            join: JoinConfig::default(),
         }
     }
 }
@@ -81,6 +103,12 @@ impl Validate for ReconstructConfig {
                 "calibration.forget_after_s",
                 format!("must be a positive number of seconds, got {}", self.calibration.forget_after_s),
             ));
+        }
+        if self.join.hands_wait_ms > 10_000 {
+            return Err(FieldError::new("join.hands_wait_ms", "at most 10000 ms"));
+        }
+        if self.join.max_pending_frames == 0 {
+            return Err(FieldError::new("join.max_pending_frames", "must be at least 1"));
         }
         self.filter.validate()
     }
@@ -148,5 +176,11 @@ mod tests {
         let bad = repo_text().replace("use_hands = true", "");
         let err = parse_toml::<ReconstructConfig>(&bad, p).unwrap_err().to_string();
         assert!(err.contains("use_hands"), "{err}");
+        let bad = repo_text().replace("hands_wait_ms = 40", "hands_wait_ms = 20000");
+        let err = parse_toml::<ReconstructConfig>(&bad, p).unwrap_err().to_string();
+        assert!(err.contains("join.hands_wait_ms"), "{err}");
+        let bad = repo_text().replace("max_pending_frames = 8", "max_pending_frames = 0");
+        let err = parse_toml::<ReconstructConfig>(&bad, p).unwrap_err().to_string();
+        assert!(err.contains("join.max_pending_frames"), "{err}");
     }
 }

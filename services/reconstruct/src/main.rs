@@ -32,7 +32,8 @@ struct Args {
     /// NICO's joints and their mapping.
     #[arg(long, default_value_os_t = mimic_common::config::config_dir().join("nico.toml"))]
     nico_config: PathBuf,
-    /// How long a pose waits for its hands, in ms (overrides reconstruct.hands_wait_ms).
+    /// How long a pose waits for its hands, in ms (overrides join.hands_wait_ms of the
+    /// reconstruction settings).
     #[arg(long)]
     hands_wait_ms: Option<u64>,
 }
@@ -85,9 +86,10 @@ fn run(args: Args) -> Result<()> {
     let cfg = args.pipeline.load()?;
     let reconstruct_cfg = ReconstructConfig::load(&args.reconstruct_config)?;
     let nico = NicoConfig::load(&args.nico_config)?;
-    let wait = Duration::from_millis(args.hands_wait_ms.unwrap_or(cfg.reconstruct.hands_wait_ms));
-    let mut stage = ReconstructStage::new(&reconstruct_cfg, &nico, wait, cfg.reconstruct.max_pending_frames)
-        .context("nico config")?;
+    let join = &reconstruct_cfg.join;
+    let wait = Duration::from_millis(args.hands_wait_ms.unwrap_or(join.hands_wait_ms));
+    let mut stage =
+        ReconstructStage::new(&reconstruct_cfg, &nico, wait, join.max_pending_frames).context("nico config")?;
 
     let transport = Transport::open(&cfg, "reconstruct").context("joining the pipeline")?;
     let q = cfg.ipc.sample_queue;
