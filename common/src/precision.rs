@@ -27,10 +27,11 @@ impl Precision {
 pub enum LandmarkPrecision {
     /// Chosen from the CPU ([`crate::cpu`]): `Int8InVideo` where its integer dot products make
     /// int8 correct and faster than float32 (AVX512-VNNI, AVX-VNNI, aarch64's dot product),
-    /// `Float32` elsewhere.
-    #[default]
+    /// `Float32` elsewhere. What config/hands.toml ships.
     Auto,
-    /// MediaPipe's float32 model in both modes.
+    /// MediaPipe's float32 model in both modes (the default: the stages' defaults are
+    /// MediaPipe's graph).
+    #[default]
     Float32,
     /// int8 in both modes (u8 x u8 on a CPU without integer dot products, where u8 x s8
     /// saturates).

@@ -136,13 +136,16 @@ impl StageKind {
     }
 }
 
+/// Runs one frame through a stage at a timestamp (ns).
+type StageRun = Box<dyn FnMut(ImageView<'_>, u64) -> Result<()>>;
+
 /// One pass of our stage over the frames in video mode, as the service runs it (its shipped
 /// config, one thread): a warm-up frame, a blank frame that loses the track (as MediaPipe's
 /// side does), then every frame timed.
 fn our_pass(stage: StageKind, frames: &[RgbImage]) -> Result<Timings> {
     let blank = RgbImage { width: frames[0].width, height: frames[0].height, data: vec![0; frames[0].data.len()] };
     let frame_ns = 33_333_333u64;
-    let mut run: Box<dyn FnMut(ImageView<'_>, u64) -> Result<()>> = match stage {
+    let mut run: StageRun = match stage {
         StageKind::Pose => {
             let cfg = PoseConfig { mode: mimic_pose::RunMode::Video, ..PoseConfig::load_default()? };
             let mut e = PoseEstimator::new(&cfg).context("loading the pose models (run scripts/setup.sh)")?;
@@ -211,7 +214,7 @@ fn mediapipe_pass(python: &Path, stage: StageKind, frames_dir: &Path, cpu: usize
 /// The Python that has MediaPipe 0.10.14: --python, $MIMIC_PYTHON, .venv-reference.
 fn reference_python(explicit: Option<PathBuf>) -> Result<PathBuf> {
     let p = explicit
-        .or_else(|| std::env::var_os("MIMIC_PYTHON").map(PathBuf::from).filter(|p| p.as_os_str().len() > 0))
+        .or_else(|| std::env::var_os("MIMIC_PYTHON").map(PathBuf::from).filter(|p| !p.as_os_str().is_empty()))
         .unwrap_or_else(|| mimic_common::config::repo_root().join(".venv-reference/bin/python"));
     let ok = Command::new(&p).args(["-c", "import mediapipe"]).output().is_ok_and(|o| o.status.success());
     if !ok {
@@ -337,7 +340,7 @@ pub fn run(args: Args) -> Result<()> {
         args.loop_count,
         load_average()
     );
-    eprint!("{report}");
+    eprintln!("bench: {}", cpu.summary());
 
     // Stages: ours and MediaPipe's alternating, each pass on the same CPU.
     let core = first_allowed_cpu();

@@ -46,9 +46,10 @@ pub struct HandsConfig {
     /// The landmark model also on the mirror image of each hand crop, the two averaged
     /// ([`FlipAverage`]); `off` (the default here) is MediaPipe's graph.
     pub flip_average: FlipAverage,
-    /// The hand landmark model's arithmetic by mode (its worker's too): float32 (MediaPipe's),
-    /// int8 from calibrated ranges (`mimic models calibrate`), or `auto` (the default: chosen
-    /// from the CPU, see [`LandmarkPrecision::Auto`]). Palm detection and re-crop stay float32.
+    /// The hand landmark model's arithmetic by mode (its worker's too): float32 (MediaPipe's, the
+    /// default), int8 from calibrated ranges (`mimic models calibrate`), or `auto` (chosen from
+    /// the CPU, see [`LandmarkPrecision::Auto`]; config/hands.toml ships it). Palm detection and
+    /// re-crop stay float32.
     pub landmark_precision: LandmarkPrecision,
 }
 
@@ -164,7 +165,7 @@ impl Default for HandsConfig {
             landmark_workers: LandmarkWorkers::Auto,
             from_pose: FromPoseConfig::default(),
             flip_average: FlipAverage::Off,
-            landmark_precision: LandmarkPrecision::Auto,
+            landmark_precision: LandmarkPrecision::Float32,
         }
     }
 }
@@ -245,7 +246,7 @@ mod tests {
             ("landmark_precision = \"int8_in_video\"", LandmarkPrecision::Int8InVideo),
             ("landmark_precision = \"float32\"", LandmarkPrecision::Float32),
             ("landmark_precision = \"auto\"", LandmarkPrecision::Auto),
-            ("", LandmarkPrecision::Auto),
+            ("", LandmarkPrecision::Float32),
         ] {
             assert_eq!(parse_toml::<HandsConfig>(text, Path::new("hands.toml")).unwrap().landmark_precision, want);
         }

@@ -40,8 +40,8 @@ pub struct PoseConfig {
     /// The landmark model also on the mirror image of its crop, the two averaged
     /// ([`FlipAverage`]); `off` (the default here) is MediaPipe's graph.
     pub flip_average: FlipAverage,
-    /// The landmark model's arithmetic by mode: float32 (MediaPipe's), int8 from calibrated
-    /// ranges (`mimic models calibrate`), or `auto` (the default: chosen from the CPU, see
+    /// The landmark model's arithmetic by mode: float32 (MediaPipe's, the default), int8 from
+    /// calibrated ranges (`mimic models calibrate`), or `auto` (chosen from the CPU, see
     /// [`LandmarkPrecision::Auto`]). The person detector stays float32.
     pub landmark_precision: LandmarkPrecision,
 }
@@ -58,7 +58,7 @@ impl Default for PoseConfig {
             heatmap_kernel: crate::pipeline::HEATMAP_KERNEL,
             intra_threads: 1,
             flip_average: FlipAverage::Off,
-            landmark_precision: LandmarkPrecision::Auto,
+            landmark_precision: LandmarkPrecision::Float32,
         }
     }
 }

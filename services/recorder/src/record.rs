@@ -89,7 +89,7 @@ pub fn session_metadata(cfg: &PipelineConfig, config_path: &Path) -> BTreeMap<St
 }
 
 /// What a stage's landmark model ran in, from its config file's text: its `landmark_precision`
-/// (the stages' default, `auto`, when absent) resolved for its `mode` on this CPU.
+/// (the stages' default, `float32`, when absent) resolved for its `mode` on this CPU.
 fn landmark_precision_of(stage_toml: Option<&str>) -> String {
     use mimic_common::precision::LandmarkPrecision;
     let table = stage_toml.and_then(|t| t.parse::<toml::Table>().ok()).unwrap_or_default();
@@ -358,8 +358,10 @@ mod tests {
         assert_eq!(d, "float32 (configured \"int8_in_video\") in static mode");
         let d = landmark_precision_of(Some("landmark_precision = \"float32\""));
         assert_eq!(d, "float32 (configured \"float32\") in video mode");
-        // Absent: the stages' default, auto, as this CPU resolves it.
+        // Absent: the stages' default.
         let d = landmark_precision_of(None);
+        assert_eq!(d, "float32 (configured \"float32\") in video mode");
+        let d = landmark_precision_of(Some("landmark_precision = \"auto\""));
         assert!(d.contains("configured \"auto\"") && d.ends_with("in video mode"), "{d}");
         assert!(landmark_precision_of(Some("landmark_precision = \"fp16\"")).starts_with("unknown ("));
     }
