@@ -98,6 +98,13 @@ fn fill<const N: usize>(src: &[Vec<f32>], field: &str, out: &mut [Landmark; N]) 
 }
 
 impl LandmarkRecord {
+    /// The samples' meta of this record: its frame, and its timestamp (when it has one) as the
+    /// capture and media time.
+    fn meta(&self) -> crate::samples::SampleMeta {
+        let t = self.timestamp_us.map_or(0, |us| us * 1000);
+        crate::samples::SampleMeta { frame_id: self.frame, capture_ns: t, media_ns: t, ..Default::default() }
+    }
+
     /// The pose as a fixed-layout sample (`person_present` = 0 when the record has none).
     pub fn pose_landmarks(&self) -> Result<PoseLandmarks, (String, String)> {
         let mut out = PoseLandmarks {
@@ -105,7 +112,7 @@ impl LandmarkRecord {
             image_height: self.image_size[1],
             ..PoseLandmarks::default()
         };
-        out.meta.frame_id = self.frame;
+        out.meta = self.meta();
         if let Some(p) = &self.pose {
             fill::<POSE_LANDMARK_COUNT>(&p.landmarks, "pose.landmarks", &mut out.landmarks)?;
             if !p.world_landmarks.is_empty() {
@@ -124,7 +131,7 @@ impl LandmarkRecord {
             image_height: self.image_size[1],
             ..HandLandmarks::default()
         };
-        out.meta.frame_id = self.frame;
+        out.meta = self.meta();
         for (k, h) in self.hands.iter().take(MAX_HANDS).enumerate() {
             let mut hand = Hand::default();
             fill::<HAND_LANDMARK_COUNT>(&h.landmarks, &format!("hands[{k}].landmarks"), &mut hand.landmarks)?;

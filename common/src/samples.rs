@@ -117,12 +117,17 @@ pub struct SampleMeta {
     pub received_ns: u64,
     /// When this stage published the sample.
     pub published_ns: u64,
+    /// The frame's time in its source, what temporal filters and trackers run on: a camera's
+    /// frame at its capture stamp, a file's at its place in the file ([`crate::clock::media_ns`]),
+    /// a replayed one at its recorded time. Unlike the stamps above it does not depend on how
+    /// fast the pipeline ran, so a file gives the same results however it is paced.
+    pub media_ns: u64,
 }
 
 impl SampleMeta {
     /// Metadata of a sample derived from `upstream`, received now-ish at `received_ns`.
     pub fn derived(upstream: &SampleMeta, received_ns: u64) -> Self {
-        Self { frame_id: upstream.frame_id, capture_ns: upstream.capture_ns, received_ns, published_ns: 0 }
+        Self { received_ns, published_ns: 0, ..*upstream }
     }
 }
 
@@ -172,9 +177,10 @@ pub struct FrameHeader {
     pub _reserved: [u8; 3],
     /// Bytes of the source's own JPEG of this frame (an image file, an MJPEG camera's buffer),
     /// carried after the pixels so that the recorder stores it as it is instead of encoding the
-    /// pixels again (no second lossy generation, no encoder on the CPU); 0 = none. Recordings
-    /// made before the field existed read 0 here (it was reserved, zero).
+    /// pixels again (no second lossy generation, no encoder on the CPU); 0 = none.
     pub source_jpeg_len: u32,
+    /// The frame's time in its source ([`SampleMeta::media_ns`]).
+    pub media_ns: u64,
 }
 
 impl FrameHeader {
@@ -207,6 +213,7 @@ impl FrameHeader {
             capture_ns: self.capture_ns,
             received_ns: self.capture_ns,
             published_ns: self.published_ns,
+            media_ns: self.media_ns,
         }
     }
 }
@@ -591,18 +598,18 @@ pub struct RobotState {
 }
 
 // Sizes are part of the wire contract between processes: pin them.
-const _: () = assert!(core::mem::size_of::<SampleMeta>() == 32);
-const _: () = assert!(core::mem::size_of::<FrameHeader>() == 48);
+const _: () = assert!(core::mem::size_of::<SampleMeta>() == 40);
+const _: () = assert!(core::mem::size_of::<FrameHeader>() == 56);
 const _: () = assert!(core::mem::size_of::<Landmark>() == 20);
-const _: () = assert!(core::mem::size_of::<PoseLandmarks>() == 32 + 16 + 2 * 33 * 20);
+const _: () = assert!(core::mem::size_of::<PoseLandmarks>() == 40 + 16 + 2 * 33 * 20);
 const _: () = assert!(core::mem::size_of::<Hand>() == 12 + 2 * 21 * 20);
-const _: () = assert!(core::mem::size_of::<HandLandmarks>() == 32 + 16 + 2 * (12 + 2 * 21 * 20));
+const _: () = assert!(core::mem::size_of::<HandLandmarks>() == 40 + 16 + 2 * (12 + 2 * 21 * 20));
 const _: () = assert!(core::mem::size_of::<ArmAngleSet>() == 32);
-const _: () = assert!(core::mem::size_of::<ArmAngles>() == 32 + 64);
+const _: () = assert!(core::mem::size_of::<ArmAngles>() == 40 + 64);
 const _: () = assert!(core::mem::size_of::<MotorGoal>() == 12);
-const _: () = assert!(core::mem::size_of::<MotorGoals>() == 32 + 12 * 12);
+const _: () = assert!(core::mem::size_of::<MotorGoals>() == 40 + 12 * 12);
 const _: () = assert!(core::mem::size_of::<ServoState>() == 32);
-const _: () = assert!(core::mem::size_of::<RobotState>() == 32 + 12 * 32 + 8);
+const _: () = assert!(core::mem::size_of::<RobotState>() == 40 + 12 * 32 + 8);
 
 #[cfg(test)]
 mod tests {

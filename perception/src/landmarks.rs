@@ -20,8 +20,11 @@ use mimic_pose::{PoseConfig, PoseError, PoseEstimator};
 use mimic_vision::image_ops::{decode_image_file, ImageView, RgbImage};
 use mimic_vision::stage::RunMode;
 
-/// Frame clock of MediaPipe's legacy Python API (`SolutionBase`).
+/// Frame clock of MediaPipe's legacy Python API (`SolutionBase`): 30 fps in whole
+/// microseconds, the pipeline's media time of a file played at 30 fps too
+/// ([`mimic_common::clock::media_ns`]).
 pub const FRAME_INTERVAL_US: u64 = 33_333;
+const _: () = assert!(FRAME_INTERVAL_US == 1_000_000 / 30);
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
@@ -194,7 +197,7 @@ impl FrameRunner<'_> {
             }
         };
         let view: ImageView<'_> = img.view();
-        let timestamp_us = (index + 1) * FRAME_INTERVAL_US;
+        let timestamp_us = mimic_common::clock::media_ns(index, 30.0) / 1000;
         rec.mode = Some(match self.mode {
             RunMode::Static => "static".into(),
             RunMode::Video => "video".into(),

@@ -564,6 +564,7 @@ fn write_session(path: &Path, poses: u64) {
             capture_ns: 1_000 + id,
             received_ns: 2_000 + id,
             published_ns: 3_000 + id,
+            media_ns: 4_000 + id,
         };
         w.write_sample(&AnySample::Pose(pose)).unwrap();
     }

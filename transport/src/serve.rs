@@ -62,6 +62,7 @@ pub fn serve_frames<T: MetaSample, E: std::fmt::Display>(
                 let meta = sample.meta_mut();
                 meta.frame_id = header.frame_id;
                 meta.capture_ns = header.capture_ns;
+                meta.media_ns = header.media_ns;
                 meta.received_ns = received_ns;
                 output.publish(&sample)?;
                 stats.processed += 1;

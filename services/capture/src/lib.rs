@@ -183,6 +183,12 @@ pub trait Source {
     fn is_finite(&self) -> bool;
     /// Frames in one play, where known up front.
     fn frame_count(&self) -> Option<u64>;
+    /// The frame rate the source was made at, where it has one (a video file's stream rate):
+    /// its frames' media time ([`mimic_common::clock::media_ns`]) follows it. None: the play
+    /// rate (`rate_fps`, else 30) sets it.
+    fn nominal_fps(&self) -> Option<f64> {
+        None
+    }
     /// Dimensions of the next frame; None at the end of one play.
     fn peek_size(&mut self) -> Result<Option<(u32, u32)>>;
     /// The source's own JPEG of the frame the next [`Self::read_into`] decodes, where it has one

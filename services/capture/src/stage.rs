@@ -173,9 +173,16 @@ fn play<P: CapturePort>(source: &mut dyn Source, port: &mut P, settings: &PlaySe
         let is_last_play = loop_count != 0 && play_index + 1 >= loop_count;
         let end_of_stream = source.is_finite() && is_last_play && per_play.is_some_and(|n| in_play + 1 >= n);
         let capture_ns = monotonic_ns();
+        // A file's frame at its place in the file, a camera's at its capture.
+        let media_ns = if source.is_finite() {
+            mimic_common::clock::media_ns(frame_id, source.nominal_fps().unwrap_or(settings.rate_fps))
+        } else {
+            capture_ns
+        };
         let header = FrameHeader {
             frame_id,
             capture_ns,
+            media_ns,
             width,
             height,
             stride: width * 3,
@@ -222,7 +229,12 @@ fn play<P: CapturePort>(source: &mut dyn Source, port: &mut P, settings: &PlaySe
             Some(source.read_without_pixels().map_err(|e| (last, Box::new(e.into())))?)
         };
         if let (true, Some(landmarks)) = (port.publishes_landmarks(), info.and_then(|i| i.landmarks)) {
-            let meta = SampleMeta { frame_id, capture_ns, received_ns: capture_ns, published_ns: 0 };
+            // A landmark file's own timestamps, where it has them.
+            let media_ns = match landmarks.pose.meta.media_ns {
+                0 => media_ns,
+                recorded => recorded,
+            };
+            let meta = SampleMeta { frame_id, capture_ns, received_ns: capture_ns, published_ns: 0, media_ns };
             let mut pose = landmarks.pose;
             pose.meta = meta;
             let mut hands = landmarks.hands;
@@ -317,6 +329,8 @@ mod tests {
             assert_eq!((h.width, h.height, h.stride, h.source_jpeg_len), (4, 2, 12, 0));
             assert_eq!(&px[..3], &[10 * (k % 3) as u8, 1, 2], "frame {k}'s pixels");
             assert!(h.capture_ns > 0);
+            // Media time: the frame's place in the source at the play rate (0: 30 fps), across plays.
+            assert_eq!(h.media_ns, (k as u64 + 1) * 33_333_000);
         }
     }
 

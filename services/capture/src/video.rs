@@ -537,6 +537,9 @@ impl Source for VideoSource {
     fn frame_count(&self) -> Option<u64> {
         self.info.frame_count
     }
+    fn nominal_fps(&self) -> Option<f64> {
+        (self.info.fps > 0.0).then_some(self.info.fps)
+    }
     fn peek_size(&mut self) -> Result<Option<(u32, u32)>> {
         if self.ended {
             return Ok(None);

@@ -64,7 +64,7 @@ fn run(args: Args) -> Result<()> {
         &cfg.topics.hands,
         |header, pixels| -> Result<_> {
             let view = ImageView::new(pixels, header.width, header.height, header.stride as usize)?;
-            let Some(sub) = &pose_sub else { return Ok(estimator.process(view, header.capture_ns)?) };
+            let Some(sub) = &pose_sub else { return Ok(estimator.process(view, header.media_ns)?) };
             let mut hands = estimator.process_all(view)?;
             if hands.len() < hands_cfg.max_num_hands {
                 match pose_for(sub, &mut feed, header.frame_id, header.capture_ns, max_wait)? {

@@ -160,10 +160,10 @@ impl AngleFilter {
         self.last_t_ns = None;
     }
 
-    /// Filters `angles`, stamped by their `meta.capture_ns`. With the filter disabled the
+    /// Filters `angles`, stamped by their `meta.media_ns`. With the filter disabled the
     /// sample passes through unchanged.
     pub fn apply(&mut self, angles: &ArmAngles) -> ArmAngles {
-        self.apply_at(angles, angles.meta.capture_ns)
+        self.apply_at(angles, angles.meta.media_ns)
     }
 
     /// The same at an explicit time (e.g. frame index x frame period when replaying a sequence).

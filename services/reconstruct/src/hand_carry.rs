@@ -42,11 +42,11 @@ impl HandCarry {
     }
 
     /// The last measured hands moved to `pose`'s frame, if they were measured at most
-    /// `max_age_ns` of capture time before it, on an earlier frame, and hold a hand.
+    /// `max_age_ns` of media time before it, on an earlier frame, and hold a hand.
     pub fn carry_to(&self, pose: &PoseLandmarks, max_age_ns: u64) -> Option<CarriedHands> {
         let (hands, then) = self.last.as_ref()?;
         let (from, to) = (hands.meta.frame_id, pose.meta.frame_id);
-        if to <= from || pose.meta.capture_ns.saturating_sub(hands.meta.capture_ns) > max_age_ns {
+        if to <= from || pose.meta.media_ns.saturating_sub(hands.meta.media_ns) > max_age_ns {
             return None;
         }
         if hands.present_hands().next().is_none() || !pose.is_present() || !then.is_present() {
@@ -88,7 +88,7 @@ mod tests {
     fn pose(id: u64, left_wrist: (f32, f32), right_wrist: (f32, f32)) -> PoseLandmarks {
         let mut p = PoseLandmarks::default();
         p.meta.frame_id = id;
-        p.meta.capture_ns = id * 33 * MS;
+        p.meta.media_ns = id * 33 * MS;
         p.person_present = 1;
         p.landmarks[15] = Landmark::new(left_wrist.0, left_wrist.1, 0.0);
         p.landmarks[16] = Landmark::new(right_wrist.0, right_wrist.1, 0.0);
@@ -98,7 +98,7 @@ mod tests {
     fn hands_at(id: u64, wrists: &[(f32, f32)]) -> HandLandmarks {
         let mut h = HandLandmarks::default();
         h.meta.frame_id = id;
-        h.meta.capture_ns = id * 33 * MS;
+        h.meta.media_ns = id * 33 * MS;
         for (slot, &(x, y)) in h.hands.iter_mut().zip(wrists) {
             *slot = Hand { present: 1, ..Hand::default() };
             for (k, l) in slot.landmarks.iter_mut().enumerate() {

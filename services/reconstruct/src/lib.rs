@@ -151,8 +151,7 @@ impl ReconstructOptions {
 /// carry the invalid flag; the sample's meta keeps the pose's frame id and capture stamp (the
 /// service fills in its own received/published stamps).
 pub fn reconstruct(pose: &PoseLandmarks, hands: Option<&HandLandmarks>, opts: &ReconstructOptions) -> ArmAngles {
-    let meta =
-        SampleMeta { frame_id: pose.meta.frame_id, capture_ns: pose.meta.capture_ns, received_ns: 0, published_ns: 0 };
+    let meta = SampleMeta { received_ns: 0, published_ns: 0, ..pose.meta };
     let mut out = ArmAngles { meta, ..Default::default() };
     match opts.method {
         Method::Paper => {
@@ -170,7 +169,7 @@ pub fn reconstruct(pose: &PoseLandmarks, hands: Option<&HandLandmarks>, opts: &R
 
 /// [`reconstruct`] over a video stream, frame after frame: the improved method's depth-sign
 /// choice also weighs the previous frame's limb directions (temporal depth-sign consistency,
-/// [`improved::anatomy::SignTracker`], timed by each pose's `meta.capture_ns`; a gap over
+/// [`improved::anatomy::SignTracker`], timed by each pose's `meta.media_ns`; a gap over
 /// [`improved::anatomy::TEMPORAL_PRIOR_MAX_GAP_S`] starts afresh), and the person's T-pose
 /// calibration is taken from the stream ([`improved::TPoseCalibrator`]) and applied from then on,
 /// with the camera's focal length when known ([`improved::Ingredients::focal_px`]). The paper's
@@ -224,13 +223,13 @@ impl StreamReconstructor {
     ) -> (ArmAngles, Option<improved::CalibrationEvent>) {
         match opts.method {
             Method::Improved => {
-                let event = self.calibrator.observe(pose, pose.meta.capture_ns);
+                let event = self.calibrator.observe(pose, pose.meta.media_ns);
                 let ing = improved::Ingredients {
                     calibration: self.calibrator.calibration(),
                     focal_px: self.focal_px,
                     ..improved::Ingredients::default()
                 };
-                (self.tracker.reconstruct(pose, hands, opts, &ing, pose.meta.capture_ns), event)
+                (self.tracker.reconstruct(pose, hands, opts, &ing, pose.meta.media_ns), event)
             }
             Method::Paper => (reconstruct(pose, hands, opts), None),
         }

@@ -232,6 +232,7 @@ mod tests {
                 for meta in [&mut p.meta, &mut h.meta] {
                     meta.frame_id = i as u64;
                     meta.capture_ns = 1_000_000_000 + i as u64 * 33_333_333;
+                    meta.media_ns = meta.capture_ns;
                 }
                 (p, h)
             })

@@ -280,6 +280,7 @@ mod tests {
             capture_ns: 1_000,
             received_ns: 2_000,
             published_ns: 3_000 + id,
+            media_ns: 0,
         };
         let src: BTreeSet<u64> = (0..5).collect();
         let st = stage("x", &[meta(0), meta(1), meta(3)], &src);

@@ -795,8 +795,7 @@ fn reconstruct_inner(
 ) -> Inner {
     let mut chosen = [None; 2];
     let mut bands = [None; 2];
-    let meta =
-        SampleMeta { frame_id: pose.meta.frame_id, capture_ns: pose.meta.capture_ns, received_ns: 0, published_ns: 0 };
+    let meta = SampleMeta { received_ns: 0, published_ns: 0, ..pose.meta };
     let mut out = ArmAngles { meta, ..Default::default() };
     let mut directions = [anatomy::ArmDirections::default(); 2];
     if !pose.is_present() {

@@ -987,7 +987,7 @@ fn stream_reconstructor_on_consecutive_noise_free_frames_is_exact() {
     for (k, row) in [1, 3, 4, 7, 8, 11].into_iter().enumerate() {
         let t = ArmTarget::table_row(row).unwrap();
         let (mut pose, hands) = frame(&t, 30.0, false);
-        pose.meta.capture_ns = k as u64 * 33_333_333;
+        pose.meta.media_ns = k as u64 * 33_333_333;
         let a = stream.reconstruct(&pose, Some(&hands), &opts);
         assert_eq!(a, reconstruct(&pose, Some(&hands), &opts), "row {row}");
         assert_eq!(
@@ -1414,7 +1414,7 @@ fn stream_calibrates_on_the_t_pose_and_forgets_an_absent_person() {
     let feed = |stream: &mut crate::StreamReconstructor, t: &ArmTarget, t_ns: u64| {
         let (mut pose, hands) = frame(t, 0.0, false);
         raise_shoulders(&mut pose, RAISE);
-        pose.meta.capture_ns = t_ns;
+        pose.meta.media_ns = t_ns;
         stream.reconstruct_with_events(&pose, Some(&hands), &opts)
     };
     let t_pose = ArmTarget::table_row(1).unwrap();
@@ -1446,15 +1446,13 @@ fn stream_calibrates_on_the_t_pose_and_forgets_an_absent_person() {
     assert!(after.iter().zip(&want).all(|(a, w)| (a - w).abs() < 0.01), "{after:?} vs {want:?}");
     assert!(before.iter().zip(&want).any(|(b, w)| (b - w).abs() > 1.0), "{before:?} vs {want:?}");
     // Nobody for less than forget_after_s keeps the calibration; longer clears it.
-    let absent = PoseLandmarks {
-        meta: SampleMeta { capture_ns: t_ns + 500_000_000, ..Default::default() },
-        ..Default::default()
-    };
+    let absent =
+        PoseLandmarks { meta: SampleMeta { media_ns: t_ns + 500_000_000, ..Default::default() }, ..Default::default() };
     assert!(!absent.is_present());
     assert!(stream.reconstruct_with_events(&absent, None, &opts).1.is_none());
     assert!(stream.calibration().is_some());
     let absent = PoseLandmarks {
-        meta: SampleMeta { capture_ns: t_ns + 1_000_000_000, ..Default::default() },
+        meta: SampleMeta { media_ns: t_ns + 1_000_000_000, ..Default::default() },
         ..Default::default()
     };
     assert_eq!(stream.reconstruct_with_events(&absent, None, &opts).1, Some(CalibrationEvent::Forgotten));
