@@ -242,7 +242,14 @@ impl AnySample {
         }
     }
 
+    /// The sample of `kind` in `bytes`: the current layout, or the one recorded before media
+    /// time existed (see [`upgrade_pre_media_time`]). None when the size matches neither.
     pub fn from_bytes(kind: TopicKind, bytes: &[u8]) -> Option<Self> {
+        Self::from_current_bytes(kind, bytes)
+            .or_else(|| upgrade_pre_media_time(kind, bytes).and_then(|b| Self::from_current_bytes(kind, &b)))
+    }
+
+    fn from_current_bytes(kind: TopicKind, bytes: &[u8]) -> Option<Self> {
         Some(match kind {
             TopicKind::Frames => AnySample::Frame(sample_from_bytes(bytes)?),
             TopicKind::Pose => AnySample::Pose(sample_from_bytes(bytes)?),
@@ -253,6 +260,31 @@ impl AnySample {
             TopicKind::Control => AnySample::Control(sample_from_bytes(bytes)?),
         })
     }
+}
+
+/// Bytes of SampleMeta before `media_ns` was appended to it (frame id and three stamps).
+const PRE_MEDIA_TIME_META_LEN: usize = 32;
+
+/// A sample recorded before samples carried media time, in the current layout, so that older
+/// sessions still replay and profile. Then `SampleMeta` ended after `published_ns` (every
+/// sample but the frame header starts with it) and `FrameHeader` after `source_jpeg_len`; the
+/// media time they lack is their capture stamp, what the trackers ran on then. None when
+/// `bytes` is not a sample of that older layout.
+fn upgrade_pre_media_time(kind: TopicKind, bytes: &[u8]) -> Option<Vec<u8>> {
+    if bytes.len() + 8 != kind.sample_size() {
+        return None;
+    }
+    let capture_ns = bytes.get(8..16)?;
+    let mut out = Vec::with_capacity(kind.sample_size());
+    if kind == TopicKind::Frames {
+        out.extend_from_slice(bytes);
+        out.extend_from_slice(capture_ns);
+    } else {
+        out.extend_from_slice(&bytes[..PRE_MEDIA_TIME_META_LEN]);
+        out.extend_from_slice(capture_ns);
+        out.extend_from_slice(&bytes[PRE_MEDIA_TIME_META_LEN..]);
+    }
+    Some(out)
 }
 
 /// Parses `--topics a,b,c`.
@@ -288,17 +320,56 @@ mod tests {
         assert!(sample_from_bytes::<PoseLandmarks>(&bytes[1..]).is_none());
     }
 
-    /// `source_jpeg_len` took reserved bytes of the frame header: a header recorded before it
-    /// existed (zeros there) reads as a frame without a source JPEG.
+    /// Recordings made before media time: the frame header ended after `source_jpeg_len` (and
+    /// before that field existed its bytes were reserved, zero); they read as frames without a
+    /// source JPEG whose media time is their capture stamp.
     #[test]
-    fn older_frame_headers_read_without_a_source_jpeg() {
-        let header = FrameHeader { frame_id: 3, width: 4, height: 2, stride: 12, ..FrameHeader::default() };
-        // The old layout: ids, stamps and geometry as now, then end_of_stream and 7 zero bytes.
+    fn older_frame_headers_read_with_their_capture_stamp_as_media_time() {
+        let header =
+            FrameHeader { frame_id: 3, capture_ns: 77, width: 4, height: 2, stride: 12, ..FrameHeader::default() };
         let mut old = sample_bytes(&header)[..40].to_vec();
         old.push(1);
         old.extend_from_slice(&[0; 7]);
-        let back: FrameHeader = sample_from_bytes(&old).unwrap();
-        assert_eq!((back.frame_id, back.end_of_stream, back.source_jpeg_len, back.payload_len()), (3, 1, 0, 24));
+        let Some(AnySample::Frame(back)) = AnySample::from_bytes(TopicKind::Frames, &old) else {
+            panic!("a 48-byte frame header is the older layout");
+        };
+        assert_eq!(
+            (
+                back.frame_id,
+                back.capture_ns,
+                back.media_ns,
+                back.end_of_stream,
+                back.source_jpeg_len,
+                back.payload_len()
+            ),
+            (3, 77, 77, 1, 0, 24)
+        );
+    }
+
+    /// The samples that start with SampleMeta: media time is inserted after the older meta's
+    /// stamps and every later field keeps its value.
+    #[test]
+    fn older_samples_read_with_media_time_inserted_after_the_stamps() {
+        let mut pose = PoseLandmarks::default();
+        pose.meta = mimic_common::SampleMeta {
+            frame_id: 9,
+            capture_ns: 1000,
+            received_ns: 1100,
+            published_ns: 1200,
+            media_ns: 0,
+        };
+        pose.person_present = 1;
+        pose.landmarks[32] = mimic_common::Landmark::new(0.5, 0.25, -0.1);
+        let current = sample_bytes(&pose);
+        let mut old = current[..PRE_MEDIA_TIME_META_LEN].to_vec();
+        old.extend_from_slice(&current[PRE_MEDIA_TIME_META_LEN + 8..]);
+        let Some(AnySample::Pose(back)) = AnySample::from_bytes(TopicKind::Pose, &old) else {
+            panic!("a pose 8 bytes short is the older layout");
+        };
+        assert_eq!(back.meta.media_ns, 1000);
+        assert_eq!(PoseLandmarks { meta: mimic_common::SampleMeta { media_ns: 0, ..back.meta }, ..back }, pose);
+        // Neither layout's size: not a sample.
+        assert!(AnySample::from_bytes(TopicKind::Pose, &old[1..]).is_none());
     }
 
     #[test]
