@@ -17,6 +17,7 @@ pub mod profile;
 pub mod reader;
 pub mod record;
 pub mod replay;
+pub mod view_channels;
 pub mod views;
 pub mod writer;
 
@@ -59,8 +60,9 @@ pub enum RecordingError {
     Flush { path: String, source: std::io::Error },
     #[error("writing recording {path}: encoding {topic}: {source}")]
     Encode { path: String, topic: &'static str, source: prost::EncodeError },
+    /// A sample's Foxglove view (or a view channel's schema) does not encode.
     #[error("writing recording {path}: {source}")]
-    Json { path: String, source: serde_json::Error },
+    View { path: String, source: view_channels::ViewError },
     #[error("writing recording {path}: JPEG encoding of frame {frame_id}: {source}")]
     JpegEncode { path: String, frame_id: u64, source: std::io::Error },
     /// What the writer was given does not fit (a frame's bytes against its header).

@@ -10,6 +10,7 @@ use mcap::records::{MessageHeader, Metadata};
 use mimic_common::config::ImageEncoding;
 use mimic_common::FrameHeader;
 
+use crate::view_channels::{view_channels, SampleViews, ViewMessage};
 use crate::views;
 use crate::{AnySample, RecordingError, TopicKind, MCAP_PROFILE, RAW_ENCODING};
 
@@ -20,21 +21,7 @@ pub struct WriterOptions {
     pub chunk_size_bytes: u64,
 }
 
-/// Foxglove view channels.
-pub mod topics {
-    pub const IMAGE: &str = "/camera/image";
-    pub const POSE_ANNOTATIONS: &str = "/pose/annotations";
-    pub const HANDS_ANNOTATIONS: &str = "/hands/annotations";
-    pub const POSE_SCENE: &str = "/pose/skeleton";
-    /// The hands' 3D landmarks, each hand placed at the pose's wrist of the same frame.
-    pub const HANDS_SCENE: &str = "/hands/skeleton";
-    /// NICO's arm chains at the servos' present positions (forward kinematics).
-    pub const ROBOT_TRANSFORMS: &str = "/robot/transforms";
-    pub const ROBOT_SCENE: &str = "/robot/skeleton";
-    pub const ANGLES: &str = "/angles";
-    pub const GOALS: &str = "/goals";
-    pub const ROBOT_STATE: &str = "/robot_state";
-}
+pub use crate::view_channels::topics;
 
 pub struct SessionWriter {
     path: PathBuf,
@@ -45,10 +32,8 @@ pub struct SessionWriter {
     sequence: u32,
     written: BTreeMap<String, u64>,
     buf: Vec<u8>,
-    /// The latest pose and the hands still waiting for their frame's pose: the 3D hands are
-    /// anchored at the pose's wrists, and either sample may come first.
-    last_pose: Option<Box<mimic_common::PoseLandmarks>>,
-    pending_hands: Option<Box<mimic_common::HandLandmarks>>,
+    sample_views: SampleViews,
+    view_messages: Vec<ViewMessage>,
 }
 
 impl SessionWriter {
@@ -89,64 +74,13 @@ impl SessionWriter {
         }
 
         let mut views_ch = HashMap::new();
-        let mut add_foxglove = |writer: &mut mcap::Writer<BufWriter<File>>,
-                                topic: &'static str,
-                                schema: Option<foxglove::Schema>,
-                                encoding: String|
-         -> Result<(), RecordingError> {
-            let schema = schema
-                .ok_or_else(|| RecordingError::Rejected { path: name(), reason: format!("no schema for {topic}") })?;
+        let view = |source| RecordingError::View { path: name(), source };
+        for channel in view_channels(opts.image_encoding).map_err(view)? {
+            let schema = &channel.schema;
             let sid = writer.add_schema(&schema.name, &schema.encoding, &schema.data).map_err(err)?;
-            let cid = writer.add_channel(sid, topic, &encoding, &BTreeMap::new()).map_err(err)?;
-            views_ch.insert(topic, cid);
-            Ok(())
-        };
-        match opts.image_encoding {
-            ImageEncoding::Jpeg => add_foxglove(
-                &mut writer,
-                topics::IMAGE,
-                foxglove::messages::CompressedImage::get_schema(),
-                foxglove::messages::CompressedImage::get_message_encoding(),
-            )?,
-            ImageEncoding::Raw => add_foxglove(
-                &mut writer,
-                topics::IMAGE,
-                foxglove::messages::RawImage::get_schema(),
-                foxglove::messages::RawImage::get_message_encoding(),
-            )?,
-        }
-        for topic in [topics::POSE_ANNOTATIONS, topics::HANDS_ANNOTATIONS] {
-            add_foxglove(
-                &mut writer,
-                topic,
-                foxglove::messages::ImageAnnotations::get_schema(),
-                foxglove::messages::ImageAnnotations::get_message_encoding(),
-            )?;
-        }
-        for topic in [topics::POSE_SCENE, topics::HANDS_SCENE, topics::ROBOT_SCENE] {
-            add_foxglove(
-                &mut writer,
-                topic,
-                foxglove::messages::SceneUpdate::get_schema(),
-                foxglove::messages::SceneUpdate::get_message_encoding(),
-            )?;
-        }
-        add_foxglove(
-            &mut writer,
-            topics::ROBOT_TRANSFORMS,
-            foxglove::messages::FrameTransforms::get_schema(),
-            foxglove::messages::FrameTransforms::get_message_encoding(),
-        )?;
-        for (topic, schema) in [
-            (topics::ANGLES, views::angles_schema()),
-            (topics::GOALS, views::goals_schema()),
-            (topics::ROBOT_STATE, views::robot_state_schema()),
-        ] {
-            let title = schema["title"].as_str().unwrap_or(topic).to_string();
-            let bytes = serde_json::to_vec(&schema).map_err(|source| RecordingError::Json { path: name(), source })?;
-            let sid = writer.add_schema(&title, "jsonschema", &bytes).map_err(err)?;
-            let cid = writer.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(err)?;
-            views_ch.insert(topic, cid);
+            let cid =
+                writer.add_channel(sid, channel.topic, &channel.message_encoding, &BTreeMap::new()).map_err(err)?;
+            views_ch.insert(channel.topic, cid);
         }
         writer.write_metadata(&Metadata { name: "session".into(), metadata }).map_err(err)?;
         Ok(Self {
@@ -158,8 +92,8 @@ impl SessionWriter {
             sequence: 0,
             written: BTreeMap::new(),
             buf: Vec::with_capacity(64 << 10),
-            last_pose: None,
-            pending_hands: None,
+            sample_views: SampleViews::default(),
+            view_messages: Vec::new(),
         })
     }
 
@@ -198,47 +132,20 @@ impl SessionWriter {
         r
     }
 
-    fn put_json(&mut self, topic: &'static str, log_time: u64, v: &serde_json::Value) -> Result<(), RecordingError> {
-        let bytes = serde_json::to_vec(v).map_err(|source| RecordingError::Json { path: self.name(), source })?;
-        let id = self.views[topic];
-        self.put(id, log_time, &bytes, topic)
-    }
-
-    /// Writes a sample's raw bytes and its Foxglove view. Log time = its publish stamp.
+    /// Writes a sample's raw bytes and its Foxglove views. Log time = its publish stamp.
     pub fn write_sample(&mut self, sample: &AnySample) -> Result<(), RecordingError> {
         let kind = sample.kind();
         let log_time = sample.meta().published_ns;
         let raw_id = self.raw[&kind];
         self.put(raw_id, log_time, &sample.to_bytes(), &kind.raw_channel())?;
-        match sample {
-            AnySample::Pose(p) => {
-                self.put_foxglove(topics::POSE_ANNOTATIONS, log_time, &views::image_annotations(Some(p), None))?;
-                self.put_foxglove(topics::POSE_SCENE, log_time, &views::pose_scene(p))?;
-                if let Some(h) = self.pending_hands.take_if(|h| h.meta.frame_id == p.meta.frame_id) {
-                    self.put_foxglove(topics::HANDS_SCENE, h.meta.published_ns, &views::hands_scene(p, &h))?;
-                }
-                self.last_pose = Some(Box::new(*p));
-            }
-            AnySample::Hands(h) => {
-                self.put_foxglove(topics::HANDS_ANNOTATIONS, log_time, &views::image_annotations(None, Some(h)))?;
-                match self.last_pose.take_if(|p| p.meta.frame_id == h.meta.frame_id) {
-                    Some(p) => {
-                        self.put_foxglove(topics::HANDS_SCENE, log_time, &views::hands_scene(&p, h))?;
-                        self.last_pose = Some(p);
-                    }
-                    None => self.pending_hands = Some(Box::new(*h)),
-                }
-            }
-            AnySample::Angles(a) => self.put_json(topics::ANGLES, log_time, &views::angles_json(a))?,
-            AnySample::Goals(g) => self.put_json(topics::GOALS, log_time, &views::goals_json(g))?,
-            AnySample::RobotState(s) => {
-                self.put_json(topics::ROBOT_STATE, log_time, &views::robot_state_json(s))?;
-                self.put_foxglove(topics::ROBOT_TRANSFORMS, log_time, &views::robot_transforms(s))?;
-                self.put_foxglove(topics::ROBOT_SCENE, log_time, &views::robot_scene(s))?;
-            }
-            AnySample::Frame(_) | AnySample::Control(_) => {}
-        }
-        Ok(())
+        let mut messages = std::mem::take(&mut self.view_messages);
+        messages.clear();
+        let r = self.sample_views.views(sample, &|_| true, &mut messages);
+        let r = r.map_err(|source| RecordingError::View { path: self.name(), source }).and_then(|()| {
+            messages.iter().try_for_each(|m| self.put(self.views[m.topic], m.log_time_ns, &m.data, m.topic))
+        });
+        self.view_messages = messages;
+        r
     }
 
     /// Writes a frame: its header on the raw channel, its pixels as an image.
