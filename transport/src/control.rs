@@ -1,5 +1,6 @@
 //! The control topic: every process announces its life-cycle there ([`StageEvent`]: ready, end
-//! of stream, drained), and `mimic launch` and the processing stages listen.
+//! of stream, drained; the reconstruct stage also its T-pose calibration), and `mimic launch`,
+//! the processing stages and the live viewer listen.
 
 use iceoryx2::prelude::*;
 use mimic_common::SampleMeta;
@@ -70,6 +71,10 @@ pub enum StageEventKind {
     EndOfStream = 2,
     /// The stage has published its output for the last frame (`meta.frame_id`).
     Drained = 3,
+    /// The reconstruct stage calibrated on the person's T-pose at frame `meta.frame_id`.
+    Calibrated = 4,
+    /// The reconstruct stage forgot the calibration (the person was gone).
+    CalibrationCleared = 5,
 }
 
 impl StageEventKind {
@@ -78,6 +83,8 @@ impl StageEventKind {
             1 => Some(Self::Ready),
             2 => Some(Self::EndOfStream),
             3 => Some(Self::Drained),
+            4 => Some(Self::Calibrated),
+            5 => Some(Self::CalibrationCleared),
             _ => None,
         }
     }
@@ -124,6 +131,10 @@ mod tests {
         assert_eq!(ev.kind(), Some(StageEventKind::Drained));
         assert_eq!(Stage::from_name("motors"), Some(Stage::Motors));
         assert_eq!(StageEventKind::from_u8(9), None);
+        assert_eq!(
+            StageEventKind::from_u8(StageEventKind::CalibrationCleared as u8),
+            Some(StageEventKind::CalibrationCleared)
+        );
         assert_eq!(ev.meta().frame_id, 12);
     }
 }

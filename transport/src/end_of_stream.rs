@@ -41,6 +41,11 @@ impl EndOfStreamWatch {
         })
     }
 
+    /// Publishes another life-cycle event of this stage on the control topic.
+    pub fn send(&self, kind: StageEventKind, frame_id: u64) -> Result<()> {
+        self.publisher.send(kind, frame_id)
+    }
+
     /// Announces that the stage is ready (all ports exist).
     pub fn send_ready(&self) -> Result<()> {
         self.publisher.send(StageEventKind::Ready, 0)

@@ -22,7 +22,7 @@
 //! - [`frames`]: frames as a `[u8]` payload with `FrameHeader` as user header, loaned and
 //!   written in place; the service is sized explicitly (subscribers, queue, borrowed and loaned
 //!   samples) because every slot is a whole frame of /dev/shm;
-//! - [`control`]: [`StageEvent`] (ready, end of stream, drained) and its publisher;
+//! - [`control`]: [`StageEvent`] (ready, end of stream, drained, calibration) and its publisher;
 //! - [`end_of_stream`], [`waiter`], [`serve`], [`shutdown`], [`cpu_latency`], [`service`];
 //! - [`error`]: [`TransportError`], which keeps iceoryx2's own error of each operation.
 

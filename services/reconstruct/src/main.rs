@@ -10,11 +10,12 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use mimic_common::{ArmAngles, HandLandmarks, MotorGoals, PoseLandmarks};
 use mimic_nico::NicoConfig;
+use mimic_reconstruct::improved::CalibrationEvent;
 use mimic_reconstruct::stage::{ReconstructPort, ReconstructStage};
 use mimic_reconstruct::ReconstructConfig;
 use mimic_transport::service::PipelineArgs;
 use mimic_transport::{
-    EndOfStreamWatch, SamplePublisher, SampleSubscriber, Stage, Transport, TransportError, Waiter, Wake,
+    EndOfStreamWatch, SamplePublisher, SampleSubscriber, Stage, StageEventKind, Transport, TransportError, Waiter, Wake,
 };
 
 #[derive(Parser)]
@@ -73,6 +74,14 @@ impl ReconstructPort for Pipeline<'_> {
     }
     fn publish_goals(&mut self, goals: &MotorGoals) -> Result<(), TransportError> {
         self.goals.publish(goals).map(|_| ())
+    }
+    /// On the control topic: the live viewer shows the calibration state, recordings keep it.
+    fn calibration(&mut self, frame_id: u64, event: &CalibrationEvent) -> Result<(), TransportError> {
+        let kind = match event {
+            CalibrationEvent::Calibrated(_) => StageEventKind::Calibrated,
+            CalibrationEvent::Forgotten => StageEventKind::CalibrationCleared,
+        };
+        self.eos.send(kind, frame_id)
     }
     fn frame_done(&mut self, frame_id: u64) -> Result<(), TransportError> {
         self.eos.after_output(frame_id)

@@ -1,5 +1,6 @@
 //! The reconstruct stage's loop as library code, behind a small port: poses and hands in
-//! ([`ReconstructPort::next_pose`], [`ReconstructPort::next_hands`]), angles and motor goals out.
+//! ([`ReconstructPort::next_pose`], [`ReconstructPort::next_hands`]), angles and motor goals out,
+//! and the person's calibration as it changes ([`ReconstructPort::calibration`]).
 //! The `mimic-reconstruct` binary implements the port with the transport (subscribers, publishers,
 //! the end-of-stream watch, a wait set); the tests below implement it in process.
 //!
@@ -37,6 +38,10 @@ pub trait ReconstructPort {
     fn publish_angles(&mut self, angles: &ArmAngles) -> Result<u64, Self::Error>;
     /// Publishes a frame's motor goals.
     fn publish_goals(&mut self, goals: &MotorGoals) -> Result<(), Self::Error>;
+    /// Frame `frame_id` calibrated the stream on the person's T-pose, or the calibration was
+    /// forgotten (the person was gone): announced on the control topic, where the live viewer
+    /// and recordings see it.
+    fn calibration(&mut self, frame_id: u64, event: &CalibrationEvent) -> Result<(), Self::Error>;
     /// The outputs of frame `frame_id` are out (a finite source's last frame drains the stage).
     fn frame_done(&mut self, frame_id: u64) -> Result<(), Self::Error>;
     /// A wait timed out and no frame was ready.
@@ -113,7 +118,7 @@ impl ReconstructStage {
                 port.idle()?;
             }
             for joined in ready {
-                let goals = self.frame(&joined, |angles| port.publish_angles(angles))?;
+                let goals = self.frame(&joined, port)?;
                 port.publish_goals(&goals)?;
                 frames += 1;
                 port.frame_done(joined.pose.meta.frame_id)?;
@@ -122,17 +127,13 @@ impl ReconstructStage {
         Ok(StageSummary { frames, late_hands: self.joiner.late_hands() })
     }
 
-    /// One joined frame: its angles, published through `publish` (which returns the stamp),
-    /// and the goals mapped from them.
-    fn frame<E>(
-        &mut self,
-        joined: &Joined,
-        publish: impl FnOnce(&ArmAngles) -> Result<u64, E>,
-    ) -> Result<MotorGoals, E> {
+    /// One joined frame: its calibration change (if any) and its angles, published through
+    /// `port`, and the goals mapped from them.
+    fn frame<P: ReconstructPort>(&mut self, joined: &Joined, port: &mut P) -> Result<MotorGoals, P::Error> {
         let frame_id = joined.pose.meta.frame_id;
         let (mut angles, event) =
             self.stream.reconstruct_with_events(&joined.pose, joined.hands.as_ref(), &self.options);
-        match event {
+        match &event {
             Some(CalibrationEvent::Calibrated(c)) => tracing::info!(
                 frame = frame_id,
                 shoulder_drop_per_torso = c.shoulder_drop_per_torso,
@@ -141,10 +142,13 @@ impl ReconstructStage {
             Some(CalibrationEvent::Forgotten) => tracing::info!(frame = frame_id, "person gone: calibration cleared"),
             None => {}
         }
+        if let Some(event) = &event {
+            port.calibration(frame_id, event)?;
+        }
         angles.meta = joined.pose.meta;
         let mut angles = self.filter.apply(&angles);
         angles.meta.received_ns = joined.received_ns;
-        angles.meta.published_ns = publish(&angles)?;
+        angles.meta.published_ns = port.publish_angles(&angles)?;
         let mut goals = self.mapper.map(&angles);
         goals.meta.received_ns = joined.received_ns;
         Ok(goals)
@@ -175,6 +179,8 @@ mod tests {
         goals: Vec<MotorGoals>,
         done: Vec<u64>,
         idles: usize,
+        /// (frame id, calibrated) per calibration change.
+        calibrations: Vec<(u64, bool)>,
     }
 
     impl ReconstructPort for ScriptedPort {
@@ -207,6 +213,10 @@ mod tests {
         }
         fn publish_goals(&mut self, goals: &MotorGoals) -> Result<(), Self::Error> {
             self.goals.push(*goals);
+            Ok(())
+        }
+        fn calibration(&mut self, frame_id: u64, event: &CalibrationEvent) -> Result<(), Self::Error> {
+            self.calibrations.push((frame_id, matches!(event, CalibrationEvent::Calibrated(_))));
             Ok(())
         }
         fn frame_done(&mut self, frame_id: u64) -> Result<(), Self::Error> {
@@ -308,5 +318,42 @@ mod tests {
         // The goals derive from the angles: same frame, capture and received stamps.
         assert_eq!((goals.frame_id, goals.capture_ns, goals.received_ns), (0, angles.capture_ns, angles.received_ns));
         assert!(angles.received_ns > 0);
+    }
+
+    /// Three T-pose frames calibrate the stream, a person gone for `forget_after_s` clears it:
+    /// both changes leave through the port at the frame that made them, once each, and every
+    /// frame still gets its angles and goals.
+    #[test]
+    fn calibration_changes_leave_through_the_port_at_their_frame() {
+        use crate::config::CalibrationConfig;
+        use crate::forward::{synthesize, ArmTarget, BodyModel, Placement};
+        const FRAME_NS: u64 = 33_333_333;
+        let mut cfg = ReconstructConfig::load_default().unwrap();
+        cfg.calibration = CalibrationConfig { t_pose_frames: 3, forget_after_s: 1.0 };
+        let t_pose = ArmTarget::table_row(1).unwrap();
+        let person = synthesize(&t_pose, &t_pose, &BodyModel::default(), &Placement::default()).unwrap();
+        let stamped = |frame_id: u64, capture_ns: u64| SampleMeta { frame_id, capture_ns, ..SampleMeta::default() };
+        // Frames 0-3 show the T-pose; then nobody, half a second (4) and a second (5) after the
+        // last sighting.
+        let mut script = VecDeque::new();
+        for i in 0..6u64 {
+            let capture_ns = match i {
+                0..=3 => i * FRAME_NS,
+                4 => 3 * FRAME_NS + 500_000_000,
+                _ => 3 * FRAME_NS + 1_000_000_000,
+            };
+            let (mut pose, mut hands) =
+                if i < 4 { (person.pose, person.hands) } else { (PoseLandmarks::default(), HandLandmarks::default()) };
+            pose.meta = stamped(i, capture_ns);
+            hands.meta = stamped(i, capture_ns);
+            script.push_back(Step::Deliver(vec![pose], vec![hands]));
+        }
+        let mut port = ScriptedPort { script, ..ScriptedPort::default() };
+        let mut stage =
+            ReconstructStage::new(&cfg, &NicoConfig::load_default().unwrap(), Duration::from_secs(10), 8).unwrap();
+        let summary = stage.run(&mut port).unwrap();
+        assert_eq!(summary.frames, 6);
+        assert_eq!(port.calibrations, vec![(2, true), (5, false)]);
+        assert_eq!(port.goals.iter().map(|g| g.meta.frame_id).collect::<Vec<_>>(), vec![0, 1, 2, 3, 4, 5]);
     }
 }
