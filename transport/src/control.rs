@@ -38,11 +38,21 @@ pub enum Stage {
     Motors = 5,
     Recorder = 6,
     Replay = 7,
+    /// The live viewer (`mimic-live`): serves the topics to Foxglove over WebSocket.
+    Live = 8,
 }
 
 impl Stage {
-    pub const ALL: [Stage; 7] =
-        [Stage::Capture, Stage::Pose, Stage::Hands, Stage::Reconstruct, Stage::Motors, Stage::Recorder, Stage::Replay];
+    pub const ALL: [Stage; 8] = [
+        Stage::Capture,
+        Stage::Pose,
+        Stage::Hands,
+        Stage::Reconstruct,
+        Stage::Motors,
+        Stage::Recorder,
+        Stage::Replay,
+        Stage::Live,
+    ];
     pub fn from_u8(v: u8) -> Option<Self> {
         Self::ALL.into_iter().find(|s| *s as u8 == v)
     }
@@ -55,6 +65,7 @@ impl Stage {
             Stage::Motors => "motors",
             Stage::Recorder => "recorder",
             Stage::Replay => "replay",
+            Stage::Live => "live",
         }
     }
     pub fn from_name(name: &str) -> Option<Self> {
