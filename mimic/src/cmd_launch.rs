@@ -40,6 +40,14 @@ pub struct Args {
     /// source and `--rate-fps 0` this measures throughput and capture -> goal latency.
     #[arg(long, requires = "record")]
     profile: bool,
+    /// Serve the topics live to Foxglove (WebSocket, `foxglove.websocket.v1`) on 127.0.0.1:8765
+    /// (starts `mimic-live`; see config/live.toml).
+    #[arg(long)]
+    live: bool,
+    /// Serve live on this HOST:PORT instead (implies --live); an address other than loopback
+    /// exposes the camera image to the network.
+    #[arg(long, value_name = "HOST:PORT")]
+    live_addr: Option<String>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -80,6 +88,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         capture_args,
         raw_images: args.raw_images,
+        live: crate::launch::live_addr(args.live, args.live_addr.as_deref())?,
     };
     let outcome = launch(&opts)?;
     if let Some(path) = record {

@@ -32,6 +32,12 @@ pub struct Args {
     /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
     #[arg(long)]
     domain: Option<String>,
+    /// Watch the replay live in Foxglove: starts `mimic-live` on 127.0.0.1:8765 first.
+    #[arg(long)]
+    live: bool,
+    /// Serve live on this HOST:PORT instead (implies --live).
+    #[arg(long, value_name = "HOST:PORT")]
+    live_addr: Option<String>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -46,6 +52,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // Read (and validate) the whole recording before joining the pipeline.
     let rec = Recording::open(&args.session)?;
     let transport = Transport::open(&cfg, "replay").context("joining the pipeline")?;
+    let _live = match crate::launch::live_addr(args.live, args.live_addr.as_deref())? {
+        Some(addr) => Some(crate::launch::LiveProcess::start(
+            &crate::launch::default_bin_dir()?,
+            &args.config,
+            &transport,
+            &addr,
+            Duration::from_millis(cfg.launch.ready_timeout_ms),
+        )?),
+        None => None,
+    };
     let opts = ReplayOptions {
         topics,
         speed: (!args.as_fast_as_possible).then_some(args.speed),

@@ -3,7 +3,8 @@
 //! everything once the stages have drained (the recording is then complete). A service that dies
 //! is reported and stops the whole pipeline (nothing is restarted silently); Ctrl-C stops all.
 //! It belongs to the command line: it knows every service binary and their flags, and no stage
-//! library needs it.
+//! library needs it. [`LiveProcess`] starts the live viewer beside a command that has no launch
+//! of its own (`mimic replay --live`).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::{BufRead, BufReader, Write};
@@ -31,6 +32,18 @@ pub struct LaunchOptions {
     pub capture_args: Vec<String>,
     /// Record frames losslessly.
     pub raw_images: bool,
+    /// Serve the topics live to Foxglove on this `HOST:PORT` (starts `mimic-live`).
+    pub live: Option<String>,
+}
+
+/// The address the live viewer serves on: `--live-addr` (checked), else with `--live` the
+/// default `127.0.0.1:8765`; None without either.
+pub fn live_addr(live: bool, live_addr: Option<&str>) -> Result<Option<String>> {
+    Ok(match (live, live_addr) {
+        (_, Some(addr)) => Some(mimic_live::parse_addr(addr)?.to_string()),
+        (true, None) => Some(mimic_live::DEFAULT_ADDR.to_string()),
+        (false, None) => None,
+    })
 }
 
 /// The folder of the service binaries: beside the running executable (target/<profile>/), or
@@ -97,6 +110,11 @@ fn spawn(stage: Stage, opts: &LaunchOptions, source: &str) -> Result<Service> {
         Stage::Capture => {
             cmd.arg("--source").arg(source);
             cmd.args(&opts.capture_args);
+        }
+        Stage::Live => {
+            if let Some(addr) = &opts.live {
+                cmd.arg("--addr").arg(addr);
+            }
         }
         Stage::Recorder => {
             if let Some(path) = &opts.record {
@@ -174,7 +192,10 @@ pub struct LaunchOutcome {
 pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
     let cfg = &opts.cfg;
     let source = opts.source.clone().unwrap_or_else(|| cfg.capture.source.clone());
-    let stages = plan(&source, opts.only.as_deref(), opts.record.is_some());
+    let mut stages = plan(&source, opts.only.as_deref(), opts.record.is_some());
+    if opts.live.is_some() {
+        stages.insert(0, Stage::Live);
+    }
     if stages.is_empty() {
         bail!("nothing to launch");
     }
@@ -194,7 +215,8 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
         .filter(|s| matches!(s, Stage::Pose | Stage::Hands | Stage::Reconstruct | Stage::Motors))
         .collect();
     // Stop order: the source, the processing stages, the recorder last (it drains what they sent).
-    let stop_order = [Stage::Capture, Stage::Pose, Stage::Hands, Stage::Reconstruct, Stage::Motors, Stage::Recorder];
+    let stop_order =
+        [Stage::Capture, Stage::Pose, Stage::Hands, Stage::Reconstruct, Stage::Motors, Stage::Live, Stage::Recorder];
 
     let result = (|| -> Result<()> {
         for stage in &consumers {
@@ -296,6 +318,77 @@ fn handle_event(
     }
 }
 
+/// A `mimic-live` process started beside a command that has no launcher of its own
+/// (`mimic replay --live`): started, waited for until it serves, stopped.
+pub struct LiveProcess {
+    child: Child,
+}
+
+impl LiveProcess {
+    /// Starts `<bin_dir>/mimic-live` on `addr` in `transport`'s domain (its log goes to this
+    /// process's stderr) and waits until it reports ready on the control topic.
+    pub fn start(bin_dir: &Path, config: &Path, transport: &Transport, addr: &str, timeout: Duration) -> Result<Self> {
+        let bin = bin_dir.join(binary_name(Stage::Live));
+        if !bin.is_file() {
+            bail!("mimic-live not found in {} (build it: cargo build --bins)", bin_dir.display());
+        }
+        let control = transport.control_subscriber()?;
+        let domain = &transport.config().ipc.domain;
+        let child = Command::new(&bin)
+            .arg("--config")
+            .arg(config)
+            .arg("--domain")
+            .arg(domain)
+            .arg("--addr")
+            .arg(addr)
+            .stdin(Stdio::null())
+            .spawn()
+            .with_context(|| format!("starting {}", bin.display()))?;
+        let mut process = Self { child };
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(ev) = control.receive_timeout(Duration::from_millis(50))? {
+                if ev.stage() == Some(Stage::Live)
+                    && ev.kind() == Some(StageEventKind::Ready)
+                    && ev.pid == process.child.id()
+                {
+                    return Ok(process);
+                }
+            }
+            if let Some(status) = process.child.try_wait()? {
+                bail!("mimic-live exited ({status}) before it was ready (see its log above)");
+            }
+            if Instant::now() > deadline {
+                process.stop();
+                bail!("mimic-live was not ready within {} ms", timeout.as_millis());
+            }
+        }
+    }
+
+    /// SIGTERM, then SIGKILL after 5 s.
+    pub fn stop(&mut self) {
+        signal(&self.child, libc::SIGTERM);
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        tracing::warn!("mimic-live did not stop in time: killed");
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for LiveProcess {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            self.stop();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -309,5 +402,14 @@ mod tests {
         assert_eq!(*p.last().unwrap(), Stage::Capture, "the source starts last");
         let p = plan("video.mp4", Some(&[Stage::Capture, Stage::Reconstruct]), false);
         assert_eq!(p, vec![Stage::Reconstruct, Stage::Capture]);
+    }
+
+    #[test]
+    fn the_live_address_is_the_default_the_given_one_checked_or_none() {
+        assert_eq!(live_addr(false, None).unwrap(), None);
+        assert_eq!(live_addr(true, None).unwrap().as_deref(), Some(mimic_live::DEFAULT_ADDR));
+        assert_eq!(live_addr(false, Some("[::1]:9000")).unwrap().as_deref(), Some("[::1]:9000"));
+        let e = live_addr(true, Some("8765")).unwrap_err().to_string();
+        assert!(e.contains("HOST:PORT"), "{e}");
     }
 }

@@ -13,7 +13,6 @@
 pub mod config;
 pub mod hub;
 pub mod image;
-pub mod process;
 pub mod queue;
 pub mod server;
 pub mod service;
