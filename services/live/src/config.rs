@@ -17,6 +17,7 @@ pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 pub struct LiveConfig {
     pub addr: String,
     pub max_clients: usize,
+    pub wait_for_clients: usize,
     pub image: ImageConfig,
     pub robot: RobotConfig,
     pub client: ClientConfig,
@@ -43,6 +44,7 @@ pub struct RobotConfig {
 pub struct ClientConfig {
     pub queue_messages: usize,
     pub queue_bytes: usize,
+    pub socket_send_buffer_bytes: usize,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -59,9 +61,10 @@ impl Default for LiveConfig {
         Self {
             addr: DEFAULT_ADDR.into(),
             max_clients: 8,
+            wait_for_clients: 0,
             image: ImageConfig { max_width: 640, max_height: 360, max_rate_fps: 15.0, jpeg_quality: 70 },
             robot: RobotConfig { max_rate_hz: 30.0 },
-            client: ClientConfig { queue_messages: 512, queue_bytes: 4 << 20 },
+            client: ClientConfig { queue_messages: 512, queue_bytes: 4 << 20, socket_send_buffer_bytes: 256 << 10 },
             status: StatusConfig { period_ms: 1000, window_ms: 5000, idle_warning_ms: 3000 },
         }
     }
@@ -72,6 +75,9 @@ impl Validate for LiveConfig {
         parse_addr(&self.addr).map_err(|e| FieldError::new("addr", e.to_string()))?;
         if !(1..=64).contains(&self.max_clients) {
             return Err(FieldError::new("max_clients", format!("must be 1..=64, got {}", self.max_clients)));
+        }
+        if self.wait_for_clients > self.max_clients {
+            return Err(FieldError::new("wait_for_clients", "must not exceed max_clients"));
         }
         let i = &self.image;
         if i.max_width < 16 || i.max_height < 16 {
@@ -93,6 +99,13 @@ impl Validate for LiveConfig {
         }
         if self.client.queue_bytes < 64 << 10 {
             return Err(FieldError::new("client.queue_bytes", "must be at least 65536 (one image must fit)"));
+        }
+        let b = self.client.socket_send_buffer_bytes;
+        if b != 0 && b < 4096 {
+            return Err(FieldError::new(
+                "client.socket_send_buffer_bytes",
+                "must be 0 (the kernel's) or at least 4096",
+            ));
         }
         let s = &self.status;
         if s.period_ms == 0 || s.window_ms < s.period_ms {

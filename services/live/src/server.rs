@@ -32,6 +32,13 @@ const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(5);
 /// How often the accept loop looks for new connections and for a stop.
 const ACCEPT_POLL: Duration = Duration::from_millis(20);
 
+/// How the server treats each connection.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ServerOptions {
+    /// SO_SNDBUF of each client's socket (0: the kernel's own, autotuned).
+    pub socket_send_buffer_bytes: usize,
+}
+
 pub struct LiveServer {
     local_addr: SocketAddr,
     hub: Arc<Hub>,
@@ -41,7 +48,7 @@ pub struct LiveServer {
 
 impl LiveServer {
     /// Listens on `addr` and serves `hub`'s channels until [`LiveServer::shutdown`] (or drop).
-    pub fn start(addr: SocketAddr, hub: Arc<Hub>) -> Result<Self, LiveError> {
+    pub fn start(addr: SocketAddr, hub: Arc<Hub>, options: ServerOptions) -> Result<Self, LiveError> {
         let listener = TcpListener::bind(addr).map_err(|source| match source.kind() {
             io::ErrorKind::AddrInUse => LiveError::AddressInUse { addr },
             _ => LiveError::Bind { addr, source },
@@ -53,7 +60,7 @@ impl LiveServer {
             let (hub, stop) = (hub.clone(), stop.clone());
             std::thread::Builder::new()
                 .name("live-accept".into())
-                .spawn(move || accept_loop(listener, hub, stop))
+                .spawn(move || accept_loop(listener, hub, stop, options))
                 .map_err(|source| LiveError::Bind { addr, source })?
         };
         Ok(Self { local_addr, hub, stop, accept: Some(accept) })
@@ -73,6 +80,16 @@ impl LiveServer {
         self.stop_now();
     }
 
+    /// Gives the clients up to `grace` to take what is queued for them (the end of a finite
+    /// session), then shuts down. A stalled client only makes it wait the whole grace.
+    pub fn shutdown_after(self, grace: Duration) {
+        let deadline = std::time::Instant::now() + grace;
+        while std::time::Instant::now() < deadline && self.hub.client_stats().iter().any(|c| c.backlog_messages > 0) {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        self.shutdown();
+    }
+
     fn stop_now(&mut self) {
         self.stop.store(true, Ordering::SeqCst);
         self.hub.close_all();
@@ -88,7 +105,7 @@ impl Drop for LiveServer {
     }
 }
 
-fn accept_loop(listener: TcpListener, hub: Arc<Hub>, stop: Arc<AtomicBool>) {
+fn accept_loop(listener: TcpListener, hub: Arc<Hub>, stop: Arc<AtomicBool>, options: ServerOptions) {
     let mut writers: Vec<JoinHandle<()>> = Vec::new();
     while !stop.load(Ordering::SeqCst) {
         match listener.accept() {
@@ -96,7 +113,7 @@ fn accept_loop(listener: TcpListener, hub: Arc<Hub>, stop: Arc<AtomicBool>) {
                 let (hub, stop) = (hub.clone(), stop.clone());
                 match std::thread::Builder::new()
                     .name(format!("live-client-{peer}"))
-                    .spawn(move || serve_connection(stream, peer, hub, stop))
+                    .spawn(move || serve_connection(stream, peer, hub, stop, options))
                 {
                     Ok(handle) => writers.push(handle),
                     Err(e) => tracing::warn!(%peer, "cannot start a thread for a client: {e}"),
@@ -135,7 +152,12 @@ fn choose_subprotocol(request: &Request, mut response: Response) -> Result<Respo
     }
 }
 
-fn serve_connection(stream: TcpStream, peer: SocketAddr, hub: Arc<Hub>, stop: Arc<AtomicBool>) {
+fn serve_connection(stream: TcpStream, peer: SocketAddr, hub: Arc<Hub>, stop: Arc<AtomicBool>, options: ServerOptions) {
+    if options.socket_send_buffer_bytes > 0 {
+        if let Err(e) = socket2::SockRef::from(&stream).set_send_buffer_size(options.socket_send_buffer_bytes) {
+            tracing::debug!(%peer, "cannot bound the socket's send buffer: {e}");
+        }
+    }
     if let Err(e) = serve(stream, peer, &hub, &stop) {
         tracing::debug!(%peer, "client connection ended: {e}");
     }
@@ -320,7 +342,12 @@ mod tests {
     fn server(queue_messages: usize, max_clients: usize) -> LiveServer {
         let limits = QueueLimits { messages: queue_messages, bytes: 1 << 30 };
         let hub = Hub::new(crate::live_channels().unwrap(), limits, max_clients, BTreeMap::new()).unwrap();
-        LiveServer::start("127.0.0.1:0".parse().unwrap(), Arc::new(hub)).unwrap()
+        LiveServer::start(
+            "127.0.0.1:0".parse().unwrap(),
+            Arc::new(hub),
+            ServerOptions { socket_send_buffer_bytes: 1 << 16 },
+        )
+        .unwrap()
     }
 
     fn connect(addr: SocketAddr) -> Ws {
@@ -438,7 +465,7 @@ mod tests {
             Hub::new(crate::live_channels().unwrap(), QueueLimits { messages: 8, bytes: 1 << 20 }, 1, BTreeMap::new())
                 .unwrap(),
         );
-        let e = LiveServer::start(addr, hub).err().expect("the port is taken");
+        let e = LiveServer::start(addr, hub, ServerOptions::default()).err().expect("the port is taken");
         assert!(matches!(e, LiveError::AddressInUse { .. }) && e.to_string().contains("--live-addr"), "{e}");
 
         let refused = tungstenite::connect(format!("ws://{addr}")).unwrap_err();

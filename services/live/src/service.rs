@@ -22,12 +22,15 @@ use crate::config::LiveConfig;
 use crate::hub::Hub;
 use crate::image::{encode_scaled, scaled_frame, RateLimiter};
 use crate::queue::QueueLimits;
-use crate::server::LiveServer;
+use crate::server::{LiveServer, ServerOptions};
 use crate::status::{StatusTracker, ViewerSnapshot, STATUS_TOPIC};
 
 /// Nice value of the viewer process: it yields the CPU to the pipeline's stages; when it falls
 /// behind, its own queues overflow (counted), never theirs.
 pub const LIVE_NICE: i32 = 10;
+
+/// How long the clients get at the end to take what is queued for them.
+const SHUTDOWN_GRACE: Duration = Duration::from_secs(1);
 
 /// The status id of the "no pipeline" warning shown in Foxglove.
 const WAITING_STATUS_ID: &str = "mimic-live.waiting";
@@ -211,67 +214,56 @@ pub fn run(pipeline: &PipelineConfig, live: &LiveConfig, addr: SocketAddr) -> Re
     ]);
     let limits = QueueLimits { messages: live.client.queue_messages, bytes: live.client.queue_bytes };
     let hub = Arc::new(Hub::new(crate::live_channels()?, limits, live.max_clients, metadata)?);
-    let server = LiveServer::start(addr, hub.clone())?;
+    let options = ServerOptions { socket_send_buffer_bytes: live.client.socket_send_buffer_bytes };
+    let server = LiveServer::start(addr, hub.clone(), options)?;
+    tracing::info!(
+        url = %format!("ws://{}", server.local_addr()),
+        "live view listening (Foxglove: Open connection -> Foxglove WebSocket -> this URL; layout: \
+         config/foxglove-layout.json)"
+    );
 
     let transport = Transport::open(pipeline, "live").context("joining the pipeline")?;
     let q = pipeline.ipc.recorder_sample_queue;
-    let frames = transport.frame_subscriber(pipeline.ipc.recorder_frame_queue)?;
-    let pose: SampleSubscriber<mimic_common::PoseLandmarks> = transport.sample_subscriber(&pipeline.topics.pose, q)?;
-    let hands: SampleSubscriber<mimic_common::HandLandmarks> =
-        transport.sample_subscriber(&pipeline.topics.hands, q)?;
-    let angles: SampleSubscriber<mimic_common::ArmAngles> = transport.sample_subscriber(&pipeline.topics.angles, q)?;
-    let goals: SampleSubscriber<mimic_common::MotorGoals> = transport.sample_subscriber(&pipeline.topics.goals, q)?;
-    let state: SampleSubscriber<mimic_common::RobotState> =
-        transport.sample_subscriber(&pipeline.topics.robot_state, q)?;
-    // Life-cycle events: the reconstruct stage's calibration state.
-    let control = transport.control_subscriber()?;
+    let topics = &pipeline.topics;
+    let subs = Subscribers {
+        frames: transport.frame_subscriber(pipeline.ipc.recorder_frame_queue)?,
+        pose: transport.sample_subscriber(&topics.pose, q)?,
+        hands: transport.sample_subscriber(&topics.hands, q)?,
+        angles: transport.sample_subscriber(&topics.angles, q)?,
+        goals: transport.sample_subscriber(&topics.goals, q)?,
+        state: transport.sample_subscriber(&topics.robot_state, q)?,
+        control: transport.control_subscriber()?,
+    };
     let control_pub = transport.control_publisher(Stage::Live)?;
     let waiter = Waiter::new()?;
     let _guards = [
-        waiter.attach(frames.listener())?,
-        waiter.attach(pose.listener())?,
-        waiter.attach(hands.listener())?,
-        waiter.attach(angles.listener())?,
-        waiter.attach(goals.listener())?,
-        waiter.attach(state.listener())?,
-        waiter.attach(control.listener())?,
+        waiter.attach(subs.frames.listener())?,
+        waiter.attach(subs.pose.listener())?,
+        waiter.attach(subs.hands.listener())?,
+        waiter.attach(subs.angles.listener())?,
+        waiter.attach(subs.goals.listener())?,
+        waiter.attach(subs.state.listener())?,
+        waiter.attach(subs.control.listener())?,
     ];
+    if live.wait_for_clients > 0 {
+        tracing::info!(clients = live.wait_for_clients, "waiting for clients to subscribe before reporting ready");
+        while hub.client_stats().iter().filter(|c| c.subscriptions > 0).count() < live.wait_for_clients {
+            if mimic_transport::shutdown_requested() {
+                server.shutdown();
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
     control_pub.send(StageEventKind::Ready, 0)?;
-    tracing::info!(
-        url = %format!("ws://{}", server.local_addr()),
-        %domain,
-        "live view ready (Foxglove: Open connection -> Foxglove WebSocket -> this URL; layout: config/foxglove-layout.json)"
-    );
-
+    tracing::info!(%domain, "live view ready: serving the pipeline's topics");
     let mut viewer = Viewer::new(hub, live.clone());
     let period = Duration::from_millis(live.status.period_ms);
     let mut next_status = Instant::now() + period;
     loop {
         let wait = next_status.saturating_duration_since(Instant::now());
         let wake = waiter.wait(wait)?;
-        frames.clear_notifications()?;
-        while let Some(frame) = frames.receive()? {
-            let header = *frame.user_header();
-            let pending = viewer.take_frame(&header, frame.payload(), monotonic_ns());
-            drop(frame); // the slot goes back before the encoding
-            if let Some(p) = pending {
-                viewer.publish_image(p);
-            }
-        }
-        macro_rules! drain {
-            ($sub:expr, $variant:path) => {
-                $sub.clear_notifications()?;
-                while let Some(s) = $sub.receive()? {
-                    viewer.on_sample(&$variant(s), monotonic_ns());
-                }
-            };
-        }
-        drain!(pose, AnySample::Pose);
-        drain!(hands, AnySample::Hands);
-        drain!(angles, AnySample::Angles);
-        drain!(goals, AnySample::Goals);
-        drain!(state, AnySample::RobotState);
-        drain!(control, AnySample::Control);
+        drain_all(&mut viewer, &subs)?;
         if Instant::now() >= next_status {
             viewer.tick(monotonic_ns(), &domain);
             next_status += period;
@@ -283,10 +275,53 @@ pub fn run(pipeline: &PipelineConfig, live: &LiveConfig, addr: SocketAddr) -> Re
             break;
         }
     }
+    // What was queued when the stop came goes out too (the end of a finite session).
+    drain_all(&mut viewer, &subs)?;
     let totals = viewer.hub().totals();
-    server.shutdown();
+    server.shutdown_after(SHUTDOWN_GRACE);
     tracing::info!(sent = totals.sent, dropped = totals.dropped, bytes = totals.sent_bytes, "live view stopped");
     Ok(())
+}
+
+/// Takes everything queued on every subscriber.
+fn drain_all(viewer: &mut Viewer, subs: &Subscribers) -> Result<()> {
+    let Subscribers { frames, pose, hands, angles, goals, state, control } = subs;
+    frames.clear_notifications()?;
+    while let Some(frame) = frames.receive()? {
+        let header = *frame.user_header();
+        let pending = viewer.take_frame(&header, frame.payload(), monotonic_ns());
+        drop(frame); // the slot goes back before the encoding
+        if let Some(p) = pending {
+            viewer.publish_image(p);
+        }
+    }
+    macro_rules! drain {
+        ($sub:expr, $variant:path) => {
+            $sub.clear_notifications()?;
+            while let Some(s) = $sub.receive()? {
+                viewer.on_sample(&$variant(s), monotonic_ns());
+            }
+        };
+    }
+    drain!(pose, AnySample::Pose);
+    drain!(hands, AnySample::Hands);
+    drain!(angles, AnySample::Angles);
+    drain!(goals, AnySample::Goals);
+    drain!(state, AnySample::RobotState);
+    drain!(control, AnySample::Control);
+    Ok(())
+}
+
+/// The viewer's subscribers, one per topic.
+struct Subscribers {
+    frames: mimic_transport::FrameSubscriber,
+    pose: SampleSubscriber<mimic_common::PoseLandmarks>,
+    hands: SampleSubscriber<mimic_common::HandLandmarks>,
+    angles: SampleSubscriber<mimic_common::ArmAngles>,
+    goals: SampleSubscriber<mimic_common::MotorGoals>,
+    state: SampleSubscriber<mimic_common::RobotState>,
+    /// Life-cycle events: the reconstruct stage's calibration state.
+    control: SampleSubscriber<mimic_transport::StageEvent>,
 }
 
 #[cfg(test)]
