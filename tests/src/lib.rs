@@ -1,6 +1,8 @@
 //! Helpers for the cross-process integration tests in tests/tests/: find (and if needed build)
 //! the service binaries, spawn them in an isolated iceoryx2 domain, stop them, read their logs.
 
+pub mod live_client;
+
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -8,10 +10,26 @@ use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 /// The binaries the tests run.
-pub const BINARIES: [&str; 7] =
-    ["mimic", "mimic-capture", "mimic-recorder", "mimic-reconstruct", "mimic-motors", "mimic-pose", "mimic-hands"];
-const PACKAGES: [&str; 7] =
-    ["mimic", "mimic-capture", "mimic-recorder", "mimic-reconstruct", "mimic-motors", "mimic-pose", "mimic-hands"];
+pub const BINARIES: [&str; 8] = [
+    "mimic",
+    "mimic-capture",
+    "mimic-recorder",
+    "mimic-reconstruct",
+    "mimic-motors",
+    "mimic-pose",
+    "mimic-hands",
+    "mimic-live",
+];
+const PACKAGES: [&str; 8] = [
+    "mimic",
+    "mimic-capture",
+    "mimic-recorder",
+    "mimic-reconstruct",
+    "mimic-motors",
+    "mimic-pose",
+    "mimic-hands",
+    "mimic-live",
+];
 
 /// The repository root.
 pub fn repo_root() -> PathBuf {
