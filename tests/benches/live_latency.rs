@@ -63,7 +63,7 @@ fn run(mode: Mode, dir: &Path, round: usize, loops: &str, live_toml: &Path) -> R
         let mut client = LiveClient::connect_until(&url, Instant::now() + Duration::from_secs(10)).unwrap();
         client.subscribe_all().unwrap();
         if mode == Mode::ReadingClient {
-            while let Some(m) = client.next().unwrap() {
+            while let Some(m) = client.next_message().unwrap() {
                 if m.topic == "/pipeline/status" {
                     statuses.push(serde_json::from_slice::<serde_json::Value>(&m.payload).unwrap());
                 }

@@ -168,7 +168,7 @@ impl LiveClient {
     }
 
     /// The next message on a subscription; `Ok(None)` when the server closed the connection.
-    pub fn next(&mut self) -> Result<Option<Received>, String> {
+    pub fn next_message(&mut self) -> Result<Option<Received>, String> {
         loop {
             let msg = match self.ws.read() {
                 Ok(m) => m,

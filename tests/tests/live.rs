@@ -54,7 +54,7 @@ fn launch_live(config: &Path, source: &str, extra: &[&str], envs: &[(&str, &str)
 /// Reads until the server closes the connection (the pipeline stopped).
 fn read_to_end(client: &mut LiveClient) -> BTreeMap<String, Vec<Received>> {
     let mut by_topic: BTreeMap<String, Vec<Received>> = BTreeMap::new();
-    while let Some(m) = client.next().expect("reading from the viewer") {
+    while let Some(m) = client.next_message().expect("reading from the viewer") {
         by_topic.entry(m.topic.clone()).or_default().push(m);
     }
     by_topic
@@ -308,7 +308,7 @@ fn a_client_that_never_reads_loses_its_own_messages_not_the_pipelines() {
         "the stalled client dropped: {clients:?}; {} statuses; {live_log:#?}",
         statuses.len()
     );
-    assert!(dropped.iter().any(|&d| d == 0), "the reading client dropped nothing: {clients:?}");
+    assert!(dropped.contains(&0), "the reading client dropped nothing: {clients:?}");
     assert_eq!(last["viewer"]["dropped_total"].as_u64().unwrap(), dropped.iter().sum::<u64>());
 }
 
@@ -321,7 +321,7 @@ fn a_client_that_leaves_and_comes_back_mid_run_gets_the_channels_again() {
     let goal_ids = |client: &mut LiveClient, n: usize| -> Vec<u64> {
         let mut ids = Vec::new();
         while ids.len() < n {
-            let m = client.next().unwrap().expect("the run is still going");
+            let m = client.next_message().unwrap().expect("the run is still going");
             ids.push(json(&m)["frame_id"].as_u64().unwrap());
         }
         ids
@@ -360,7 +360,7 @@ fn the_viewer_alone_waits_for_a_pipeline_and_says_so_then_serves_it() {
     client.subscribe(&["/pipeline/status", "/goals"]).unwrap();
     viewer.wait_for_log("no samples from a pipeline", Duration::from_secs(20));
     let waiting = loop {
-        let m = client.next().unwrap().expect("the viewer keeps serving");
+        let m = client.next_message().unwrap().expect("the viewer keeps serving");
         let s = json(&m);
         if m.topic == "/pipeline/status" && s["pipeline"].as_str().unwrap().starts_with("waiting") {
             break s;
@@ -377,7 +377,7 @@ fn the_viewer_alone_waits_for_a_pipeline_and_says_so_then_serves_it() {
     );
     let mut goals = 0;
     while goals < 20 || !client.texts.iter().any(|t| t["op"] == "removeStatus") {
-        let m = client.next().unwrap().expect("served");
+        let m = client.next_message().unwrap().expect("served");
         goals += (m.topic == "/goals") as usize;
     }
     assert!(launch.wait(Duration::from_secs(120)).success(), "{}", launch.log());

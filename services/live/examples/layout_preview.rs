@@ -44,7 +44,7 @@ fn main() -> Result<()> {
     let scale = small.width as f64 / w as f64;
     let annotations = mimic_recorder::views::image_annotations(Some(&pose), Some(&hands));
     for ann in &annotations.points {
-        let c = ann.outline_color.clone().unwrap_or_default();
+        let c = ann.outline_color.unwrap_or_default();
         let color = Rgb([(c.r * 255.0) as u8, (c.g * 255.0) as u8, (c.b * 255.0) as u8]);
         let p = |i: usize| (ann.points[i].x * scale, ann.points[i].y * scale);
         if ann.r#type == points_annotation::Type::LineList as i32 {

@@ -338,14 +338,13 @@ mod tests {
     const MS: u64 = 1_000_000;
 
     fn goals(frame_id: u64, capture_ms: u64, latency_ms: u64) -> AnySample {
-        let mut g = MotorGoals::default();
-        g.meta = SampleMeta {
+        let meta = SampleMeta {
             frame_id,
             capture_ns: capture_ms * MS,
             received_ns: (capture_ms + latency_ms - 1) * MS,
             published_ns: (capture_ms + latency_ms) * MS,
         };
-        AnySample::Goals(g)
+        AnySample::Goals(MotorGoals { meta, ..Default::default() })
     }
 
     #[test]
