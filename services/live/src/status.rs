@@ -291,7 +291,7 @@ pub fn status_schema() -> Value {
     let stage = json!({"type": "object", "properties": {
         "topic": {"type": "string"},
         "fps": {"type": "number", "description": "samples per second over the window"},
-        "gaps": {"type": "integer", "description": "frame ids missing between consecutive samples in the window (frames the stage skipped or lost)"},
+        "gaps": {"type": "integer", "description": "frame ids missing between consecutive samples in the window (frames the stage skipped or lost, or the viewer itself missed)"},
         "total": {"type": "integer"}, "total_gaps": {"type": "integer"},
         "last_frame_id": {"type": ["integer", "null"]},
         "in_stage_ms": ms, "since_capture_ms": ms}});
