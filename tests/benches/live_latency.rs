@@ -82,8 +82,13 @@ fn run(mode: Mode, dir: &Path, round: usize, loops: &str, live_toml: &Path) -> R
         })
         .collect();
     lat.sort_by(f64::total_cmp);
-    let busy: Vec<&serde_json::Value> =
-        statuses.iter().filter(|s| s["stages"]["capture"]["fps"].as_f64().unwrap_or(0.0) > 20.0).collect();
+    // Statuses while frames flowed (a rate needs the previous status too).
+    let busy: Vec<&serde_json::Value> = statuses
+        .iter()
+        .filter(|s| {
+            s["stages"]["capture"]["fps"].as_f64().unwrap_or(0.0) > 0.0 && s["viewer"]["bytes_per_s"].is_number()
+        })
+        .collect();
     let mean = |key: &str| {
         let v: Vec<f64> = busy.iter().filter_map(|s| s["viewer"][key].as_f64()).collect();
         (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
