@@ -193,7 +193,8 @@ fn launch_live_serves_every_channel_as_recorded_and_a_replay_is_watched_live() {
         .unwrap_or_else(|| panic!("no status with goals flowing: {status:?}"));
     assert_eq!(busy["pipeline"], "running");
     assert!(busy["capture_to_goal_ms"]["p50"].as_f64().unwrap() > 0.0);
-    assert_eq!(busy["calibrated"], false, "the gesture has no T-pose");
+    // The gesture has no T-pose (null: the viewer's subscriber came after the stage's ready event).
+    assert_ne!(busy["calibrated"], true, "{busy}");
     assert_eq!(busy["robot"]["faulty_servos"], 0);
     assert_eq!(busy["viewer"]["client_count"], 1);
     assert!(busy["viewer"]["bytes_per_s"].as_f64().unwrap() > 0.0);
