@@ -8,14 +8,16 @@
 //! - [`status::StatusTracker`]: rates, gaps and latency over the last seconds, calibration,
 //!   servo faults, the viewer's drops, bytes and CPU;
 //! - [`image`]: the camera image scaled and encoded for the link;
-//! - [`service`]: the process wiring (iceoryx2 subscribers -> hub), run by `mimic-live`.
+//! - [`stage`]: the viewer's loop behind a small port (frames and samples in, ready out) and
+//!   what it does with each frame and sample ([`stage::Viewer`]); the `mimic-live` binary
+//!   implements the port with the transport (cargo feature `service`).
 
 pub mod config;
 pub mod hub;
 pub mod image;
 pub mod queue;
 pub mod server;
-pub mod service;
+pub mod stage;
 pub mod status;
 
 pub use config::{parse_addr, LiveConfig, DEFAULT_ADDR};

@@ -1,39 +1,60 @@
-//! The viewer process: subscribes to every topic like the recorder (its own queues,
-//! pipeline.toml's `recorder_*_queue`), turns what clients watch into Foxglove messages and
-//! hands them to the hub. [`Viewer`] is the logic (no IPC); [`run`] the wiring.
+//! The viewer's loop as library code, behind a small port: frames and every other topic's
+//! samples in ([`LivePort::next_frame`], [`LivePort::next_sample`]), its ready event out; what
+//! clients watch goes to the [`Hub`] as Foxglove messages, and the status once a period. The
+//! `mimic-live` binary implements the port with the transport (subscribers on their own queues,
+//! pipeline.toml's `recorder_*_queue`, like the recorder's); the tests below implement it in
+//! process. [`Viewer`] is what happens to each frame and sample; [`start_server`] lowers the
+//! process's priority and starts the WebSocket server before the port exists.
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result};
 use foxglove::ws_protocol::server::{RemoveStatus, Status};
 use foxglove::ws_protocol::JsonMessage;
 use foxglove::Encode;
 use mimic_common::clock::monotonic_ns;
-use mimic_common::config::PipelineConfig;
+use mimic_common::port::Wake;
 use mimic_common::FrameHeader;
 use mimic_recorder::view_channels::{topics, SampleViews, ViewMessage};
 use mimic_recorder::{views, AnySample};
-use mimic_transport::{SampleSubscriber, Stage, StageEventKind, Transport, Waiter, Wake};
 
 use crate::config::LiveConfig;
 use crate::hub::Hub;
 use crate::image::{encode_scaled, scaled_frame, RateLimiter};
-use crate::queue::QueueLimits;
+use crate::queue::{QueueCounters, QueueLimits};
 use crate::server::{LiveServer, ServerOptions};
 use crate::status::{StatusTracker, ViewerSnapshot, STATUS_TOPIC};
+use crate::LiveError;
 
 /// Nice value of the viewer process: it yields the CPU to the pipeline's stages; when it falls
 /// behind, its own queues overflow (counted), never theirs.
 pub const LIVE_NICE: i32 = 10;
 
 /// How long the clients get at the end to take what is queued for them.
-const SHUTDOWN_GRACE: Duration = Duration::from_secs(1);
+pub const SHUTDOWN_GRACE: Duration = Duration::from_secs(1);
 
 /// The status id of the "no pipeline" warning shown in Foxglove.
 const WAITING_STATUS_ID: &str = "mimic-live.waiting";
+
+/// What the viewer's loop takes from and gives to the pipeline.
+pub trait LivePort {
+    type Error;
+    /// Blocks until an input may have arrived, `timeout` passed, or the viewer is to stop.
+    fn wait(&mut self, timeout: Duration) -> Result<Wake, Self::Error>;
+    /// Hands the next queued frame (its header and payload, while its shared-memory slot is
+    /// held) to `take` and returns what `take` returned; None when no frame is queued.
+    fn next_frame<R>(&mut self, take: impl FnOnce(&FrameHeader, &[u8]) -> R) -> Result<Option<R>, Self::Error>;
+    /// The next queued sample of any other topic (pose, hands, angles, goals, robot state,
+    /// control), if any.
+    fn next_sample(&mut self) -> Result<Option<AnySample>, Self::Error>;
+    /// Announces on the control topic that the viewer serves.
+    fn ready(&mut self) -> Result<(), Self::Error>;
+    /// Whether the viewer is to stop (SIGINT/SIGTERM), asked while it waits for its first
+    /// clients.
+    fn stop_requested(&self) -> bool;
+}
 
 /// A frame's image taken out of shared memory, to be encoded after the slot is returned.
 pub enum PendingImage {
@@ -191,17 +212,18 @@ pub fn process_cpu_ns() -> u64 {
 
 /// Lowers the priority of this thread and of every thread it starts afterwards (Linux: a nice
 /// value is per thread and inherited). A failure only costs the pipeline CPU: logged.
-fn lower_priority(nice: i32) {
+pub fn lower_priority(nice: i32) {
     // SAFETY: setpriority on the calling thread; no memory is passed.
     if unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) } != 0 {
         tracing::debug!("cannot lower the viewer's priority: {}", std::io::Error::last_os_error());
     }
 }
 
-/// Serves the pipeline of `pipeline`'s domain on `addr` until SIGINT/SIGTERM.
-pub fn run(pipeline: &PipelineConfig, live: &LiveConfig, addr: SocketAddr) -> Result<()> {
+/// Lowers this thread's priority to [`LIVE_NICE`] (the server's threads, started here, inherit
+/// it), builds the hub of the live channels and starts the WebSocket server on `addr`; logs the
+/// URL as soon as it listens. An address other than loopback is served as asked, and logged.
+pub fn start_server(live: &LiveConfig, addr: SocketAddr, domain: &str) -> Result<(Arc<Hub>, LiveServer), LiveError> {
     lower_priority(LIVE_NICE);
-    let domain = pipeline.ipc.domain.clone();
     if !addr.ip().is_loopback() {
         tracing::warn!(
             %addr,
@@ -209,7 +231,7 @@ pub fn run(pipeline: &PipelineConfig, live: &LiveConfig, addr: SocketAddr) -> Re
         );
     }
     let metadata = BTreeMap::from([
-        ("domain".to_string(), domain.clone()),
+        ("domain".to_string(), domain.to_string()),
         ("mimic_version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
     ]);
     let limits = QueueLimits { messages: live.client.queue_messages, bytes: live.client.queue_bytes };
@@ -221,51 +243,39 @@ pub fn run(pipeline: &PipelineConfig, live: &LiveConfig, addr: SocketAddr) -> Re
         "live view listening (Foxglove: Open connection -> Foxglove WebSocket -> this URL; layout: \
          config/foxglove-layout.json)"
     );
+    Ok((hub, server))
+}
 
-    let transport = Transport::open(pipeline, "live").context("joining the pipeline")?;
-    let q = pipeline.ipc.recorder_sample_queue;
-    let topics = &pipeline.topics;
-    let subs = Subscribers {
-        frames: transport.frame_subscriber(pipeline.ipc.recorder_frame_queue)?,
-        pose: transport.sample_subscriber(&topics.pose, q)?,
-        hands: transport.sample_subscriber(&topics.hands, q)?,
-        angles: transport.sample_subscriber(&topics.angles, q)?,
-        goals: transport.sample_subscriber(&topics.goals, q)?,
-        state: transport.sample_subscriber(&topics.robot_state, q)?,
-        control: transport.control_subscriber()?,
-    };
-    let control_pub = transport.control_publisher(Stage::Live)?;
-    let waiter = Waiter::new()?;
-    let _guards = [
-        waiter.attach(subs.frames.listener())?,
-        waiter.attach(subs.pose.listener())?,
-        waiter.attach(subs.hands.listener())?,
-        waiter.attach(subs.angles.listener())?,
-        waiter.attach(subs.goals.listener())?,
-        waiter.attach(subs.state.listener())?,
-        waiter.attach(subs.control.listener())?,
-    ];
+/// Serves the pipeline behind `port` to the hub's clients until the port says stop
+/// ([`Wake::Shutdown`]) or fails: waits for `wait_for_clients` subscribed clients first, then
+/// reports ready; what was queued when the stop came goes out too (the end of a finite session).
+/// Returns the hub's totals.
+pub fn run<P: LivePort>(
+    port: &mut P,
+    hub: Arc<Hub>,
+    live: &LiveConfig,
+    domain: &str,
+) -> Result<QueueCounters, P::Error> {
     if live.wait_for_clients > 0 {
         tracing::info!(clients = live.wait_for_clients, "waiting for clients to subscribe before reporting ready");
         while hub.client_stats().iter().filter(|c| c.subscriptions > 0).count() < live.wait_for_clients {
-            if mimic_transport::shutdown_requested() {
-                server.shutdown();
-                return Ok(());
+            if port.stop_requested() {
+                return Ok(hub.totals());
             }
             std::thread::sleep(Duration::from_millis(20));
         }
     }
-    control_pub.send(StageEventKind::Ready, 0)?;
+    port.ready()?;
     tracing::info!(%domain, "live view ready: serving the pipeline's topics");
     let mut viewer = Viewer::new(hub, live.clone());
     let period = Duration::from_millis(live.status.period_ms);
     let mut next_status = Instant::now() + period;
     loop {
         let wait = next_status.saturating_duration_since(Instant::now());
-        let wake = waiter.wait(wait)?;
-        drain_all(&mut viewer, &subs)?;
+        let wake = port.wait(wait)?;
+        drain(&mut viewer, port)?;
         if Instant::now() >= next_status {
-            viewer.tick(monotonic_ns(), &domain);
+            viewer.tick(monotonic_ns(), domain);
             next_status += period;
             if next_status < Instant::now() {
                 next_status = Instant::now() + period;
@@ -275,84 +285,170 @@ pub fn run(pipeline: &PipelineConfig, live: &LiveConfig, addr: SocketAddr) -> Re
             break;
         }
     }
-    // What was queued when the stop came goes out too (the end of a finite session).
-    drain_all(&mut viewer, &subs)?;
-    let totals = viewer.hub().totals();
-    server.shutdown_after(SHUTDOWN_GRACE);
-    tracing::info!(sent = totals.sent, dropped = totals.dropped, bytes = totals.sent_bytes, "live view stopped");
-    Ok(())
+    drain(&mut viewer, port)?;
+    Ok(viewer.hub().totals())
 }
 
-/// Takes everything queued on every subscriber.
-fn drain_all(viewer: &mut Viewer, subs: &Subscribers) -> Result<()> {
-    let Subscribers { frames, pose, hands, angles, goals, state, control } = subs;
-    frames.clear_notifications()?;
-    while let Some(frame) = frames.receive()? {
-        let header = *frame.user_header();
-        let pending = viewer.take_frame(&header, frame.payload(), monotonic_ns());
-        drop(frame); // the slot goes back before the encoding
+/// Takes everything queued: frames first (each slot goes back before its image is encoded),
+/// then the other topics' samples.
+fn drain<P: LivePort>(viewer: &mut Viewer, port: &mut P) -> Result<(), P::Error> {
+    while let Some(pending) = port.next_frame(|header, payload| viewer.take_frame(header, payload, monotonic_ns()))? {
         if let Some(p) = pending {
             viewer.publish_image(p);
         }
     }
-    macro_rules! drain {
-        ($sub:expr, $variant:path) => {
-            $sub.clear_notifications()?;
-            while let Some(s) = $sub.receive()? {
-                viewer.on_sample(&$variant(s), monotonic_ns());
-            }
-        };
+    while let Some(sample) = port.next_sample()? {
+        viewer.on_sample(&sample, monotonic_ns());
     }
-    drain!(pose, AnySample::Pose);
-    drain!(hands, AnySample::Hands);
-    drain!(angles, AnySample::Angles);
-    drain!(goals, AnySample::Goals);
-    drain!(state, AnySample::RobotState);
-    drain!(control, AnySample::Control);
     Ok(())
-}
-
-/// The viewer's subscribers, one per topic.
-struct Subscribers {
-    frames: mimic_transport::FrameSubscriber,
-    pose: SampleSubscriber<mimic_common::PoseLandmarks>,
-    hands: SampleSubscriber<mimic_common::HandLandmarks>,
-    angles: SampleSubscriber<mimic_common::ArmAngles>,
-    goals: SampleSubscriber<mimic_common::MotorGoals>,
-    state: SampleSubscriber<mimic_common::RobotState>,
-    /// Life-cycle events: the reconstruct stage's calibration state.
-    control: SampleSubscriber<mimic_transport::StageEvent>,
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::collections::VecDeque;
+
     use crate::queue::{Outgoing, Pop};
     use mimic_common::{MotorGoals, PixelFormat, PoseLandmarks, RobotState};
 
-    fn viewer() -> (Viewer, Arc<crate::hub::Client>) {
-        let cfg = LiveConfig::default();
+    /// A hub with one client subscribed to every channel (subscription id = channel index).
+    fn hub_with_client() -> (Arc<Hub>, Arc<crate::hub::Client>) {
         let limits = QueueLimits { messages: 4096, bytes: 64 << 20 };
         let hub = Arc::new(Hub::new(crate::live_channels().unwrap(), limits, 4, BTreeMap::new()).unwrap());
         let client = hub.connect("127.0.0.1:1".parse().unwrap()).unwrap();
         for (i, ch) in hub.channels().iter().enumerate() {
             hub.subscribe(&client, i as u32, ch.id).unwrap();
         }
-        (Viewer::new(hub, cfg), client)
+        (hub, client)
+    }
+
+    fn viewer() -> (Viewer, Arc<crate::hub::Client>) {
+        let (hub, client) = hub_with_client();
+        (Viewer::new(hub, LiveConfig::default()), client)
     }
 
     /// Topics of the data messages in the client's queue, by channel id -> topic.
-    fn topics_of(v: &Viewer, client: &crate::hub::Client) -> Vec<String> {
+    fn topics_in(hub: &Hub, client: &crate::hub::Client) -> Vec<String> {
         let mut out = Vec::new();
         loop {
             match client.queue.pop(Duration::ZERO) {
                 Pop::Item(Outgoing::Data(d)) => {
-                    out.push(v.hub().channels()[d.subscription_id as usize].view.topic.to_string())
+                    out.push(hub.channels()[d.subscription_id as usize].view.topic.to_string())
                 }
                 Pop::Item(_) => {}
                 _ => return out,
             }
         }
+    }
+
+    fn topics_of(v: &Viewer, client: &crate::hub::Client) -> Vec<String> {
+        topics_in(v.hub(), client)
+    }
+
+    /// What the pipeline delivers at one wake-up: frames and samples (or nothing, time passes),
+    /// or the stop, with what is still queued when it comes.
+    enum Step {
+        Deliver(Vec<(FrameHeader, Vec<u8>)>, Vec<AnySample>),
+        Quiet,
+        Stop(Vec<AnySample>),
+    }
+
+    /// An in-process port: each wait takes the next step of a script.
+    #[derive(Default)]
+    struct ScriptedPort {
+        script: VecDeque<Step>,
+        frames: VecDeque<(FrameHeader, Vec<u8>)>,
+        samples: VecDeque<AnySample>,
+        readies: usize,
+        stop: bool,
+    }
+
+    impl LivePort for ScriptedPort {
+        type Error = std::convert::Infallible;
+        fn wait(&mut self, timeout: Duration) -> Result<Wake, Self::Error> {
+            Ok(match self.script.pop_front() {
+                Some(Step::Deliver(frames, samples)) => {
+                    self.frames.extend(frames);
+                    self.samples.extend(samples);
+                    Wake::Notified
+                }
+                Some(Step::Quiet) => {
+                    std::thread::sleep(timeout.min(Duration::from_millis(5)));
+                    Wake::Timeout
+                }
+                Some(Step::Stop(samples)) => {
+                    self.samples.extend(samples);
+                    Wake::Shutdown
+                }
+                None => Wake::Shutdown,
+            })
+        }
+        fn next_frame<R>(&mut self, take: impl FnOnce(&FrameHeader, &[u8]) -> R) -> Result<Option<R>, Self::Error> {
+            Ok(self.frames.pop_front().map(|(header, payload)| take(&header, &payload)))
+        }
+        fn next_sample(&mut self) -> Result<Option<AnySample>, Self::Error> {
+            Ok(self.samples.pop_front())
+        }
+        fn ready(&mut self) -> Result<(), Self::Error> {
+            self.readies += 1;
+            Ok(())
+        }
+        fn stop_requested(&self) -> bool {
+            self.stop
+        }
+    }
+
+    fn goals(frame_id: u64) -> AnySample {
+        let mut g = MotorGoals::default();
+        g.meta.frame_id = frame_id;
+        AnySample::Goals(g)
+    }
+
+    /// The loop reports ready, turns each wake-up's frames and samples into the watched
+    /// channels' messages, and what is still queued when the stop comes goes out too.
+    #[test]
+    fn the_loop_serves_what_arrives_until_the_stop_and_what_was_queued_then() {
+        let (hub, client) = hub_with_client();
+        let header = FrameHeader {
+            width: 64,
+            height: 48,
+            stride: 64 * 3,
+            pixel_format: PixelFormat::Rgb8 as u32,
+            ..Default::default()
+        };
+        let mut pose = PoseLandmarks { person_present: 1, image_width: 64, image_height: 48, ..Default::default() };
+        pose.meta.frame_id = 0;
+        let script = VecDeque::from([
+            Step::Deliver(vec![(header, vec![90; 64 * 48 * 3])], vec![AnySample::Pose(pose), goals(0)]),
+            Step::Quiet,
+            Step::Deliver(vec![], vec![goals(1)]),
+            Step::Stop(vec![goals(2)]),
+        ]);
+        let mut port = ScriptedPort { script, ..ScriptedPort::default() };
+        let totals = run(&mut port, hub.clone(), &LiveConfig::default(), "d").unwrap();
+        assert_eq!(port.readies, 1);
+        let topics = topics_in(&hub, &client);
+        assert_eq!(topics, ["/camera/image", "/pose/annotations", "/pose/skeleton", "/goals", "/goals", "/goals"]);
+        assert_eq!(totals.queued, 6);
+        assert!(port.frames.is_empty() && port.samples.is_empty());
+    }
+
+    /// With `wait_for_clients`, ready waits for a subscribed client; a stop while waiting ends
+    /// the loop without it.
+    #[test]
+    fn ready_waits_for_the_clients_it_is_told_to() {
+        let cfg = LiveConfig { wait_for_clients: 1, ..LiveConfig::default() };
+        let limits = QueueLimits { messages: 64, bytes: 1 << 20 };
+        let hub = Arc::new(Hub::new(crate::live_channels().unwrap(), limits, 4, BTreeMap::new()).unwrap());
+        let _unsubscribed = hub.connect("127.0.0.1:1".parse().unwrap()).unwrap();
+        let mut port = ScriptedPort { stop: true, ..ScriptedPort::default() };
+        run(&mut port, hub, &cfg, "d").unwrap();
+        assert_eq!(port.readies, 0, "no subscribed client came");
+
+        let (hub, _client) = hub_with_client();
+        let mut port = ScriptedPort { stop: true, ..ScriptedPort::default() };
+        run(&mut port, hub, &cfg, "d").unwrap();
+        assert_eq!(port.readies, 1);
     }
 
     #[test]
