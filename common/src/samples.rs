@@ -597,6 +597,52 @@ pub struct RobotState {
     pub _reserved: [u8; 7],
 }
 
+/// A sample that crossed hosts: what the bridge that imported it (`mimic-bridge`) knows of its
+/// trip, published on the bridge topic beside the sample itself, so that the recording keeps
+/// both hosts' stamps and the profile can show the network hop.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize, Deserialize)]
+#[type_name("mimic::BridgeReceipt")]
+#[repr(C)]
+pub struct BridgeReceipt {
+    /// The imported sample's frame id; `capture_ns` = its capture stamp on this host's clock;
+    /// `received_ns` = when this host's bridge took it off the network; `published_ns` = when
+    /// it was published here.
+    pub meta: SampleMeta,
+    /// The sample's capture stamp as the sender had it (the sender's monotonic clock).
+    pub sender_capture_ns: u64,
+    /// When the sender's stage published the sample (the sender's clock).
+    pub sender_published_ns: u64,
+    /// When the sender's bridge put it on the network (the sender's clock).
+    pub sender_sent_ns: u64,
+    /// This host's monotonic clock minus the sender's: 0 when both run on one host (the same
+    /// boot), else estimated from both hosts' wall clocks (as good as their synchronisation).
+    pub clock_offset_ns: i64,
+    /// The sender's number for the sample on its key (consecutive while nothing is lost).
+    pub sequence: u64,
+    /// Random id of the sending bridge process.
+    pub sender_id: u64,
+    /// Which topic (the bridge's wire code: 1 frames, 2 pose, 3 hands, 4 angles, 5 goals,
+    /// 6 robot state).
+    pub sample_type: u16,
+    /// 1 when the sender runs on this host (same boot id): the stamps need no mapping.
+    pub same_host: u8,
+    pub _reserved: [u8; 5],
+}
+
+/// Version of the samples' byte layouts as they travel between hosts: the bridge refuses a peer
+/// whose samples have another. Raise it with any change to a `#[repr(C)]` type above (a field
+/// added, moved, resized or given another meaning, a reserved byte put to use), together with
+/// the size pins below and this list.
+///
+/// Version 2 covers the layouts pinned below: `SampleMeta` (40 bytes, with `media_ns`),
+/// `FrameHeader` (56, with `media_ns`),
+/// `Landmark` (20), `PoseLandmarks`, `Hand` and `HandLandmarks` with `frame_stride` in its
+/// former reserved bytes, `ArmAngleSet` (32) with `hand_age_frames` in a former reserved byte,
+/// `ArmAngles`, `MotorGoal` (12) with `hand_data` in a former reserved byte, `MotorGoals`,
+/// `ServoState` (32), `RobotState` and `BridgeReceipt`.
+/// (Version 1: `SampleMeta` of 32 bytes and `FrameHeader` of 48, before media time.)
+pub const SAMPLE_LAYOUT_VERSION: u16 = 2;
+
 // Sizes are part of the wire contract between processes: pin them.
 const _: () = assert!(core::mem::size_of::<SampleMeta>() == 40);
 const _: () = assert!(core::mem::size_of::<FrameHeader>() == 56);
@@ -610,6 +656,7 @@ const _: () = assert!(core::mem::size_of::<MotorGoal>() == 12);
 const _: () = assert!(core::mem::size_of::<MotorGoals>() == 40 + 12 * 12);
 const _: () = assert!(core::mem::size_of::<ServoState>() == 32);
 const _: () = assert!(core::mem::size_of::<RobotState>() == 40 + 12 * 32 + 8);
+const _: () = assert!(core::mem::size_of::<BridgeReceipt>() == 40 + 6 * 8 + 8);
 
 #[cfg(test)]
 mod tests {

@@ -40,6 +40,8 @@ pub enum Stage {
     Replay = 7,
     /// The live viewer (`mimic-live`): serves the topics to Foxglove over WebSocket.
     Live = 8,
+    /// `mimic-bridge`: topics to and from other hosts.
+    Bridge = 9,
 }
 
 impl Stage {
@@ -52,6 +54,7 @@ impl Stage {
         Stage::Recorder,
         Stage::Replay,
         Stage::Live,
+        Stage::Bridge,
     ];
     pub fn from_u8(v: u8) -> Option<Self> {
         Self::ALL.into_iter().find(|s| *s as u8 == v)
@@ -66,6 +69,7 @@ impl Stage {
             Stage::Recorder => "recorder",
             Stage::Replay => "replay",
             Stage::Live => "live",
+            Stage::Bridge => "bridge",
         }
     }
     pub fn from_name(name: &str) -> Option<Self> {

@@ -4,7 +4,7 @@
 use std::fmt::Debug;
 
 use iceoryx2::prelude::ZeroCopySend;
-use mimic_common::{ArmAngles, HandLandmarks, MotorGoals, PoseLandmarks, RobotState, SampleMeta};
+use mimic_common::{ArmAngles, BridgeReceipt, HandLandmarks, MotorGoals, PoseLandmarks, RobotState, SampleMeta};
 
 /// A fixed-layout sample that carries [`SampleMeta`].
 pub trait MetaSample: Debug + Copy + ZeroCopySend + 'static {
@@ -22,4 +22,4 @@ macro_rules! impl_meta_sample {
 }
 pub(crate) use impl_meta_sample;
 
-impl_meta_sample!(PoseLandmarks, HandLandmarks, ArmAngles, MotorGoals, RobotState);
+impl_meta_sample!(PoseLandmarks, HandLandmarks, ArmAngles, MotorGoals, RobotState, BridgeReceipt);

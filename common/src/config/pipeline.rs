@@ -55,10 +55,12 @@ pub struct TopicsConfig {
     pub robot_state: String,
     /// Stage life-cycle events (ready, end of stream, drained) the launcher waits on.
     pub control: String,
+    /// What the bridge knows of each sample it imported from another host (`BridgeReceipt`).
+    pub bridge: String,
 }
 
 impl TopicsConfig {
-    pub fn all(&self) -> [(&'static str, &str); 7] {
+    pub fn all(&self) -> [(&'static str, &str); 8] {
         [
             ("frames", &self.frames),
             ("pose", &self.pose),
@@ -67,6 +69,7 @@ impl TopicsConfig {
             ("goals", &self.goals),
             ("robot_state", &self.robot_state),
             ("control", &self.control),
+            ("bridge", &self.bridge),
         ]
     }
 }
