@@ -21,7 +21,7 @@ pub mod view_channels;
 pub mod views;
 pub mod writer;
 
-use mimic_common::{ArmAngles, FrameHeader, HandLandmarks, MotorGoals, PoseLandmarks, RobotState};
+use mimic_common::{ArmAngles, BridgeReceipt, FrameHeader, HandLandmarks, MotorGoals, PoseLandmarks, RobotState};
 use mimic_transport::{MetaSample, StageEvent, TransportError};
 
 /// Message encoding of the raw channels: the sample's `#[repr(C)]` bytes (little endian, as in
@@ -78,6 +78,8 @@ pub enum RecordingError {
     WriterPanicked,
     #[error("the control topic is not replayed (replay announces its own start and end)")]
     ControlNotReplayed,
+    #[error("the bridge topic is not replayed (it records what a bridge received, not a stage's output)")]
+    BridgeNotReplayed,
     #[error("the recording has frame headers but no images to replay")]
     NoImages,
     #[error("frame topic")]
@@ -98,10 +100,12 @@ pub enum TopicKind {
     Goals,
     RobotState,
     Control,
+    /// What the bridge knows of each sample it imported from another host.
+    Bridge,
 }
 
 impl TopicKind {
-    pub const ALL: [TopicKind; 7] = [
+    pub const ALL: [TopicKind; 8] = [
         TopicKind::Frames,
         TopicKind::Pose,
         TopicKind::Hands,
@@ -109,6 +113,7 @@ impl TopicKind {
         TopicKind::Goals,
         TopicKind::RobotState,
         TopicKind::Control,
+        TopicKind::Bridge,
     ];
 
     /// Short name, as used by `--topics` and in the raw channel names.
@@ -121,6 +126,7 @@ impl TopicKind {
             TopicKind::Goals => "goals",
             TopicKind::RobotState => "robot_state",
             TopicKind::Control => "control",
+            TopicKind::Bridge => "bridge",
         }
     }
 
@@ -142,6 +148,7 @@ impl TopicKind {
             TopicKind::Goals => "mimic::MotorGoals",
             TopicKind::RobotState => "mimic::RobotState",
             TopicKind::Control => "mimic::StageEvent",
+            TopicKind::Bridge => "mimic::BridgeReceipt",
         }
     }
 
@@ -154,6 +161,7 @@ impl TopicKind {
             TopicKind::Goals => std::mem::size_of::<MotorGoals>(),
             TopicKind::RobotState => std::mem::size_of::<RobotState>(),
             TopicKind::Control => std::mem::size_of::<StageEvent>(),
+            TopicKind::Bridge => std::mem::size_of::<BridgeReceipt>(),
         }
     }
 }
@@ -174,6 +182,7 @@ unsafe impl PlainSample for ArmAngles {}
 unsafe impl PlainSample for MotorGoals {}
 unsafe impl PlainSample for RobotState {}
 unsafe impl PlainSample for StageEvent {}
+unsafe impl PlainSample for BridgeReceipt {}
 
 /// The bytes of a sample as they are in shared memory.
 pub fn sample_bytes<T: PlainSample>(value: &T) -> Vec<u8> {
@@ -205,6 +214,7 @@ pub enum AnySample {
     Goals(MotorGoals),
     RobotState(RobotState),
     Control(StageEvent),
+    Bridge(BridgeReceipt),
 }
 
 impl AnySample {
@@ -217,6 +227,7 @@ impl AnySample {
             AnySample::Goals(_) => TopicKind::Goals,
             AnySample::RobotState(_) => TopicKind::RobotState,
             AnySample::Control(_) => TopicKind::Control,
+            AnySample::Bridge(_) => TopicKind::Bridge,
         }
     }
 
@@ -229,6 +240,7 @@ impl AnySample {
             AnySample::Goals(s) => *s.meta(),
             AnySample::RobotState(s) => *s.meta(),
             AnySample::Control(s) => *s.meta(),
+            AnySample::Bridge(s) => *s.meta(),
         }
     }
 
@@ -241,6 +253,7 @@ impl AnySample {
             AnySample::Goals(s) => sample_bytes(s),
             AnySample::RobotState(s) => sample_bytes(s),
             AnySample::Control(s) => sample_bytes(s),
+            AnySample::Bridge(s) => sample_bytes(s),
         }
     }
 
@@ -260,6 +273,7 @@ impl AnySample {
             TopicKind::Goals => AnySample::Goals(sample_from_bytes(bytes)?),
             TopicKind::RobotState => AnySample::RobotState(sample_from_bytes(bytes)?),
             TopicKind::Control => AnySample::Control(sample_from_bytes(bytes)?),
+            TopicKind::Bridge => AnySample::Bridge(sample_from_bytes(bytes)?),
         })
     }
 }

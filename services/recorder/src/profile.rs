@@ -4,6 +4,11 @@
 //! that point of the pipeline) and `in stage` = published - received (the stage's own work).
 //! End to end = the motor goal's publish - the frame's capture. Drops = frames the source
 //! published that never reached the topic.
+//!
+//! A recording made beside `mimic-bridge` also has a network-hop row per imported topic, from
+//! the bridge's receipts: `in stage` = the sender's stage publish -> this host's bridge receive
+//! (both bridges and the network; the sender's stamps on this host's clock, exact on one host,
+//! as good as the hosts' clock synchronisation otherwise), with its own percentiles below.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
@@ -63,6 +68,77 @@ pub struct Profile {
     pub end_to_end: Option<StageProfile>,
     /// The recorder's own counts (drops, gaps), from its metadata.
     pub recorder_stats: BTreeMap<String, String>,
+    /// Imported topics' network hops (bridge receipts), by topic.
+    pub hops: Vec<HopProfile>,
+}
+
+/// One imported topic's trip from the sender's stage to this host's bridge.
+#[derive(Debug, Clone)]
+pub struct HopProfile {
+    pub topic: String,
+    pub count: usize,
+    /// Samples of the sender's numbering that never arrived.
+    pub lost: u64,
+    pub latency: Option<LatencyStats>,
+    /// Whether every sample came from a sender on this host (its stamps need no mapping).
+    pub same_host: bool,
+}
+
+/// The bridge's wire code of a topic, as receipts carry it.
+fn bridge_topic_name(code: u16) -> &'static str {
+    match code {
+        1 => "frames",
+        2 => "pose",
+        3 => "hands",
+        4 => "angles",
+        5 => "goals",
+        6 => "robot_state",
+        _ => "unknown",
+    }
+}
+
+/// Network-hop rows from the bridge's receipts: as a stage whose input is the sender's publish
+/// and whose output is this host's receive.
+fn hops(rec: &Recording) -> (Vec<StageProfile>, Vec<HopProfile>) {
+    let mut by_topic: BTreeMap<u16, Vec<mimic_common::BridgeReceipt>> = BTreeMap::new();
+    for s in rec.of_kind(TopicKind::Bridge) {
+        if let crate::AnySample::Bridge(r) = s.sample {
+            by_topic.entry(r.sample_type).or_default().push(r);
+        }
+    }
+    let mut rows = Vec::new();
+    let mut details = Vec::new();
+    for (code, receipts) in by_topic {
+        let topic = bridge_topic_name(code);
+        let local = |ns: u64, r: &mimic_common::BridgeReceipt| (ns as i128 + r.clock_offset_ns as i128).max(0) as u64;
+        let metas: Vec<mimic_common::SampleMeta> = receipts
+            .iter()
+            .map(|r| mimic_common::SampleMeta {
+                frame_id: r.meta.frame_id,
+                capture_ns: r.meta.capture_ns,
+                received_ns: local(r.sender_published_ns, r),
+                published_ns: r.meta.received_ns,
+            })
+            .collect();
+        let hop_ns: Vec<u64> = metas.iter().map(|m| m.published_ns.saturating_sub(m.received_ns)).collect();
+        // Robot state is published every control cycle for the same frame: rows count samples
+        // by frame, the hop's percentiles every sample.
+        rows.push(stage(&format!("network hop ({topic})"), &metas, &BTreeSet::new()));
+        let mut lost = 0u64;
+        for pair in receipts.windows(2) {
+            if pair[0].sender_id == pair[1].sender_id && pair[1].sequence > pair[0].sequence + 1 {
+                lost += pair[1].sequence - pair[0].sequence - 1;
+            }
+        }
+        details.push(HopProfile {
+            topic: topic.to_string(),
+            count: receipts.len(),
+            lost,
+            latency: LatencyStats::from_ns(&hop_ns),
+            same_host: receipts.iter().all(|r| r.same_host != 0),
+        });
+    }
+    (rows, details)
 }
 
 fn throughput(stamps: &[u64]) -> Option<f64> {
@@ -101,6 +177,8 @@ pub fn profile(rec: &Recording) -> Profile {
     } else {
         frames.iter().map(|m| m.frame_id).collect()
     };
+    let (hop_rows, hop_details) = hops(rec);
+    let imported = |topic: &str| hop_details.iter().any(|h| h.topic == topic);
     let mut stages = Vec::new();
     for (kind, name) in [
         (TopicKind::Frames, "capture (frames)"),
@@ -110,9 +188,15 @@ pub fn profile(rec: &Recording) -> Profile {
         (TopicKind::Goals, "reconstruct (goals)"),
         (TopicKind::RobotState, "motors (state)"),
     ] {
+        // The hop sits before the topic it delivers; that topic's row is then the bridge's import.
+        if let Some(row) = hop_rows.iter().find(|r| r.name == format!("network hop ({})", kind.name())) {
+            stages.push(row.clone());
+        }
         let m = metas(kind);
         if !m.is_empty() {
-            stages.push(stage(name, &m, &source_ids));
+            let name =
+                if imported(kind.name()) { format!("bridge import ({})", kind.name()) } else { name.to_string() };
+            stages.push(stage(&name, &m, &source_ids));
         }
     }
     let goals = metas(TopicKind::Goals);
@@ -122,11 +206,17 @@ pub fn profile(rec: &Recording) -> Profile {
         stages,
         end_to_end,
         recorder_stats: rec.metadata.get("recorder_stats").cloned().unwrap_or_default(),
+        hops: hop_details,
     }
 }
 
 fn fmt_opt(v: Option<f64>, unit: &str) -> String {
     v.map(|x| format!("{x:.2}{unit}")).unwrap_or_else(|| "-".into())
+}
+
+/// p50, p95, p99 and max of `l` as table cells.
+fn percentile_cells(l: Option<&LatencyStats>) -> [String; 4] {
+    [l.map(|l| l.p50_ms), l.map(|l| l.p95_ms), l.map(|l| l.p99_ms), l.map(|l| l.max_ms)].map(|v| fmt_opt(v, ""))
 }
 
 impl Profile {
@@ -148,17 +238,17 @@ impl Profile {
             "fps"
         );
         for st in self.stages.iter().chain(self.end_to_end.iter()) {
-            let l = st.since_capture.as_ref();
+            let [p50, p95, p99, max] = percentile_cells(st.since_capture.as_ref());
             let _ = writeln!(
                 s,
                 "{:<30} {:>6} {:>6} {:>9} {:>9} {:>9} {:>9} {:>10} {:>9}",
                 st.name,
                 st.count,
                 st.drops,
-                fmt_opt(l.map(|l| l.p50_ms), ""),
-                fmt_opt(l.map(|l| l.p95_ms), ""),
-                fmt_opt(l.map(|l| l.p99_ms), ""),
-                fmt_opt(l.map(|l| l.max_ms), ""),
+                p50,
+                p95,
+                p99,
+                max,
                 fmt_opt(st.in_stage.as_ref().map(|l| l.p50_ms), " p50"),
                 fmt_opt(st.throughput_fps, ""),
             );
@@ -171,6 +261,32 @@ impl Profile {
             .collect();
         if !drops.is_empty() {
             let _ = writeln!(s, "recorder: {}", drops.join(" "));
+        }
+        if !self.hops.is_empty() {
+            let _ = writeln!(
+                s,
+                "network hop: the sender's stage publish -> this host's bridge receive, every imported sample"
+            );
+            let _ = writeln!(
+                s,
+                "{:<30} {:>6} {:>6} {:>9} {:>9} {:>9} {:>9}  clocks",
+                "topic", "count", "lost", "p50 ms", "p95 ms", "p99 ms", "max ms"
+            );
+            for h in &self.hops {
+                let [p50, p95, p99, max] = percentile_cells(h.latency.as_ref());
+                let _ = writeln!(
+                    s,
+                    "{:<30} {:>6} {:>6} {:>9} {:>9} {:>9} {:>9}  {}",
+                    h.topic,
+                    h.count,
+                    h.lost,
+                    p50,
+                    p95,
+                    p99,
+                    max,
+                    if h.same_host { "one host (exact)" } else { "two hosts (mapped by their wall clocks)" }
+                );
+            }
         }
         s
     }
@@ -271,6 +387,72 @@ mod tests {
         assert_eq!(s.p99_ms, 99.0);
         assert_eq!(s.max_ms, 100.0);
         assert!(LatencyStats::from_ns(&[]).is_none());
+    }
+
+    /// A robot side's recording: goals the bridge imported, with their receipts. The hop is the
+    /// sender's publish -> this side's receive, on this host's clock (the offset applied).
+    #[test]
+    fn bridge_receipts_make_a_network_hop_row() {
+        use crate::writer::{SessionWriter, WriterOptions};
+        use crate::AnySample;
+        use mimic_common::{BridgeReceipt, MotorGoals, SampleMeta};
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("robot.mcap");
+        let opts = WriterOptions {
+            image_encoding: mimic_common::config::ImageEncoding::Jpeg,
+            jpeg_quality: 80,
+            chunk_size_bytes: 4096,
+        };
+        let mut w = SessionWriter::create(&path, opts, BTreeMap::new()).unwrap();
+        const MS: u64 = 1_000_000;
+        let offset_ns: i64 = 5_000 * MS as i64; // the sender's clock is 5 s behind this host's
+        for (i, id) in [0u64, 1, 3].into_iter().enumerate() {
+            let capture = 1_000 * MS + id * 33 * MS; // this host's clock
+            let received = capture + 20 * MS + i as u64 * MS; // hops of 2, 3, 4 ms
+            let goals = MotorGoals {
+                meta: SampleMeta {
+                    frame_id: id,
+                    capture_ns: capture,
+                    received_ns: received,
+                    published_ns: received + 10_000,
+                },
+                ..MotorGoals::default()
+            };
+            w.write_sample(&AnySample::Goals(goals)).unwrap();
+            let sender = |local: u64| (local as i64 - offset_ns) as u64;
+            let receipt = BridgeReceipt {
+                meta: SampleMeta {
+                    frame_id: id,
+                    capture_ns: capture,
+                    received_ns: received,
+                    published_ns: received + 20_000,
+                },
+                sender_capture_ns: sender(capture),
+                sender_published_ns: sender(received - (2 + i as u64) * MS),
+                sender_sent_ns: sender(received - MS),
+                clock_offset_ns: offset_ns,
+                sequence: id,
+                sender_id: 42,
+                sample_type: 5,
+                same_host: 0,
+                _reserved: [0; 5],
+            };
+            w.write_sample(&AnySample::Bridge(receipt)).unwrap();
+        }
+        w.finish(BTreeMap::new()).unwrap();
+        let p = profile(&Recording::open(&path).unwrap());
+        let names: Vec<&str> = p.stages.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(names, vec!["network hop (goals)", "bridge import (goals)"]);
+        let hop = &p.stages[0];
+        assert_eq!(hop.count, 3);
+        assert_eq!(hop.in_stage.as_ref().unwrap().p50_ms, 3.0);
+        assert_eq!(p.hops.len(), 1);
+        let h = &p.hops[0];
+        assert_eq!((h.topic.as_str(), h.count, h.lost, h.same_host), ("goals", 3, 1, false));
+        let l = h.latency.as_ref().unwrap();
+        assert_eq!((l.p50_ms, l.max_ms), (3.0, 4.0));
+        let table = p.table();
+        assert!(table.contains("network hop (goals)") && table.contains("two hosts"), "{table}");
     }
 
     #[test]

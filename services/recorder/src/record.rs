@@ -193,6 +193,7 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
     let angles: SampleSubscriber<mimic_common::ArmAngles> = transport.sample_subscriber(&cfg.topics.angles, q)?;
     let goals: SampleSubscriber<mimic_common::MotorGoals> = transport.sample_subscriber(&cfg.topics.goals, q)?;
     let state: SampleSubscriber<mimic_common::RobotState> = transport.sample_subscriber(&cfg.topics.robot_state, q)?;
+    let bridge: SampleSubscriber<mimic_common::BridgeReceipt> = transport.sample_subscriber(&cfg.topics.bridge, q)?;
     let control = transport.control_subscriber()?;
     let control_pub = transport.control_publisher(Stage::Recorder)?;
 
@@ -237,6 +238,7 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
         waiter.attach(angles.listener())?,
         waiter.attach(goals.listener())?,
         waiter.attach(state.listener())?,
+        waiter.attach(bridge.listener())?,
         waiter.attach(control.listener())?,
     ];
     control_pub.send(StageEventKind::Ready, 0)?;
@@ -289,7 +291,7 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
                 $sub.clear_notifications()?;
                 while let Some(s) = $sub.receive()? {
                     *received.entry($kind.name().into()).or_default() += 1;
-                    if $kind != TopicKind::Control && $kind != TopicKind::RobotState {
+                    if !matches!($kind, TopicKind::Control | TopicKind::RobotState | TopicKind::Bridge) {
                         gaps.see($kind, s.meta().frame_id);
                     }
                     send(Item::Sample($variant(s)));
@@ -301,6 +303,7 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
         drain_samples!(angles, TopicKind::Angles, AnySample::Angles);
         drain_samples!(goals, TopicKind::Goals, AnySample::Goals);
         drain_samples!(state, TopicKind::RobotState, AnySample::RobotState);
+        drain_samples!(bridge, TopicKind::Bridge, AnySample::Bridge);
         drain_samples!(control, TopicKind::Control, AnySample::Control);
         Ok(writer_alive)
     };

@@ -78,6 +78,9 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
     if opts.topics.contains(&TopicKind::Control) {
         return Err(RecordingError::ControlNotReplayed);
     }
+    if opts.topics.contains(&TopicKind::Bridge) {
+        return Err(RecordingError::BridgeNotReplayed);
+    }
     let frames_wanted = wanted(TopicKind::Frames);
     if frames_wanted && rec.images.is_empty() {
         return Err(RecordingError::NoImages);
@@ -258,7 +261,7 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
                     bump(TopicKind::RobotState);
                 }
             }
-            AnySample::Control(_) => {}
+            AnySample::Control(_) | AnySample::Bridge(_) => {}
         }
     }
     summary.last_frame_id = last_frame;
