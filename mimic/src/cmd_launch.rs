@@ -24,6 +24,10 @@ pub struct Args {
     /// Start only these stages (capture, pose, hands, reconstruct, motors, recorder).
     #[arg(long, value_delimiter = ',')]
     only: Option<Vec<String>>,
+    /// Also start mimic-bridge with this bridge config: topics to and from another host over
+    /// Zenoh (config/bridge-perception.toml, config/bridge-robot.toml).
+    #[arg(long, value_name = "FILE.toml")]
+    bridge: Option<PathBuf>,
     /// Capture rate for file sources in frames per second (overrides capture.rate_fps).
     #[arg(long)]
     rate_fps: Option<f64>,
@@ -56,10 +60,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(names) => Some(
             names
                 .iter()
-                .map(|n| {
-                    Stage::from_name(n)
-                        .filter(|s| *s != Stage::Replay)
-                        .ok_or_else(|| anyhow::anyhow!("unknown stage {n:?} in --only"))
+                .map(|n| match Stage::from_name(n) {
+                    Some(Stage::Bridge) => {
+                        Err(anyhow::anyhow!("--only bridge: start the bridge with --bridge FILE.toml"))
+                    }
+                    Some(s) if s != Stage::Replay => Ok(s),
+                    _ => Err(anyhow::anyhow!("unknown stage {n:?} in --only")),
                 })
                 .collect::<anyhow::Result<Vec<_>>>()?,
         ),
@@ -89,6 +95,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         capture_args,
         raw_images: args.raw_images,
         live: crate::launch::live_addr(args.live, args.live_addr.as_deref())?,
+        bridge: args.bridge,
     };
     let outcome = launch(&opts)?;
     if let Some(path) = record {

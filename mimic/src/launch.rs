@@ -34,6 +34,8 @@ pub struct LaunchOptions {
     pub raw_images: bool,
     /// Serve the topics live to Foxglove on this `HOST:PORT` (starts `mimic-live`).
     pub live: Option<String>,
+    /// Start `mimic-bridge` with this bridge config (topics to and from another host).
+    pub bridge: Option<PathBuf>,
 }
 
 /// The address the live viewer serves on: `--live-addr` (checked), else with `--live` the
@@ -65,8 +67,9 @@ pub fn is_landmark_source(source: &str) -> bool {
     source.ends_with(".jsonl") || source.ends_with(".ndjson")
 }
 
-/// The stages a launch starts, in start order (consumers first, the source last).
-pub fn plan(source: &str, only: Option<&[Stage]>, record: bool) -> Vec<Stage> {
+/// The stages a launch starts, in start order (consumers first, the source last); the bridge,
+/// when asked for, with the consumers whatever `only` says.
+pub fn plan(source: &str, only: Option<&[Stage]>, record: bool, bridge: bool) -> Vec<Stage> {
     let mut stages = vec![];
     if record {
         stages.push(Stage::Recorder);
@@ -78,10 +81,15 @@ pub fn plan(source: &str, only: Option<&[Stage]>, record: bool) -> Vec<Stage> {
         stages.push(Stage::Hands);
     }
     stages.push(Stage::Capture);
-    match only {
+    let mut stages: Vec<Stage> = match only {
         Some(only) => stages.into_iter().filter(|s| only.contains(s)).collect(),
         None => stages,
+    };
+    if bridge {
+        let at = stages.iter().position(|s| *s == Stage::Capture).unwrap_or(stages.len());
+        stages.insert(at, Stage::Bridge);
     }
+    stages
 }
 
 struct Service {
@@ -116,6 +124,11 @@ fn spawn(stage: Stage, opts: &LaunchOptions, source: &str) -> Result<Service> {
                 cmd.arg("--addr").arg(addr);
             }
         }
+        Stage::Bridge => {
+            if let Some(path) = &opts.bridge {
+                cmd.arg("--bridge-config").arg(path);
+            }
+        }
         Stage::Recorder => {
             if let Some(path) = &opts.record {
                 cmd.arg("--output").arg(path);
@@ -143,6 +156,34 @@ fn spawn(stage: Stage, opts: &LaunchOptions, source: &str) -> Result<Service> {
         });
     }
     Ok(Service { stage, child, exited: None })
+}
+
+/// Has `mimic-bridge --check` validate the bridge config (its endpoints and authentication rule)
+/// before any stage starts, so that a refused file starts nothing.
+fn check_bridge_config(opts: &LaunchOptions, bridge: &Path) -> Result<()> {
+    let bin = opts.bin_dir.join(binary_name(Stage::Bridge));
+    if !bin.is_file() {
+        bail!(
+            "{} not found in {} (build it: cargo build -p mimic-bridge)",
+            binary_name(Stage::Bridge),
+            opts.bin_dir.display()
+        );
+    }
+    let out = Command::new(&bin)
+        .arg("--config")
+        .arg(&opts.config_path)
+        .arg("--bridge-config")
+        .arg(bridge)
+        .arg("--check")
+        .env("NO_COLOR", "1")
+        .stdin(Stdio::null())
+        .output()
+        .with_context(|| format!("starting {}", bin.display()))?;
+    if !out.status.success() {
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        bail!("bridge config {} refused, nothing started:\n{}", bridge.display(), stderr.trim_end());
+    }
+    Ok(())
 }
 
 /// How long the recorder may take to finish its file after SIGTERM.
@@ -192,12 +233,15 @@ pub struct LaunchOutcome {
 pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
     let cfg = &opts.cfg;
     let source = opts.source.clone().unwrap_or_else(|| cfg.capture.source.clone());
-    let mut stages = plan(&source, opts.only.as_deref(), opts.record.is_some());
+    let mut stages = plan(&source, opts.only.as_deref(), opts.record.is_some(), opts.bridge.is_some());
     if opts.live.is_some() {
         stages.insert(0, Stage::Live);
     }
     if stages.is_empty() {
         bail!("nothing to launch");
+    }
+    if let Some(bridge) = &opts.bridge {
+        check_bridge_config(opts, bridge)?;
     }
     let transport = Transport::open(cfg, "launch").context("joining the pipeline")?;
     let control = transport.control_subscriber()?;
@@ -214,9 +258,18 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
         .copied()
         .filter(|s| matches!(s, Stage::Pose | Stage::Hands | Stage::Reconstruct | Stage::Motors))
         .collect();
-    // Stop order: the source, the processing stages, the recorder last (it drains what they sent).
-    let stop_order =
-        [Stage::Capture, Stage::Pose, Stage::Hands, Stage::Reconstruct, Stage::Motors, Stage::Live, Stage::Recorder];
+    // Stop order: the source, the processing stages, the bridge (it sends what they published
+    // before it closes), the live viewer, the recorder last (it drains what they sent).
+    let stop_order = [
+        Stage::Capture,
+        Stage::Pose,
+        Stage::Hands,
+        Stage::Reconstruct,
+        Stage::Bridge,
+        Stage::Motors,
+        Stage::Live,
+        Stage::Recorder,
+    ];
 
     let result = (|| -> Result<()> {
         for stage in &consumers {
@@ -395,13 +448,18 @@ mod tests {
 
     #[test]
     fn plan_skips_perception_for_landmark_sources_and_honours_only() {
-        let p = plan("samples/gesture/mediapipe_reference_video.jsonl", None, true);
+        let p = plan("samples/gesture/mediapipe_reference_video.jsonl", None, true, false);
         assert_eq!(p, vec![Stage::Recorder, Stage::Motors, Stage::Reconstruct, Stage::Capture]);
-        let p = plan("samples/gesture", None, false);
+        let p = plan("samples/gesture", None, false, false);
         assert!(p.contains(&Stage::Pose) && p.contains(&Stage::Hands) && !p.contains(&Stage::Recorder));
         assert_eq!(*p.last().unwrap(), Stage::Capture, "the source starts last");
-        let p = plan("video.mp4", Some(&[Stage::Capture, Stage::Reconstruct]), false);
+        let p = plan("video.mp4", Some(&[Stage::Capture, Stage::Reconstruct]), false, false);
         assert_eq!(p, vec![Stage::Reconstruct, Stage::Capture]);
+        // The bridge is a consumer: ready before the source starts, whatever --only says.
+        let p = plan("samples/gesture", Some(&[Stage::Capture, Stage::Reconstruct]), false, true);
+        assert_eq!(p, vec![Stage::Reconstruct, Stage::Bridge, Stage::Capture]);
+        let p = plan("samples/gesture", Some(&[Stage::Motors, Stage::Recorder]), true, true);
+        assert_eq!(p, vec![Stage::Recorder, Stage::Motors, Stage::Bridge]);
     }
 
     #[test]
