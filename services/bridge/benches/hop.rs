@@ -3,10 +3,12 @@
 //! (the direct iceoryx2 hop, the same publishes) and in B (through both bridges), so the added
 //! latency is measured side by side in one run.
 //!
-//! Per scenario: latency p50/p99 direct and bridged (publish in A -> receive here, one host,
-//! one clock) and their difference, the bridges' CPU per sample (both processes, from
-//! /proc/PID/task/*/schedstat), and the bytes per second the sending bridge writes (wchar of
-//! /proc/PID/io: its socket writes; it logs nothing while it runs).
+//! Per scenario: latency p50/p99 direct and bridged (stamped just before the publish in A ->
+//! received here; one host, one clock) and their difference; the bridges' CPU per sample, the
+//! sender's and the receiver's (/proc/PID/task/*/schedstat, less what each burns idle, measured
+//! over 2 s before the scenario); the bytes per second on the TCP connection from the sending
+//! bridge (`ss`'s bytes_sent for it: Zenoh's framing included, TCP/IP headers not) beside the
+//! messages' own bytes (bridge header + sample).
 //!
 //! `cargo bench -p mimic-bridge --bench hop [-- --seconds S]` (default 20 s per scenario).
 
@@ -126,11 +128,17 @@ fn cpu_ns(pid: u32) -> u64 {
         .sum()
 }
 
-fn wchar(pid: u32) -> u64 {
-    std::fs::read_to_string(format!("/proc/{pid}/io"))
-        .ok()
-        .and_then(|s| s.lines().find_map(|l| l.strip_prefix("wchar: ")?.trim().parse().ok()))
-        .unwrap_or(0)
+/// Bytes sent so far on the established TCP connection to 127.0.0.1:`port` (the sending
+/// bridge connects to the receiving one), from `ss -ti`.
+fn tcp_bytes_sent(port: u16) -> u64 {
+    let out = Command::new("ss")
+        .args(["-tinH", "state", "established", "dst", &format!("127.0.0.1:{port}")])
+        .output()
+        .expect("ss (iproute2) for the byte counts");
+    String::from_utf8_lossy(&out.stdout)
+        .split_whitespace()
+        .filter_map(|w| w.strip_prefix("bytes_sent:")?.parse::<u64>().ok())
+        .sum()
 }
 
 fn percentile(v: &mut [u64], q: f64) -> f64 {
@@ -230,7 +238,7 @@ fn main() {
         .unwrap_or_default();
     println!("CPU: {cpu}; {seconds} s per scenario; latency in us, publish in A -> receive here");
     println!(
-        "{:<48} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10} {:>10} {:>12}",
+        "{:<52} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>6} {:>6} {:>5} {:>10} {:>10}",
         "scenario (topic)",
         "count",
         "dir p50",
@@ -239,10 +247,15 @@ fn main() {
         "brg p99",
         "add p50",
         "add p99",
-        "cpu us/smp",
+        "tx us",
+        "rx us",
         "lost",
-        "sent B/s"
+        "tcp B/s",
+        "msg B/s"
     );
+    println!("(dir: the direct iceoryx2 hop, brg: through both bridges, add: brg - dir; tx us, rx us: the");
+    println!(" sending and the receiving bridge's CPU per sample, idle cost removed; tcp B/s: bytes on the");
+    println!(" connection, msg B/s: the messages' own bytes)");
     for (i, sc) in SCENARIOS.iter().enumerate() {
         let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
         let (pa, ca) = pipeline(tmp.path(), &format!("bh{}a{i}", std::process::id()));
@@ -260,6 +273,7 @@ fn main() {
         let bridged_pose = tb.sample_subscriber::<PoseLandmarks>(&cb.topics.pose, q).unwrap();
         let bridged_hands = tb.sample_subscriber::<HandLandmarks>(&cb.topics.hands, q).unwrap();
         let bridged_frames = tb.frame_subscriber(4).unwrap();
+        let direct_frames = ta.frame_subscriber(4).unwrap();
         let waiter = Waiter::new().unwrap();
         let _g = [
             waiter.attach(direct_goals.listener()).unwrap(),
@@ -269,12 +283,19 @@ fn main() {
             waiter.attach(bridged_pose.listener()).unwrap(),
             waiter.attach(bridged_hands.listener()).unwrap(),
             waiter.attach(bridged_frames.listener()).unwrap(),
+            waiter.attach(direct_frames.listener()).unwrap(),
         ];
-        let (cpu0, bytes0) = (cpu_ns(sender.id()) + cpu_ns(receiver.id()), wchar(sender.id()));
+        // What each bridge burns with nothing to carry (Zenoh's keep-alives, our waits).
+        let idle = Duration::from_secs(2);
+        let (tx0, rx0) = (cpu_ns(sender.id()), cpu_ns(receiver.id()));
+        std::thread::sleep(idle);
+        let idle_ns_per_s = |before: u64, pid: u32| (cpu_ns(pid) - before) as f64 / idle.as_secs_f64();
+        let (tx_idle, rx_idle) = (idle_ns_per_s(tx0, sender.id()), idle_ns_per_s(rx0, receiver.id()));
+        let (tx0, rx0, bytes0) = (cpu_ns(sender.id()), cpu_ns(receiver.id()), tcp_bytes_sent(port));
         let t0 = Instant::now();
         let publishing = publisher_thread(ca.clone(), sc.topics.to_vec(), sc.rate_hz, seconds);
         let mut lat: std::collections::BTreeMap<(&str, bool), Vec<u64>> = Default::default();
-        let mut frames_in = 0u64;
+        let mut frame_bytes = 0u64;
         let deadline = Instant::now() + Duration::from_secs_f64(seconds + 5.0);
         while Instant::now() < deadline && !(publishing.is_finished() && t0.elapsed().as_secs_f64() > seconds + 1.0) {
             let _ = waiter.wait(Duration::from_millis(100)).unwrap();
@@ -295,25 +316,37 @@ fn main() {
             take!(bridged_goals, "goals", true);
             take!(bridged_pose, "pose", true);
             take!(bridged_hands, "hands", true);
-            bridged_frames.clear_notifications().unwrap();
-            while let Some(f) = bridged_frames.receive().unwrap() {
-                lat.entry(("frames", true)).or_default().push(now() - f.user_header().capture_ns);
-                frames_in += 1;
+            for (sub, bridged) in [(&direct_frames, false), (&bridged_frames, true)] {
+                sub.clear_notifications().unwrap();
+                while let Some(f) = sub.receive().unwrap() {
+                    lat.entry(("frames", bridged)).or_default().push(now() - f.user_header().capture_ns);
+                    frame_bytes += bridged as u64 * f.user_header().source_jpeg_len as u64;
+                }
             }
         }
         let sent = publishing.join().unwrap();
         let elapsed = t0.elapsed().as_secs_f64();
-        let (cpu1, bytes1) = (cpu_ns(sender.id()) + cpu_ns(receiver.id()), wchar(sender.id()));
-        let samples = sent * sc.topics.len() as u64;
-        let cpu_per_sample_us = (cpu1 - cpu0) as f64 / 1e3 / samples.max(1) as f64;
+        let (tx1, rx1, bytes1) = (cpu_ns(sender.id()), cpu_ns(receiver.id()), tcp_bytes_sent(port));
+        let samples = (sent * sc.topics.len() as u64).max(1) as f64;
+        let per_sample_us = |busy: u64, idle_per_s: f64| (busy as f64 - idle_per_s * elapsed).max(0.0) / 1e3 / samples;
+        let (tx_us, rx_us) = (per_sample_us(tx1 - tx0, tx_idle), per_sample_us(rx1 - rx0, rx_idle));
         let bytes_per_s = (bytes1 - bytes0) as f64 / elapsed;
+        // The messages' own bytes: header + sample (frames: + frame header + JPEG).
+        let size = |t: &str| match t {
+            "goals" => std::mem::size_of::<MotorGoals>(),
+            "pose" => std::mem::size_of::<PoseLandmarks>(),
+            "hands" => std::mem::size_of::<HandLandmarks>(),
+            _ => std::mem::size_of::<FrameHeader>(),
+        } as u64
+            + mimic_bridge::header::HEADER_LEN as u64;
+        let message_bytes: u64 = sc.topics.iter().map(|t| size(t) * sent).sum::<u64>() + frame_bytes;
         for topic in sc.topics {
             let mut direct = lat.remove(&(*topic, false)).unwrap_or_default();
             let mut bridged = lat.remove(&(*topic, true)).unwrap_or_default();
             let (d50, d99) = (percentile(&mut direct, 0.5), percentile(&mut direct, 0.99));
             let (b50, b99) = (percentile(&mut bridged, 0.5), percentile(&mut bridged, 0.99));
             println!(
-                "{:<48} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10.1} {:>10} {:>12.0}",
+                "{:<52} {:>6} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>6.1} {:>6.1} {:>5} {:>10.0} {:>10.0}",
                 format!("{} ({topic})", sc.name),
                 bridged.len(),
                 d50,
@@ -322,12 +355,13 @@ fn main() {
                 b99,
                 b50 - d50,
                 b99 - d99,
-                cpu_per_sample_us,
+                tx_us,
+                rx_us,
                 sent as i64 - bridged.len() as i64,
-                bytes_per_s
+                bytes_per_s,
+                message_bytes as f64 / elapsed
             );
         }
-        let _ = frames_in;
         for mut child in [sender, receiver] {
             // SAFETY: kill(2) on our own child.
             unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
