@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use mimic_common::config::{config_dir, finite, load_toml, ConfigError, FieldError, Validate};
 use mimic_common::NicoJoint;
@@ -90,6 +90,10 @@ pub struct JointConfig {
     /// Goal at start and the watchdog's neutral pose (NICO degrees).
     #[serde(default)]
     pub neutral_deg: f64,
+    /// Where the motors stage parks the joint before it turns torque off (`on_exit = "park"`),
+    /// NICO degrees; absent: `neutral_deg`.
+    #[serde(default)]
+    pub rest_deg: Option<f64>,
     /// Velocity limit for streamed goals (NICO degrees per second).
     #[serde(default = "default_max_velocity")]
     pub max_velocity_dps: f64,
@@ -108,6 +112,11 @@ pub const MX_TICKS_MAX: u32 = 4095;
 impl JointConfig {
     pub fn joint(&self) -> Option<NicoJoint> {
         NicoJoint::from_name(&self.name)
+    }
+
+    /// The parking pose of the joint: `rest_deg`, else `neutral_deg`.
+    pub fn rest_deg(&self) -> f64 {
+        self.rest_deg.unwrap_or(self.neutral_deg)
     }
 
     /// Clamps a NICO joint angle to the joint limits.
@@ -137,14 +146,49 @@ pub struct NicoConfig {
     pub joints: Vec<JointConfig>,
 }
 
+/// Overrides the user's config folder ([`user_config_dir`]); empty: no user folder (the tests
+/// set it so, so that a calibration on the machine never changes what they check).
+pub const USER_CONFIG_DIR_ENV: &str = "MIMIC_USER_CONFIG_DIR";
+
+/// The user's own config folder, outside the repository, so that pulling a new version never
+/// overwrites a calibration: `$MIMIC_USER_CONFIG_DIR`, else `$XDG_CONFIG_HOME/nico-mimic`, else
+/// `~/.config/nico-mimic` (the XDG base directory rule). `None` when none can be named.
+pub fn user_config_dir() -> Option<PathBuf> {
+    if let Some(dir) = std::env::var_os(USER_CONFIG_DIR_ENV) {
+        return (!dir.is_empty()).then(|| PathBuf::from(dir));
+    }
+    let absolute = |v: std::ffi::OsString| Some(PathBuf::from(v)).filter(|p| p.is_absolute());
+    if let Some(xdg) = std::env::var_os("XDG_CONFIG_HOME").and_then(absolute) {
+        return Some(xdg.join("nico-mimic"));
+    }
+    std::env::var_os("HOME").and_then(absolute).map(|home| home.join(".config").join("nico-mimic"))
+}
+
 impl NicoConfig {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         load_toml(path)
     }
 
-    /// `config/nico.toml` of this repository.
+    /// `config/nico.toml` of this repository: the shipped, uncalibrated map.
+    pub fn shipped_path() -> PathBuf {
+        config_dir().join("nico.toml")
+    }
+
+    /// `nico.toml` in the user's config folder (`mimic servo calibrate` writes it), whether it
+    /// exists or not.
+    pub fn user_path() -> Option<PathBuf> {
+        user_config_dir().map(|d| d.join("nico.toml"))
+    }
+
+    /// The file the programs use when none is named: the user's calibrated `nico.toml` when it
+    /// exists, else the shipped one.
+    pub fn in_effect_path() -> PathBuf {
+        Self::user_path().filter(|p| p.is_file()).unwrap_or_else(Self::shipped_path)
+    }
+
+    /// `config/nico.toml` of this repository (the shipped file, whatever the user calibrated).
     pub fn load_default() -> Result<Self, ConfigError> {
-        Self::load(&config_dir().join("nico.toml"))
+        Self::load(&Self::shipped_path())
     }
 
     pub fn joint(&self, joint: NicoJoint) -> Option<&JointConfig> {
@@ -222,6 +266,15 @@ impl Validate for NicoConfig {
                     format!("{} lies outside limits_deg {:?}", j.neutral_deg, j.limits_deg),
                 ));
             }
+            if let Some(rest) = j.rest_deg {
+                finite(&f("rest_deg"), rest)?;
+                if rest < j.limits_deg[0] || rest > j.limits_deg[1] {
+                    return Err(FieldError::new(
+                        f("rest_deg"),
+                        format!("{rest} lies outside limits_deg {:?}", j.limits_deg),
+                    ));
+                }
+            }
             if !(j.max_velocity_dps.is_finite() && j.max_velocity_dps > 0.0) {
                 return Err(FieldError::new(f("max_velocity_dps"), "must be a positive number"));
             }
@@ -269,6 +322,27 @@ mod tests {
         let text = default_text().replacen("[[joints]]", "[[joints]]\nbogus = 1", 1);
         let err = parse_toml::<NicoConfig>(&text, Path::new("nico.toml")).unwrap_err().to_string();
         assert!(err.contains("bogus"), "{err}");
+    }
+
+    #[test]
+    fn the_users_file_overrides_the_shipped_one_only_when_it_exists() {
+        // One test touches the environment, so no other test here sees it change.
+        let before = std::env::var_os(USER_CONFIG_DIR_ENV);
+        let dir = std::env::temp_dir().join(format!("nico-user-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::env::set_var(USER_CONFIG_DIR_ENV, &dir);
+        assert_eq!(NicoConfig::user_path(), Some(dir.join("nico.toml")));
+        assert_eq!(NicoConfig::in_effect_path(), NicoConfig::shipped_path());
+        std::fs::write(dir.join("nico.toml"), default_text()).unwrap();
+        assert_eq!(NicoConfig::in_effect_path(), dir.join("nico.toml"));
+        std::env::set_var(USER_CONFIG_DIR_ENV, "");
+        assert_eq!(NicoConfig::user_path(), None);
+        assert_eq!(NicoConfig::in_effect_path(), NicoConfig::shipped_path());
+        match before {
+            Some(v) => std::env::set_var(USER_CONFIG_DIR_ENV, v),
+            None => std::env::remove_var(USER_CONFIG_DIR_ENV),
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -10,8 +10,12 @@
 //! emulator: `mimic-motors`) and the mapping of reconstructed angles onto goals
 //! (`mimic-reconstruct`). No I/O beyond reading the config file.
 
+pub mod calibration;
 pub mod config;
 pub mod kinematics;
 
-pub use config::{BusConfig, JointConfig, NicoConfig, Orientation, Protocol, ServoModel, MX_TICKS_MAX};
+pub use config::{
+    user_config_dir, BusConfig, JointConfig, NicoConfig, Orientation, Protocol, ServoModel, MX_TICKS_MAX,
+    USER_CONFIG_DIR_ENV,
+};
 pub use mimic_common::{Arm, ArmJoint, NicoJoint};

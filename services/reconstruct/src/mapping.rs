@@ -99,6 +99,7 @@ mod tests {
             offset_deg: 0.0,
             orientation: Orientation::Direct,
             neutral_deg: 0.0,
+            rest_deg: None,
             max_velocity_dps: 100.0,
         }
     }
