@@ -144,6 +144,10 @@ impl V2Bus {
     /// The next status packet; `Ok(None)` on timeout; `Err(Checksum)` for a damaged packet.
     fn receive(&mut self, reply_params: usize, id_hint: u8) -> Result<Option<StatusPacket>, BusError> {
         let deadline = Instant::now() + self.timeout(reply_params);
+        self.receive_until(deadline, id_hint)
+    }
+
+    fn receive_until(&mut self, deadline: Instant, id_hint: u8) -> Result<Option<StatusPacket>, BusError> {
         let mut buf = [0u8; 512];
         loop {
             match v2::scan_status(&self.rx) {
@@ -183,6 +187,41 @@ impl V2Bus {
                 Some(p) => return reply_from_v2(id, p, len),
             }
         }
+    }
+}
+
+/// A servo's answer to a ping: who it is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PingReply {
+    pub id: u8,
+    pub model_number: u16,
+    pub firmware: u8,
+}
+
+impl V2Bus {
+    /// Protocol 2.0's broadcast ping: every servo at this rate answers, one after another, with
+    /// its model number and firmware; answers are collected for `window` (ROBOTIS' SDK waits
+    /// 3 ms per possible id). A damaged answer is skipped (it cannot say whose it is).
+    pub fn broadcast_ping(&mut self, window: Duration) -> Result<Vec<PingReply>, BusError> {
+        self.send(BROADCAST_ID, inst::PING, &[])?;
+        let deadline = Instant::now() + window;
+        let mut found: Vec<PingReply> = Vec::new();
+        loop {
+            match self.receive_until(deadline, BROADCAST_ID) {
+                Ok(None) => break,
+                Ok(Some(p)) if p.params.len() == 3 => {
+                    if !found.iter().any(|f| f.id == p.id) {
+                        let model_number = u16::from_le_bytes([p.params[0], p.params[1]]);
+                        found.push(PingReply { id: p.id, model_number, firmware: p.params[2] });
+                    }
+                }
+                Ok(Some(p)) => tracing::debug!(id = p.id, len = p.params.len(), "broadcast ping: not a ping reply"),
+                Err(BusError::Checksum { .. }) => tracing::debug!("broadcast ping: a damaged answer skipped"),
+                Err(e) => return Err(e),
+            }
+        }
+        found.sort_by_key(|f| f.id);
+        Ok(found)
     }
 }
 

@@ -207,6 +207,51 @@ impl ControlTable {
     }
 }
 
+/// Protocol 2.0 (MX(2.0) firmware) Baud Rate register values, 0..=7.
+const V2_BAUDS: [u32; 8] = [9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000];
+
+/// Protocol 1.0 MX firmware's high-speed register values (above 249 the rate is not 2 Mbps / (n + 1)).
+const V1_HIGH_BAUDS: [(u32, u32); 3] = [(250, 2_250_000), (251, 2_500_000), (252, 3_000_000)];
+
+/// Whether a servo at `servo_bps` understands a controller at `line_bps`: UARTs tolerate about
+/// 3% between the two clocks (Protocol 1.0's 57142 bps register value serves a 57600 bps host).
+pub fn baud_matches(servo_bps: u32, line_bps: u32) -> bool {
+    (servo_bps as f64 - line_bps as f64).abs() <= 0.03 * line_bps as f64
+}
+
+impl ControlTable {
+    /// The bit rate a Baud Rate register value sets (e-manual: 1.0 `2 Mbps / (value + 1)`, and
+    /// 250..=252 for 2.25, 2.5, 3 Mbps; 2.0 a table of eight rates). `None`: not a valid value.
+    pub fn baud_from_register(&self, value: u32) -> Option<u32> {
+        match self.protocol {
+            Protocol::V1 => match V1_HIGH_BAUDS.iter().find(|(v, _)| *v == value) {
+                Some((_, bps)) => Some(*bps),
+                None if value <= 249 => Some(2_000_000 / (value + 1)),
+                None => None,
+            },
+            Protocol::V2 => V2_BAUDS.get(value as usize).copied(),
+        }
+    }
+
+    /// The Baud Rate register value for `bps` (the value whose rate [`baud_matches`] it);
+    /// `None` when this firmware cannot run at that rate.
+    pub fn register_for_baud(&self, bps: u32) -> Option<u32> {
+        match self.protocol {
+            Protocol::V1 => {
+                if let Some((v, _)) = V1_HIGH_BAUDS.iter().find(|(_, b)| *b == bps) {
+                    return Some(*v);
+                }
+                let value = (2_000_000.0 / bps as f64 - 1.0).round();
+                (0.0..=249.0)
+                    .contains(&value)
+                    .then_some(value as u32)
+                    .filter(|v| baud_matches(2_000_000 / (v + 1), bps))
+            }
+            Protocol::V2 => V2_BAUDS.iter().position(|b| *b == bps).map(|i| i as u32),
+        }
+    }
+}
+
 /// Little-endian value of `bytes` (1, 2 or 4 of them).
 pub fn le_value(bytes: &[u8]) -> u32 {
     bytes.iter().rev().fold(0u32, |acc, b| (acc << 8) | *b as u32)
@@ -237,6 +282,27 @@ mod tests {
             }
         }
         assert_eq!(MX_V1.encode_velocity(-0.684), 0x401);
+    }
+
+    #[test]
+    fn baud_registers_follow_the_emanual() {
+        assert_eq!(MX_V1.register_for_baud(1_000_000), Some(1));
+        assert_eq!(MX_V1.register_for_baud(57_600), Some(34));
+        assert_eq!(MX_V1.baud_from_register(34), Some(57_142));
+        assert_eq!(MX_V1.register_for_baud(9_600), Some(207));
+        assert_eq!(MX_V1.register_for_baud(3_000_000), Some(252));
+        assert_eq!(MX_V2.register_for_baud(1_000_000), Some(3));
+        assert_eq!(MX_V2.register_for_baud(57_600), Some(1));
+        assert_eq!(MX_V2.baud_from_register(7), Some(4_500_000));
+        assert_eq!(MX_V2.baud_from_register(8), None);
+        assert_eq!(MX_V2.register_for_baud(500_000), None);
+        for t in [&MX_V1, &MX_V2] {
+            for bps in [9_600, 57_600, 115_200, 1_000_000] {
+                let value = t.register_for_baud(bps).unwrap();
+                assert!(baud_matches(t.baud_from_register(value).unwrap(), bps), "{:?} {bps}", t.protocol);
+            }
+        }
+        assert!(!baud_matches(1_000_000, 57_600));
     }
 
     #[test]

@@ -595,7 +595,7 @@ impl Drop for MotorController {
 
 /// Start-up transactions are retried (3 tries) on a lost or damaged reply: one glitch must not
 /// fail the start, and a servo that is really absent costs only two more timeouts.
-fn retry<T>(mut f: impl FnMut() -> Result<T, BusError>) -> Result<T, BusError> {
+pub(crate) fn retry<T>(mut f: impl FnMut() -> Result<T, BusError>) -> Result<T, BusError> {
     let mut last = None;
     for _ in 0..3 {
         match f() {
@@ -606,23 +606,7 @@ fn retry<T>(mut f: impl FnMut() -> Result<T, BusError>) -> Result<T, BusError> {
     Err(last.expect("three tries"))
 }
 
-/// Names of the set bits of a Hardware Error Status byte.
-pub fn hardware_error_names(bits: u8) -> String {
-    const NAMES: [(u8, &str); 6] = [
-        (0x01, "input voltage"),
-        (0x04, "overheating"),
-        (0x08, "motor encoder"),
-        (0x10, "electrical shock"),
-        (0x20, "overload"),
-        (0x80, "unreadable"),
-    ];
-    let v: Vec<&str> = NAMES.iter().filter(|(b, _)| bits & b != 0).map(|(_, n)| *n).collect();
-    if v.is_empty() {
-        "none".into()
-    } else {
-        v.join(", ")
-    }
-}
+pub use crate::servo_info::hardware_error_names;
 
 /// A joint's state as the robot view uses it.
 pub fn present_positions_deg(state: &RobotState) -> [f64; N] {

@@ -53,9 +53,12 @@ pub mod config;
 pub mod control_table;
 pub mod controller;
 pub mod emulator;
+pub mod manual;
 pub mod motion;
 pub mod protocol;
 pub mod render;
+pub mod scan;
+pub mod servo_info;
 pub mod stage;
 
 pub use config::{ExitAction, MotionMode, MotorsConfig, SequenceConfig, SequenceGroup, WatchdogAction};

@@ -19,7 +19,7 @@ use mimic_nico::{NicoConfig, Protocol, ServoModel};
 const REPLY_TIMEOUT: Duration = Duration::from_millis(500);
 
 fn emulator(protocol: Protocol, servos: &[(u8, ServoModel)]) -> Emulator {
-    let servos = servos.iter().map(|&(id, model)| ServoSpec { id, model, start_ticks: 2048 }).collect();
+    let servos = servos.iter().map(|&(id, model)| ServoSpec::new(id, model, 2048)).collect();
     Emulator::start(EmulatorConfig { protocol, baud: 1_000_000, servos, model_wire_time: false }).unwrap()
 }
 
@@ -180,4 +180,58 @@ fn wrong_model_is_refused() {
     let err = MotorController::open_port(&n, &answering_bus_cfg(), emu.port_path(), None).unwrap_err();
     assert!(matches!(err, MotorError::WrongModel { id: 2, found: 29, expected: 310, .. }), "{err}");
     assert!(err.to_string().contains("l_shoulder_y"));
+}
+
+/// A servo hears only its own rate, as on a real bus: one set to 57600 stays silent at 1 Mbps and
+/// answers at 57600; writing its Baud Rate register moves it (after the reply) to the new rate.
+#[test]
+fn each_servo_answers_at_its_own_baud_rate_only() {
+    for protocol in [Protocol::V1, Protocol::V2] {
+        let mut slow = ServoSpec::new(2, ServoModel::Mx64, 2048);
+        slow.baud = Some(57_600);
+        let cfg = EmulatorConfig {
+            protocol,
+            baud: 1_000_000,
+            servos: vec![ServoSpec::new(1, ServoModel::Mx28, 2048), slow],
+            model_wire_time: false,
+        };
+        let emu = Emulator::start(cfg).unwrap();
+        let t = ControlTable::for_protocol(protocol);
+        let mut fast = open_bus_with_timeout(emu.port_path(), 1_000_000, protocol, REPLY_TIMEOUT).unwrap();
+        assert_eq!(fast.ping(1).unwrap(), ServoModel::Mx28.model_number(protocol), "{protocol:?}");
+        assert!(matches!(fast.ping(2), Err(BusError::Timeout { id: 2 })), "{protocol:?}");
+        drop(fast);
+        let mut at_57600 = open_bus_with_timeout(emu.port_path(), 57_600, protocol, REPLY_TIMEOUT).unwrap();
+        assert_eq!(at_57600.ping(2).unwrap(), ServoModel::Mx64.model_number(protocol), "{protocol:?}");
+        assert!(matches!(at_57600.ping(1), Err(BusError::Timeout { id: 1 })), "{protocol:?}");
+        // Move servo 2 to 1 Mbps (EEPROM: torque is off): it answers the write, then only there.
+        let value = t.register_for_baud(1_000_000).unwrap();
+        at_57600.write(2, t.baud_rate.addr, &[value as u8]).unwrap();
+        assert!(at_57600.ping(2).is_err(), "{protocol:?}");
+        drop(at_57600);
+        let mut fast = open_bus_with_timeout(emu.port_path(), 1_000_000, protocol, REPLY_TIMEOUT).unwrap();
+        assert_eq!(fast.ping(2).unwrap(), ServoModel::Mx64.model_number(protocol), "{protocol:?}");
+    }
+}
+
+/// The test double of a person moving a limp arm: each position read with torque off finds the
+/// servo at the next queued position; with torque on it pulls back to its goal.
+#[test]
+fn a_hand_moves_the_limp_servo_between_reads() {
+    let emu = emulator(Protocol::V2, &[(6, ServoModel::Mx64)]);
+    let t = ControlTable::for_protocol(Protocol::V2);
+    let mut bus = open_bus_with_timeout(emu.port_path(), 1_000_000, Protocol::V2, REPLY_TIMEOUT).unwrap();
+    assert!(emu.queue_hand_positions(6, &[3000, 1000]));
+    let read = |bus: &mut Box<dyn mimic_motors::bus::ServoBus>| {
+        le_value(&bus.read(6, t.present_position.addr, t.present_position.size).unwrap().data)
+    };
+    assert_eq!(read(&mut bus), 3000);
+    assert_eq!(read(&mut bus), 1000);
+    assert_eq!(read(&mut bus), 1000, "the last position stays");
+    bus.write(6, t.goal_position.addr, &1000u32.to_le_bytes()).unwrap();
+    bus.write(6, t.torque_enable.addr, &[1]).unwrap();
+    assert!(emu.set_position(6, 1500));
+    std::thread::sleep(Duration::from_millis(600));
+    let back = read(&mut bus);
+    assert!(back.abs_diff(1000) <= 2, "with torque on it returns to its goal: {back}");
 }

@@ -15,7 +15,7 @@ pub struct BusStats {
     /// Byte runs dropped as malformed (bad header, length, checksum, stuffing).
     pub rejected: u64,
     pub replies: u64,
-    /// Bytes dropped because the client's baud rate differed from the bus's.
+    /// Bytes no servo heard: sent at a rate none of them listens at.
     pub baud_mismatch_bytes: u64,
 }
 
@@ -26,11 +26,14 @@ pub struct SimBus {
     rx: Vec<u8>,
     pub stats: BusStats,
     last_advance: Option<Instant>,
+    /// The bit rate the controller sends at: only servos at (about) this rate hear it. `None`:
+    /// every servo hears everything (a test feeding bytes directly).
+    line_baud: Option<u32>,
 }
 
 impl SimBus {
     pub fn new(protocol: Protocol, servos: Vec<SimServo>) -> Self {
-        Self { protocol, servos, rx: Vec::new(), stats: BusStats::default(), last_advance: None }
+        Self { protocol, servos, rx: Vec::new(), stats: BusStats::default(), last_advance: None, line_baud: None }
     }
 
     pub fn servo_mut(&mut self, id: u8) -> Option<&mut SimServo> {
@@ -50,6 +53,27 @@ impl SimBus {
             }
         }
         self.last_advance = Some(now);
+    }
+
+    /// The controller's bit rate, as the pty's line settings say; see [`Self::hears`].
+    pub fn set_line_baud(&mut self, baud: Option<u32>) {
+        self.line_baud = baud;
+    }
+
+    /// Whether servo `i` understands what is sent at the line's rate (a servo at another rate
+    /// sees noise, as on a real bus) and is plugged in.
+    fn hears(&self, i: usize) -> bool {
+        let s = &self.servos[i];
+        let rate_ok = match self.line_baud {
+            None => true,
+            Some(line) => s.baud_bps().is_some_and(|own| crate::control_table::baud_matches(own, line)),
+        };
+        rate_ok && !s.fault.no_reply
+    }
+
+    /// Whether any servo listens at the line's rate (else the bytes are noise to all of them).
+    pub fn anyone_hears(&self) -> bool {
+        (0..self.servos.len()).any(|i| self.hears(i))
     }
 
     /// Drops any partial packet (e.g. after a baud mismatch).
@@ -148,8 +172,8 @@ impl SimBus {
         } else {
             self.servos.iter().position(|s| s.id() == p.id).into_iter().collect()
         };
-        // An unplugged (no-reply) servo neither executes nor answers.
-        let targets: Vec<usize> = targets.into_iter().filter(|&i| !self.servos[i].fault.no_reply).collect();
+        // An unplugged (no-reply) servo, or one at another baud rate, neither executes nor answers.
+        let targets: Vec<usize> = targets.into_iter().filter(|&i| self.hears(i)).collect();
         let reply = p.id != BROADCAST_ID;
         match p.instruction {
             inst::PING => {
@@ -219,8 +243,9 @@ impl SimBus {
                     return;
                 }
                 for chunk in body.chunks(len + 1) {
-                    if let Some(s) = self.servos.iter_mut().find(|s| s.id() == chunk[0] && !s.fault.no_reply) {
-                        if let Err(refusal) = s.write(addr, &chunk[1..]) {
+                    let Some(i) = (0..self.servos.len()).find(|&i| self.servos[i].id() == chunk[0]) else { continue };
+                    if self.hears(i) {
+                        if let Err(refusal) = self.servos[i].write(addr, &chunk[1..]) {
                             tracing::debug!(id = chunk[0], ?refusal, "emulator: sync write refused");
                         }
                     }
@@ -233,7 +258,9 @@ impl SimBus {
                 let addr = self.field(&p.params[..2]);
                 let len = self.field(&p.params[2..4]);
                 for &id in &p.params[4..] {
-                    let Some(i) = self.servos.iter().position(|s| s.id() == id) else { continue };
+                    let Some(i) = self.servos.iter().position(|s| s.id() == id).filter(|&i| self.hears(i)) else {
+                        continue;
+                    };
                     match self.servos[i].read(addr, len) {
                         Some(data) => self.status(&self.servos[i], 0, &data, out),
                         None => {

@@ -3,8 +3,9 @@
 //! injects faults, and rejects malformed packets the way a servo does (silence). The motors
 //! driver talks to it through the same serial code path as to real servos.
 //!
-//! A wrong baud rate is emulated too: the pty carries the client's termios settings, and bytes
-//! sent at another rate than the bus's are dropped (a real servo sees them as noise).
+//! Baud rates are emulated too: the pty carries the client's termios settings, and a servo
+//! hears only what is sent at its own rate (its Baud Rate register: a servo set to another rate
+//! sees noise, as on a real bus, and stays silent).
 
 pub mod bus;
 pub mod servo;
@@ -34,6 +35,8 @@ pub enum EmulatorError {
     LinkOccupied { link: PathBuf },
     #[error("cannot start the emulator thread: {0}")]
     Thread(std::io::Error),
+    #[error("servo {id}: MX firmware for Protocol {protocol} cannot run at {baud} baud")]
+    Baud { id: u8, baud: u32, protocol: &'static str },
 }
 
 /// One emulated servo.
@@ -43,6 +46,14 @@ pub struct ServoSpec {
     pub model: ServoModel,
     /// Position at power-up.
     pub start_ticks: u32,
+    /// The rate the servo listens at; `None`: the bus's (`EmulatorConfig::baud`).
+    pub baud: Option<u32>,
+}
+
+impl ServoSpec {
+    pub fn new(id: u8, model: ServoModel, start_ticks: u32) -> Self {
+        Self { id, model, start_ticks, baud: None }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -58,11 +69,8 @@ pub struct EmulatorConfig {
 impl EmulatorConfig {
     /// Every servo of `config/nico.toml`, on its bus settings, starting at its neutral pose.
     pub fn from_nico(nico: &NicoConfig) -> Self {
-        let servos = nico
-            .joints
-            .iter()
-            .map(|j| ServoSpec { id: j.servo_id, model: j.model, start_ticks: j.deg_to_ticks(j.neutral_deg) })
-            .collect();
+        let servos =
+            nico.joints.iter().map(|j| ServoSpec::new(j.servo_id, j.model, j.deg_to_ticks(j.neutral_deg))).collect();
         Self { protocol: nico.bus.protocol, baud: nico.bus.baud, servos, model_wire_time: false }
     }
 }
@@ -133,7 +141,16 @@ impl Emulator {
             std::os::unix::fs::symlink(&slave_path, link)
                 .map_err(|source| EmulatorError::Link { link: link.clone(), source })?;
         }
-        let servos = cfg.servos.iter().map(|s| SimServo::new(s.id, s.model, cfg.protocol, s.start_ticks)).collect();
+        let mut servos = Vec::with_capacity(cfg.servos.len());
+        for spec in &cfg.servos {
+            let mut servo = SimServo::new(spec.id, spec.model, cfg.protocol, spec.start_ticks);
+            let baud = spec.baud.unwrap_or(cfg.baud);
+            if !servo.set_baud(baud) {
+                let protocol = crate::controller::protocol_name(cfg.protocol);
+                return Err(EmulatorError::Baud { id: spec.id, baud, protocol });
+            }
+            servos.push(servo);
+        }
         let bus = Arc::new(Mutex::new(SimBus::new(cfg.protocol, servos)));
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
@@ -172,6 +189,23 @@ impl Emulator {
         }
     }
 
+    /// A hand moves servo `id` to `ticks` (with torque on it pulls back to its goal); false if
+    /// no such servo.
+    pub fn set_position(&self, id: u8, ticks: u32) -> bool {
+        self.lock().servo_mut(id).map(|s| s.set_position(ticks)).is_some()
+    }
+
+    /// Queues where a hand moves limp servo `id` before each of its next present-position reads
+    /// (see [`SimServo::queue_hand_positions`]); false if no such servo.
+    pub fn queue_hand_positions(&self, id: u8, ticks: &[u32]) -> bool {
+        self.lock().servo_mut(id).map(|s| s.queue_hand_positions(ticks.iter().copied())).is_some()
+    }
+
+    /// The ids of the emulated servos.
+    pub fn ids(&self) -> Vec<u8> {
+        self.lock().servos.iter().map(SimServo::id).collect()
+    }
+
     pub fn snapshot(&self, id: u8) -> Option<ServoSnapshot> {
         self.lock().servo(id).map(SimServo::snapshot)
     }
@@ -183,6 +217,17 @@ impl Emulator {
     /// Stops serving and removes the link.
     pub fn stop(mut self) {
         self.shutdown();
+    }
+
+    /// Stops serving and removes the link through a shared handle (the serving thread ends at
+    /// its next read timeout; dropping the emulator later joins it).
+    pub fn stop_serving(&self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(link) = &self.link {
+            if std::fs::symlink_metadata(link).map(|m| m.file_type().is_symlink()).unwrap_or(false) {
+                let _ = std::fs::remove_file(link);
+            }
+        }
     }
 
     fn shutdown(&mut self) {
@@ -240,7 +285,8 @@ fn serve(
         let started = Instant::now();
         let reply = {
             let mut bus = bus.lock().unwrap_or_else(|e| e.into_inner());
-            if client_baud != baud {
+            bus.set_line_baud(Some(client_baud));
+            if !bus.anyone_hears() {
                 bus.stats.baud_mismatch_bytes += n as u64;
                 bus.clear_input();
                 continue;

@@ -1,6 +1,8 @@
 //! One emulated MX servo: its control table, first-order motion towards the goal limited by the
 //! profile velocity, and injected faults.
 
+use std::collections::VecDeque;
+
 use mimic_nico::{Protocol, ServoModel};
 
 use crate::control_table::{le_bytes, le_value, ControlTable, Register};
@@ -87,6 +89,9 @@ pub struct SimServo {
     velocity_dps: f64,
     pub fault: Fault,
     pub writes_received: u64,
+    /// Where a hand puts the limp servo: each read of the present position while torque is off
+    /// finds it at the next of these ticks (a person moving the arm between two looks).
+    hand_ticks: VecDeque<u32>,
 }
 
 impl SimServo {
@@ -101,6 +106,7 @@ impl SimServo {
             velocity_dps: 0.0,
             fault: Fault::default(),
             writes_received: 0,
+            hand_ticks: VecDeque::new(),
         };
         s.set(table.model_number, model.model_number(protocol) as u32);
         s.set(
@@ -111,7 +117,9 @@ impl SimServo {
             },
         );
         s.set(table.id, id as u32);
-        s.set(table.baud_rate, 1); // 1 Mbps on both firmwares
+        // NICO's bus runs at 1 Mbps (1.0 register value 1, 2.0 value 3).
+        let one_mbps = table.register_for_baud(1_000_000).expect("MX firmwares run at 1 Mbps");
+        s.set(table.baud_rate, one_mbps);
         s.set(table.return_delay, 0);
         s.set(table.min_position, 0);
         s.set(table.max_position, 4095);
@@ -143,6 +151,33 @@ impl SimServo {
     fn set(&mut self, r: Register, value: u32) {
         let bytes = le_bytes(value, r.size);
         self.memory[r.addr as usize..(r.addr + r.size) as usize].copy_from_slice(&bytes);
+    }
+
+    /// The bit rate the servo listens at (its Baud Rate register); `None` for a register value
+    /// the firmware does not define (such a servo answers nobody).
+    pub fn baud_bps(&self) -> Option<u32> {
+        self.table.baud_from_register(self.get(self.table.baud_rate))
+    }
+
+    /// Sets the Baud Rate register for `bps`; false when this firmware cannot run at it.
+    pub fn set_baud(&mut self, bps: u32) -> bool {
+        match self.table.register_for_baud(bps) {
+            Some(value) => {
+                self.set(self.table.baud_rate, value);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// A hand puts the servo at `ticks` (with torque on it pulls back to its goal).
+    pub fn set_position(&mut self, ticks: u32) {
+        self.position_ticks = ticks.min(4095) as f64;
+    }
+
+    /// Queues where a hand moves the limp servo before each of the next present-position reads.
+    pub fn queue_hand_positions(&mut self, ticks: impl IntoIterator<Item = u32>) {
+        self.hand_ticks.extend(ticks);
     }
 
     pub fn torque_enabled(&self) -> bool {
@@ -210,6 +245,13 @@ impl SimServo {
         let end = addr as usize + len as usize;
         if len == 0 || end > self.memory.len() {
             return None;
+        }
+        let p = self.table.present_position;
+        let reads_position = addr < p.addr + p.size && end as u16 > p.addr;
+        if reads_position && !self.torque_enabled() {
+            if let Some(ticks) = self.hand_ticks.pop_front() {
+                self.set_position(ticks);
+            }
         }
         self.refresh_present();
         Some(self.memory[addr as usize..end].to_vec())
