@@ -26,7 +26,8 @@ pub struct Args {
     /// `json` (one line per record) or `table` (for people).
     #[arg(long, default_value = "json")]
     format: OutputFormat,
-    /// NICO joint configuration (default config/nico.toml).
+    /// NICO joint configuration (default: the user's calibrated nico.toml if it exists, else
+    /// config/nico.toml).
     #[arg(long)]
     nico_config: Option<PathBuf>,
     /// Reconstruction configuration (default config/reconstruct.toml).
@@ -42,7 +43,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         mirrored: args.mirrored,
         no_hands: args.no_hands,
         format: args.format,
-        nico_config: args.nico_config,
+        nico_config: Some(args.nico_config.unwrap_or_else(mimic_nico::NicoConfig::in_effect_path)),
         config: args.config,
     };
     let stdout = std::io::stdout();

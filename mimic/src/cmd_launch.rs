@@ -40,6 +40,19 @@ pub struct Args {
     /// Folder of the service binaries (default: beside this executable).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
+    /// Drive the real NICO on this serial port (e.g. /dev/ttyUSB0) instead of the simulated one.
+    #[arg(long, value_name = "PORT")]
+    robot: Option<PathBuf>,
+    /// Dynamixel protocol of the robot's servos (default: bus.protocol of the NICO config).
+    #[arg(long, requires = "robot", value_parser = ["1.0", "2.0"])]
+    protocol: Option<String>,
+    /// NICO config for the motors and reconstruct stages (default: the user's calibrated
+    /// nico.toml, $XDG_CONFIG_HOME/nico-mimic/nico.toml, if it exists, else config/nico.toml).
+    #[arg(long)]
+    nico_config: Option<PathBuf>,
+    /// Motors config (default: config/motors.toml).
+    #[arg(long)]
+    motors_config: Option<PathBuf>,
     /// After the run, print the recording's latency profile (as `mimic profile`): with a file
     /// source and `--rate-fps 0` this measures throughput and capture -> goal latency.
     #[arg(long, requires = "record")]
@@ -78,6 +91,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(n) = args.loop_count {
         capture_args.extend(["--loop-count".to_string(), n.to_string()]);
     }
+    let (motors_args, reconstruct_args) = robot_args(&args)?;
     let record = match (args.record, &only) {
         (None, Some(o)) if o.contains(&Stage::Recorder) => Some(mimic_recorder::record::default_session_path(&cfg)),
         (r, _) => r,
@@ -93,6 +107,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             None => default_bin_dir()?,
         },
         capture_args,
+        motors_args,
+        reconstruct_args,
         raw_images: args.raw_images,
         live: crate::launch::live_addr(args.live, args.live_addr.as_deref())?,
         bridge: args.bridge,
@@ -107,4 +123,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     eprintln!("stopped: {:?}", outcome.exit_codes);
     Ok(())
+}
+
+/// The motors and reconstruct stages' flags for `--robot`, `--protocol`, `--nico-config` and
+/// `--motors-config`, checked before anything starts (the files load, the port exists).
+fn robot_args(args: &Args) -> anyhow::Result<(Vec<String>, Vec<String>)> {
+    let mut motors = Vec::new();
+    let mut reconstruct = Vec::new();
+    let nico_path = args.nico_config.clone().unwrap_or_else(mimic_nico::NicoConfig::in_effect_path);
+    mimic_nico::NicoConfig::load(&nico_path)?;
+    if let Some(path) = &args.nico_config {
+        for list in [&mut motors, &mut reconstruct] {
+            list.extend(["--nico-config".to_string(), path.display().to_string()]);
+        }
+    }
+    if let Some(path) = &args.motors_config {
+        mimic_motors::MotorsConfig::load(path)?;
+        motors.extend(["--motors-config".to_string(), path.display().to_string()]);
+    }
+    if let Some(port) = &args.robot {
+        anyhow::ensure!(
+            port.exists(),
+            "--robot {}: no such serial port (`mimic doctor` lists the serial ports it finds)",
+            port.display()
+        );
+        motors.extend(["--port".to_string(), port.display().to_string()]);
+        tracing::info!(port = %port.display(), nico_config = %nico_path.display(), "driving the real NICO");
+    }
+    if let Some(protocol) = &args.protocol {
+        motors.extend(["--protocol".to_string(), protocol.clone()]);
+    }
+    Ok((motors, reconstruct))
 }

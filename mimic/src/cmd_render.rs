@@ -20,7 +20,8 @@ pub struct Args {
     /// PNG to write.
     #[arg(long)]
     out: PathBuf,
-    /// NICO config (joint map and limits; default config/nico.toml).
+    /// NICO config (joint map and limits; default: the user's calibrated nico.toml if it exists,
+    /// else config/nico.toml).
     #[arg(long)]
     nico_config: Option<PathBuf>,
     /// The images are mirrored (selfie) views.
@@ -29,7 +30,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let nico_path = args.nico_config.unwrap_or_else(|| mimic_common::config::config_dir().join("nico.toml"));
+    let nico_path = args.nico_config.unwrap_or_else(mimic_nico::NicoConfig::in_effect_path);
     let nico = NicoConfig::load(&nico_path)?;
     let records = read_records(&args.landmarks)?;
     let rec = records.iter().find(|r| r.frame == args.frame).with_context(|| {

@@ -30,6 +30,10 @@ pub struct LaunchOptions {
     pub bin_dir: PathBuf,
     /// Extra arguments for capture (e.g. `--rate-fps 30`).
     pub capture_args: Vec<String>,
+    /// Extra arguments for motors (e.g. `--port /dev/ttyUSB0`).
+    pub motors_args: Vec<String>,
+    /// Extra arguments for reconstruct (e.g. `--nico-config FILE`).
+    pub reconstruct_args: Vec<String>,
     /// Record frames losslessly.
     pub raw_images: bool,
     /// Serve the topics live to Foxglove on this `HOST:PORT` (starts `mimic-live`).
@@ -129,6 +133,12 @@ fn spawn(stage: Stage, opts: &LaunchOptions, source: &str) -> Result<Service> {
                 cmd.arg("--bridge-config").arg(path);
             }
         }
+        Stage::Motors => {
+            cmd.args(&opts.motors_args);
+        }
+        Stage::Reconstruct => {
+            cmd.args(&opts.reconstruct_args);
+        }
         Stage::Recorder => {
             if let Some(path) = &opts.record {
                 cmd.arg("--output").arg(path);
@@ -188,6 +198,9 @@ fn check_bridge_config(opts: &LaunchOptions, bridge: &Path) -> Result<()> {
 
 /// How long the recorder may take to finish its file after SIGTERM.
 const RECORDER_STOP_TIMEOUT: Duration = Duration::from_secs(120);
+/// How long the motors stage may take to park the arms after SIGTERM (motors.toml's
+/// `park_timeout_ms` is at most 20 s, and torque off follows it).
+const MOTORS_STOP_TIMEOUT: Duration = Duration::from_secs(30);
 
 fn signal(child: &Child, sig: libc::c_int) {
     // SAFETY: kill(2) on the pid of a child we spawned and have not reaped.
@@ -201,8 +214,13 @@ fn stop_all(services: &mut [Service], order: &[Stage], timeout: Duration) {
     for stage in order {
         for s in services.iter_mut().filter(|s| s.stage == *stage && s.exited.is_none()) {
             signal(&s.child, libc::SIGTERM);
-            // The recorder may still be encoding and writing what it took: it gets longer.
-            let timeout = if s.stage == Stage::Recorder { timeout.max(RECORDER_STOP_TIMEOUT) } else { timeout };
+            // The recorder may still be encoding and writing what it took, the motors stage parking
+            // the arms: they get longer.
+            let timeout = match s.stage {
+                Stage::Recorder => timeout.max(RECORDER_STOP_TIMEOUT),
+                Stage::Motors => timeout.max(MOTORS_STOP_TIMEOUT),
+                _ => timeout,
+            };
             let deadline = Instant::now() + timeout;
             loop {
                 match s.child.try_wait() {

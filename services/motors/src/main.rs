@@ -11,7 +11,7 @@ use clap::Parser;
 use mimic_common::{MotorGoals, RobotState};
 use mimic_motors::stage::{self, MotorsPort};
 use mimic_motors::{MotorController, MotorsConfig};
-use mimic_nico::NicoConfig;
+use mimic_nico::{NicoConfig, Protocol};
 use mimic_transport::service::PipelineArgs;
 use mimic_transport::{
     EndOfStreamWatch, SamplePublisher, SampleSubscriber, Stage, Transport, TransportError, Waiter, Wake,
@@ -29,9 +29,20 @@ struct Args {
     /// Motor driver settings (simulate, cycle rate, watchdog, exit behaviour).
     #[arg(long, default_value_os_t = mimic_common::config::config_dir().join("motors.toml"))]
     motors_config: PathBuf,
-    /// NICO's joints, servo ids and bus.
-    #[arg(long, default_value_os_t = mimic_common::config::config_dir().join("nico.toml"))]
+    /// NICO's joints, servo ids and bus (default: the user's calibrated nico.toml,
+    /// $XDG_CONFIG_HOME/nico-mimic/nico.toml, if it exists, else config/nico.toml).
+    #[arg(long, default_value_os_t = mimic_nico::NicoConfig::in_effect_path())]
     nico_config: PathBuf,
+    /// Drive the real servos on this serial port (e.g. /dev/ttyUSB0): overrides bus.port of the
+    /// NICO config and `simulate` of the motors config.
+    #[arg(long)]
+    port: Option<PathBuf>,
+    /// Dynamixel protocol of the servos (overrides bus.protocol).
+    #[arg(long, value_parser = ["1.0", "2.0"])]
+    protocol: Option<String>,
+    /// Baud rate of the bus (overrides bus.baud).
+    #[arg(long)]
+    baud: Option<u32>,
 }
 
 fn main() -> std::process::ExitCode {
@@ -75,8 +86,24 @@ impl MotorsPort for Pipeline<'_> {
 
 fn run(args: Args) -> Result<()> {
     let cfg = args.pipeline.load()?;
-    let nico = NicoConfig::load(&args.nico_config)?;
-    let motors_cfg = MotorsConfig::load(&args.motors_config)?;
+    let mut nico = NicoConfig::load(&args.nico_config)?;
+    let mut motors_cfg = MotorsConfig::load(&args.motors_config)?;
+    if let Some(port) = &args.port {
+        nico.bus.port = port.display().to_string();
+        motors_cfg.simulate = false;
+    }
+    if let Some(p) = args.protocol.as_deref() {
+        nico.bus.protocol = if p == "1.0" { Protocol::V1 } else { Protocol::V2 };
+    }
+    if let Some(baud) = args.baud {
+        nico.bus.baud = baud;
+    }
+    tracing::info!(
+        nico_config = %args.nico_config.display(),
+        motors_config = %args.motors_config.display(),
+        bus = if motors_cfg.simulate { "simulated".to_string() } else { nico.bus.port.clone() },
+        "motors: configuration"
+    );
     let mut motors = MotorController::open(&nico, &motors_cfg).context("opening the servo bus")?;
     let period_ns = stage::cycle_period_ns(&motors);
 

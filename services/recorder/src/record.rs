@@ -66,7 +66,9 @@ pub fn session_metadata(cfg: &PipelineConfig, config_path: &Path) -> BTreeMap<St
         ("pose_toml", "pose.toml"),
         ("hands_toml", "hands.toml"),
     ] {
-        if let Ok(text) = std::fs::read_to_string(dir.join(file)) {
+        // nico.toml: the user's calibrated copy when there is one (what the stages load).
+        let path = if file == "nico.toml" { mimic_nico::NicoConfig::in_effect_path() } else { dir.join(file) };
+        if let Ok(text) = std::fs::read_to_string(&path) {
             m.insert(key.into(), text);
         }
     }
