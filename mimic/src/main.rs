@@ -2,6 +2,7 @@
 
 mod cmd_angles;
 mod cmd_bench;
+mod cmd_doctor;
 mod cmd_eval;
 mod cmd_landmarks;
 mod cmd_launch;
@@ -10,6 +11,7 @@ mod cmd_profile;
 mod cmd_record;
 mod cmd_render;
 mod cmd_replay;
+mod cmd_servo;
 mod cmd_servo_sim;
 mod launch;
 
@@ -29,6 +31,9 @@ enum Command {
     /// This machine's speed: CPU, precision chosen, stage CPU per frame against MediaPipe
     /// 0.10.14 alternating, pipeline capacity and latency at 30 fps against their targets.
     Bench(cmd_bench::Args),
+    /// What is wrong with this machine: models, ONNX Runtime, CPU, shared memory, cameras, serial
+    /// ports, config files (and, with --port, the servos), one line per check.
+    Doctor(cmd_doctor::Args),
     /// The paper's experiment: reconstruct every image of a dataset and compare with ground truth.
     Eval(cmd_eval::Args),
     /// Pose and hand landmarks for images or a video, in the MediaPipe reference JSON-lines schema.
@@ -45,6 +50,8 @@ enum Command {
     Render(cmd_render::Args),
     /// Publish a recorded session's topics back onto the pipeline.
     Replay(cmd_replay::Args),
+    /// NICO's servos by hand: scan the bus, calibrate the joints, move, neutral, park.
+    Servo(cmd_servo::Args),
     /// Simulated NICO servo bus on a pseudo-terminal.
     ServoSim(cmd_servo_sim::Args),
 }
@@ -55,6 +62,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Angles(a) => cmd_angles::run(a),
         Command::Bench(a) => cmd_bench::run(a),
+        Command::Doctor(a) => cmd_doctor::run(a),
         Command::Eval(a) => cmd_eval::run(a),
         Command::Landmarks(a) => cmd_landmarks::run(a),
         Command::Launch(a) => cmd_launch::run(a),
@@ -63,6 +71,7 @@ fn main() -> std::process::ExitCode {
         Command::Record(a) => cmd_record::run(a),
         Command::Render(a) => cmd_render::run(a),
         Command::Replay(a) => cmd_replay::run(a),
+        Command::Servo(a) => cmd_servo::run(a),
         Command::ServoSim(a) => cmd_servo_sim::run(a),
     };
     match result {

@@ -24,6 +24,7 @@
 //!   samples) because every slot is a whole frame of /dev/shm;
 //! - [`control`]: [`StageEvent`] (ready, end of stream, drained, calibration) and its publisher;
 //! - [`end_of_stream`], [`waiter`], [`serve`], [`shutdown`], [`cpu_latency`], [`service`];
+//! - [`shm`]: what a pipeline's topics take of /dev/shm (`mimic doctor`);
 //! - [`error`]: [`TransportError`], which keeps iceoryx2's own error of each operation.
 
 pub mod control;
@@ -36,6 +37,7 @@ pub mod ports;
 pub mod sample;
 pub mod serve;
 pub mod service;
+pub mod shm;
 pub mod shutdown;
 pub mod waiter;
 
@@ -43,7 +45,7 @@ pub use control::{ControlPublisher, Stage, StageEvent, StageEventKind};
 pub use end_of_stream::EndOfStreamWatch;
 pub use error::{Result, TransportError};
 pub use frames::{FramePublisher, FrameSample, FrameSubscriber};
-pub use node::{cleanup_dead_nodes, iceoryx2_config, Transport};
+pub use node::{cleanup_dead_nodes, iceoryx2_config, node_census, NodeCensus, Transport};
 pub use ports::{Delivery, SamplePublisher, SampleSubscriber};
 pub use sample::MetaSample;
 pub use serve::{serve_frames, FrameStageStats};

@@ -79,6 +79,37 @@ pub fn cleanup_dead_nodes(domain: &str) -> Result<usize> {
     Ok(cleaned)
 }
 
+/// The iceoryx2 nodes of a domain by state (names of the live and dead ones).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct NodeCensus {
+    /// Nodes of running processes (a pipeline, or a tool, in this domain).
+    pub alive: Vec<String>,
+    /// Nodes whose process died without cleaning up ([`cleanup_dead_nodes`] removes them).
+    pub dead: Vec<String>,
+    /// Nodes this user may not inspect (another user's processes).
+    pub inaccessible: usize,
+}
+
+/// The nodes of `domain` and their state.
+pub fn node_census(domain: &str) -> Result<NodeCensus> {
+    use iceoryx2::node::NodeView;
+    let cfg = iceoryx2_config(domain)?;
+    let mut census = NodeCensus::default();
+    let name = |d: &Option<iceoryx2::node::NodeDetails>| {
+        d.as_ref().map(|d| d.name().to_string()).unwrap_or_else(|| "?".into())
+    };
+    Node::<ipc::Service>::list(&cfg, |state| {
+        match state {
+            NodeState::Alive(view) => census.alive.push(name(view.details())),
+            NodeState::Dead(view) => census.dead.push(name(view.details())),
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => census.inaccessible += 1,
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|source| TransportError::NodeList { source })?;
+    Ok(census)
+}
+
 impl Transport {
     /// Creates this process's node `name` in the config's domain, after cleaning up dead nodes,
     /// and installs the SIGINT/SIGTERM latch.

@@ -16,6 +16,36 @@ pub struct CameraSource {
     held: Option<Buffer>,
 }
 
+/// The cameras nokhwa finds on this machine, each with the formats it offers (`mimic doctor`).
+pub fn list_cameras() -> Result<Vec<crate::CameraListing>> {
+    let devices = nokhwa::query(nokhwa::utils::ApiBackend::Auto)
+        .map_err(|e| CaptureError::Camera(format!("listing cameras: {e}")))?;
+    let mut out = Vec::with_capacity(devices.len());
+    for info in devices {
+        // Opening without asking for a format reads the device's capabilities; no frame is taken.
+        let any = RequestedFormat::new::<RgbFormat>(RequestedFormatType::None);
+        let formats = match Camera::new(info.index().clone(), any).and_then(|mut c| c.compatible_camera_formats()) {
+            Ok(mut formats) => {
+                formats.sort_by_key(|f| {
+                    (f.format().to_string(), std::cmp::Reverse(f.width() * f.height()), f.frame_rate())
+                });
+                Ok(formats
+                    .iter()
+                    .map(|f| format!("{} {}x{}@{}", f.format(), f.width(), f.height(), f.frame_rate()))
+                    .collect())
+            }
+            Err(e) => Err(e.to_string()),
+        };
+        out.push(crate::CameraListing {
+            index: info.index().to_string(),
+            name: info.human_name(),
+            description: info.description().to_string(),
+            formats,
+        });
+    }
+    Ok(out)
+}
+
 impl CameraSource {
     pub fn open(index: u32, settings: &CameraSettings) -> Result<Self> {
         let devices = nokhwa::query(nokhwa::utils::ApiBackend::Auto)

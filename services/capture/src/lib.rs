@@ -232,6 +232,32 @@ pub struct CameraSettings {
     pub fps: u32,
 }
 
+/// A camera found on this machine (`mimic doctor`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CameraListing {
+    /// The `camera:N` index (nokhwa's).
+    pub index: String,
+    pub name: String,
+    pub description: String,
+    /// The formats it offers, e.g. `MJPEG 1280x720@30`; the error when they could not be read
+    /// (e.g. the device is busy).
+    pub formats: std::result::Result<Vec<String>, String>,
+}
+
+/// The cameras on this machine (nokhwa's query).
+#[cfg(feature = "camera")]
+pub fn list_cameras() -> Result<Vec<CameraListing>> {
+    camera::list_cameras()
+}
+
+/// The cameras on this machine: this build has no camera support.
+#[cfg(not(feature = "camera"))]
+pub fn list_cameras() -> Result<Vec<CameraListing>> {
+    Err(CaptureError::Camera(
+        "this build has no camera support (rebuild with the `camera` feature, which needs libclang-dev)".into(),
+    ))
+}
+
 #[cfg(feature = "camera")]
 fn open_camera(index: u32, settings: &CameraSettings) -> Result<Box<dyn Source>> {
     Ok(Box::new(camera::CameraSource::open(index, settings)?))
