@@ -5,6 +5,9 @@ root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
 scripts/setup.sh --test
 export MIMIC_PYTHON="$root/.venv/bin/python"
+# No user config folder: a NICO calibrated on this machine (~/.config/nico-mimic/nico.toml) must
+# not change what the tests check against the shipped config/nico.toml.
+export MIMIC_USER_CONFIG_DIR=
 status=0
 cargo test --workspace --no-fail-fast || status=$?
 # The build without the camera (`--no-default-features`: no nokhwa, no bindgen): capture's unit

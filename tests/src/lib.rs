@@ -93,17 +93,39 @@ pub struct Proc {
     pub name: String,
     pub child: Child,
     log: std::sync::Arc<std::sync::Mutex<String>>,
+    stdin: Option<std::process::ChildStdin>,
 }
 
 impl Proc {
     pub fn spawn(bin: &str, args: &[&str], envs: &[(&str, &str)]) -> Proc {
+        Self::start(bin, args, envs, false)
+    }
+
+    /// Like [`Self::spawn`], with a pipe to its standard input ([`Self::send_line`]).
+    pub fn spawn_with_input(bin: &str, args: &[&str], envs: &[(&str, &str)]) -> Proc {
+        Self::start(bin, args, envs, true)
+    }
+
+    /// Writes one line to the process's standard input (see [`Self::spawn_with_input`]).
+    pub fn send_line(&mut self, line: &str) {
+        use std::io::Write;
+        let stdin = self.stdin.as_mut().expect("spawned with spawn_with_input");
+        writeln!(stdin, "{line}").and_then(|_| stdin.flush()).expect("writing to the process");
+    }
+
+    fn start(bin: &str, args: &[&str], envs: &[(&str, &str)], input: bool) -> Proc {
         let mut cmd = Command::new(bin_dir().join(bin));
-        cmd.args(args).current_dir(repo_root()).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
+        let stdin = if input { Stdio::piped() } else { Stdio::null() };
+        cmd.args(args).current_dir(repo_root()).stdin(stdin).stdout(Stdio::piped()).stderr(Stdio::piped());
         cmd.env("NO_COLOR", "1").env("RUST_LOG", "info");
+        // No user config folder unless a test names one: a calibration on this machine must
+        // not change what the tests check.
+        cmd.env(mimic_nico::USER_CONFIG_DIR_ENV, "");
         for (k, v) in envs {
             cmd.env(k, v);
         }
         let mut child = cmd.spawn().unwrap_or_else(|e| panic!("spawning {bin}: {e}"));
+        let stdin = child.stdin.take();
         let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
         for mut stream in [
             child.stdout.take().map(|s| Box::new(s) as Box<dyn Read + Send>),
@@ -123,7 +145,7 @@ impl Proc {
                 }
             });
         }
-        Proc { name: bin.to_string(), child, log }
+        Proc { name: bin.to_string(), child, log, stdin }
     }
 
     pub fn log(&self) -> String {

@@ -303,8 +303,8 @@ pub fn report(found: &[FoundServo], cmp: &Comparison) -> String {
         let what = match &j.verdict {
             Verdict::AsConfigured => "ok".to_string(),
             Verdict::WrongModel { found, expected } => format!(
-                "WRONG MODEL: {} answers, nico.toml expects {} ({expected})",
-                model_name(*found).map(|n| format!("{n} ({found})")).unwrap_or_else(|| format!("model {found}")),
+                "WRONG MODEL: {} answers, nico.toml expects {} #{expected}",
+                model_name(*found).map(|n| format!("{n} #{found}")).unwrap_or_else(|| format!("model {found}")),
                 j.model.name()
             ),
             Verdict::WrongBaud { found } => format!(
