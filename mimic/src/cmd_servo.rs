@@ -425,8 +425,7 @@ fn calibrate(
         b.set_torque(joint, false)?;
         let limp = Limp { bus: &mut b, joint };
         let mut measured = [0.0; 2];
-        for k in 0..2 {
-            let theta = cfg.analytic_deg[k];
+        for (k, (&theta, reading)) in cfg.analytic_deg.iter().zip(measured.iter_mut()).enumerate() {
             println!("  pose {}: {}", k + 1, calibration::pose_description(joint, theta));
             println!(
                 "  picture (NICO at it under the present map): {}",
@@ -435,7 +434,7 @@ fn calibrate(
             answers.ask(&format!("  Move NICO's arm to pose {}, then press Enter.", k + 1))?;
             let (deg, ticks) = limp.bus.present(joint)?;
             println!("  read {deg:.1} degrees ({ticks} ticks)");
-            measured[k] = deg;
+            *reading = deg;
         }
         drop(limp);
         let e = calibration::check_endpoints(&cfg, measured, allow_reverse)?;

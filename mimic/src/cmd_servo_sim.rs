@@ -152,9 +152,10 @@ fn control(emulator: &Emulator, line: &str) -> anyhow::Result<String> {
             for id in emulator.ids() {
                 if let Some(s) = emulator.snapshot(id) {
                     out.push_str(&format!(
-                        "servo {id}: position {:.0} ticks, goal {} ticks, torque {}\n",
+                        "servo {id}: position {:.0} ticks, goal {} ticks, {} writes, torque {}\n",
                         s.position_ticks,
                         s.goal_ticks,
+                        s.writes_received,
                         if s.torque_enabled { "on" } else { "off" }
                     ));
                 }

@@ -193,3 +193,188 @@ fn calibration_from_a_script_writes_the_users_nico_toml_and_refuses_an_inversion
     assert_eq!(std::fs::read_to_string(&written).unwrap(), before);
     sim.stop(Duration::from_secs(10));
 }
+
+/// A NICO config whose l_elbow_y rests at 20 degrees (its neutral is 0), so that a park is told
+/// apart from the start's move to neutral and from torque going off where the arm is.
+fn nico_resting_elbow_at_20(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(NicoConfig::shipped_path()).unwrap();
+    let at = text.find("name = \"l_elbow_y\"").unwrap();
+    let rest = at + text[at..].find("rest_deg = 0.0").unwrap();
+    let text = format!("{}rest_deg = 20.0{}", &text[..rest], &text[rest + "rest_deg = 0.0".len()..]);
+    let path = dir.join("nico.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// The shipped motors config (on_exit = "park") with a reply timeout for a loaded machine and
+/// `fault_retry_ms`.
+fn motors_config(dir: &Path, fault_retry_ms: u64) -> PathBuf {
+    let text = std::fs::read_to_string(repo_root().join("config/motors.toml")).unwrap();
+    assert!(text.contains("on_exit = \"park\""), "park is the shipped exit");
+    let text = text
+        .replace("reply_timeout_ms = 34", "reply_timeout_ms = 200")
+        .replace("fault_retry_ms = 1000", &format!("fault_retry_ms = {fault_retry_ms}"));
+    let path = dir.join("motors.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// `mimic-motors` on the servo-sim at `link`, ready.
+fn motors(dir: &Path, domain: &str, link: &Path, nico: &Path, motors_cfg: &Path) -> Proc {
+    let pipeline = mimic_tests::pipeline_config(dir, domain, |_| {});
+    let mut m = Proc::spawn(
+        "mimic-motors",
+        &[
+            "--config",
+            pipeline.to_str().unwrap(),
+            "--port",
+            link.to_str().unwrap(),
+            "--nico-config",
+            nico.to_str().unwrap(),
+            "--motors-config",
+            motors_cfg.to_str().unwrap(),
+        ],
+        &[],
+    );
+    m.wait_for_log("motors ready", Duration::from_secs(30));
+    m
+}
+
+/// The servo-sim's `state` answer for servo `id`: (position ticks, torque on).
+fn servo_state(sim: &mut Proc, id: u8) -> (i64, bool) {
+    let before = sim.log().matches("ok state").count();
+    sim.send_line("state");
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    while sim.log().matches("ok state").count() == before {
+        assert!(std::time::Instant::now() < deadline, "no state answer: {}", sim.log());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let log = sim.log();
+    let line = log.lines().rev().find(|l| l.starts_with(&format!("servo {id}: "))).unwrap();
+    let ticks: i64 = line.split("position ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
+    (ticks, line.ends_with("torque on"))
+}
+
+#[test]
+fn the_motors_stage_parks_the_arms_on_sigint_and_on_sigterm() {
+    let nico_cfg = NicoConfig::load_default().unwrap();
+    let elbow = nico_cfg.joints.iter().find(|j| j.name == "l_elbow_y").unwrap();
+    for (signal, name) in [(libc::SIGINT, "SIGINT"), (libc::SIGTERM, "SIGTERM")] {
+        let dir = tempfile::tempdir().unwrap();
+        let nico = nico_resting_elbow_at_20(dir.path());
+        let start = format!("6={}", elbow.deg_to_ticks(-40.0));
+        let (mut sim, link) = servo_sim(dir.path(), &["--config", nico.to_str().unwrap(), "--start", &start]);
+        let domain = mimic_tests::unique_domain(&format!("park{signal}"));
+        let mut m = motors(dir.path(), &domain, &link, &nico, &motors_config(dir.path(), 1000));
+        std::thread::sleep(Duration::from_millis(300));
+        let (ticks, torque) = servo_state(&mut sim, 6);
+        assert!(torque, "{name}: holding before the stop");
+        assert!(elbow.ticks_to_deg(ticks as u32) < 0.0, "{name}: still on its way from -40 to neutral");
+        m.signal(signal);
+        let status = m.wait(Duration::from_secs(30));
+        let log = m.log();
+        assert!(status.success(), "{name}: {log}");
+        assert!(
+            log.contains("parking the arms") && log.contains("motors: parked") && log.contains("torque off"),
+            "{name}: {log}"
+        );
+        // At rest, torque off: parked first, not dropped where it was.
+        let (ticks, torque) = servo_state(&mut sim, 6);
+        let at = elbow.ticks_to_deg(ticks as u32);
+        assert!(!torque, "{name}: torque off");
+        assert!((at - 20.0).abs() <= 3.0, "{name}: the elbow stopped at {at} degrees, not at its rest pose (20)");
+        for j in &nico_cfg.joints {
+            assert!(!servo_state(&mut sim, j.servo_id).1, "{name}: {} still has torque", j.name);
+        }
+        sim.stop(Duration::from_secs(10));
+    }
+}
+
+#[test]
+fn a_hardware_error_stops_only_its_joint_with_its_meaning_in_the_log_and_on_robot_state() {
+    use mimic_common::{fault, NicoJoint, RobotState};
+    let dir = tempfile::tempdir().unwrap();
+    let nico = NicoConfig::shipped_path();
+    let (mut sim, link) = servo_sim(dir.path(), &[]);
+    let domain = mimic_tests::unique_domain("hwerror");
+    let mut m = motors(dir.path(), &domain, &link, &nico, &motors_config(dir.path(), 300));
+    let cfg = mimic_common::config::PipelineConfig::load_with_overrides(Some(&dir.path().join("pipeline.toml")), None)
+        .unwrap();
+    let probe = mimic_transport::Transport::open(&cfg, "probe").unwrap();
+    let states = probe.sample_subscriber::<RobotState>(&cfg.topics.robot_state, 64).unwrap();
+    sim.send_line("fault 24=hw:0x20");
+    m.wait_for_log("servo hardware error: l_wrist_z is no longer commanded", Duration::from_secs(10));
+    assert!(m.log().contains("overload"), "{}", m.log());
+    let wz = NicoJoint::from_name("l_wrist_z").unwrap().index();
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let faulted = loop {
+        assert!(std::time::Instant::now() < deadline, "no state with the fault");
+        if let Some(s) = states.receive_timeout(Duration::from_millis(200)).unwrap() {
+            if s.servos[wz].hardware_error == 0x20 {
+                break s;
+            }
+        }
+    };
+    assert_eq!(
+        (faulted.servos[wz].fault_flags & fault::HARDWARE, faulted.servos[wz].torque_enabled),
+        (fault::HARDWARE, 0)
+    );
+    assert!(faulted.servos.iter().enumerate().filter(|(i, _)| *i != wz).all(|(_, s)| s.torque_enabled == 1));
+    // Three rechecks 300 ms apart later: the clear error, with what to do.
+    m.wait_for_log("still reports overload after 3 checks", Duration::from_secs(10));
+    assert!(m.log().contains("free the arm"), "{}", m.log());
+    assert!(m.is_running(), "the stage goes on");
+    sim.send_line("clear 24");
+    m.wait_for_log("l_wrist_z is commanded again", Duration::from_secs(10));
+    assert!(servo_state(&mut sim, 24).1, "torque back on");
+    let status = m.stop(Duration::from_secs(30));
+    assert!(status.success(), "{}", m.log());
+    sim.stop(Duration::from_secs(10));
+}
+
+/// `mimic launch --robot PORT` drives the servos on that port (the emulated NICO in its own
+/// process, as a real one would be), and when the finite source ends the launcher's stop parks
+/// the arms before torque goes off.
+#[test]
+fn launch_with_robot_drives_the_servos_on_the_port_and_parks_them_at_the_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut sim, link) = servo_sim(dir.path(), &[]);
+    let domain = mimic_tests::unique_domain("robot");
+    let pipeline = mimic_tests::pipeline_config(dir.path(), &domain, |_| {});
+    let motors_cfg = motors_config(dir.path(), 1000);
+    let mut launch = Proc::spawn(
+        "mimic",
+        &[
+            "launch",
+            "--config",
+            pipeline.to_str().unwrap(),
+            "--source",
+            "samples/gesture/mediapipe_reference_video.jsonl",
+            "--rate-fps",
+            "30",
+            "--robot",
+            link.to_str().unwrap(),
+            "--motors-config",
+            motors_cfg.to_str().unwrap(),
+        ],
+        &[],
+    );
+    let status = launch.wait(Duration::from_secs(120));
+    let log = launch.log();
+    assert!(status.success(), "{log}");
+    assert!(log.contains("driving the real NICO") && log.contains("motors: parked"), "{log}");
+    let nico = shipped();
+    let l_pitch = nico.joints.iter().find(|j| j.name == "l_shoulder_y").unwrap();
+    sim.send_line("state");
+    sim.wait_for_log("ok state", Duration::from_secs(5));
+    let state = sim.log();
+    let line = state.lines().find(|l| l.starts_with(&format!("servo {}: ", l_pitch.servo_id))).unwrap();
+    let writes: u64 = line.split(" writes").next().unwrap().rsplit(' ').next().unwrap().parse().unwrap();
+    assert!(writes > 50, "the gesture's goals reached the servo: {line}");
+    for j in &nico.joints {
+        let (ticks, torque) = servo_state(&mut sim, j.servo_id);
+        assert!(!torque, "{} still has torque", j.name);
+        assert!((j.ticks_to_deg(ticks as u32) - j.rest_deg()).abs() <= 3.0, "{} not at rest: {ticks} ticks", j.name);
+    }
+    sim.stop(Duration::from_secs(10));
+}

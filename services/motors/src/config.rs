@@ -28,7 +28,10 @@ pub enum WatchdogAction {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ExitAction {
-    /// Disable torque: the arms go limp.
+    /// Move slowly to each joint's rest pose (`rest_deg` of nico.toml), wait until the arms
+    /// have settled there (or `park_timeout_ms`), then disable torque: nothing drops.
+    Park,
+    /// Disable torque at once: the arms go limp (and fall under their weight).
     TorqueOff,
     /// Keep torque on at the last goal.
     Hold,
@@ -108,8 +111,25 @@ pub struct MotorsConfig {
     /// Speed of moves to the neutral pose (start-up and watchdog), NICO degrees per second.
     #[serde(default = "default_neutral_velocity")]
     pub neutral_velocity_dps: f64,
+    /// How the arms get from where they are at start (their present positions) to the first
+    /// goal: over this time, each joint at the speed that covers its own distance in it; 0: at
+    /// `start_ramp_velocity_dps` instead. A servo whose hardware error clears ramps the same way.
+    #[serde(default = "default_start_ramp_ms")]
+    pub start_ramp_ms: u64,
+    /// The ramp's speed when `start_ramp_ms` is 0, NICO degrees per second.
+    #[serde(default = "default_start_ramp_velocity")]
+    pub start_ramp_velocity_dps: f64,
     #[serde(default = "default_on_exit")]
     pub on_exit: ExitAction,
+    /// Speed of the move to the rest pose when parking, NICO degrees per second.
+    #[serde(default = "default_park_velocity")]
+    pub park_velocity_dps: f64,
+    /// Parked when every joint is within this of its rest pose...
+    #[serde(default = "default_park_tolerance")]
+    pub park_tolerance_deg: f64,
+    /// ... or after this long (then torque goes off wherever the arms are).
+    #[serde(default = "default_park_timeout_ms")]
+    pub park_timeout_ms: u64,
     /// Servo-side velocity limit (Profile Velocity / Moving Speed), degrees per second; a
     /// backstop above the per-joint limits the controller applies. 0 = the servo's maximum.
     #[serde(default = "default_profile_velocity")]
@@ -155,8 +175,26 @@ fn default_neutral_velocity() -> f64 {
     20.0
 }
 fn default_on_exit() -> ExitAction {
-    ExitAction::TorqueOff
+    ExitAction::Park
 }
+fn default_start_ramp_ms() -> u64 {
+    3000
+}
+fn default_start_ramp_velocity() -> f64 {
+    20.0
+}
+fn default_park_velocity() -> f64 {
+    30.0
+}
+fn default_park_tolerance() -> f64 {
+    3.0
+}
+fn default_park_timeout_ms() -> u64 {
+    10_000
+}
+
+/// The longest park `mimic launch` waits for (it gives the motors stage 30 s after SIGTERM).
+pub const MAX_PARK_TIMEOUT_MS: u64 = 20_000;
 fn default_profile_velocity() -> f64 {
     240.0
 }
@@ -177,7 +215,12 @@ impl Default for MotorsConfig {
             watchdog_ms: default_watchdog_ms(),
             watchdog_action: default_watchdog_action(),
             neutral_velocity_dps: default_neutral_velocity(),
+            start_ramp_ms: default_start_ramp_ms(),
+            start_ramp_velocity_dps: default_start_ramp_velocity(),
             on_exit: default_on_exit(),
+            park_velocity_dps: default_park_velocity(),
+            park_tolerance_deg: default_park_tolerance(),
+            park_timeout_ms: default_park_timeout_ms(),
             profile_velocity_dps: default_profile_velocity(),
             profile_acceleration_dps2: 0.0,
             require_all_servos: true,
@@ -211,6 +254,27 @@ impl Validate for MotorsConfig {
         finite("neutral_velocity_dps", self.neutral_velocity_dps)?;
         if self.neutral_velocity_dps <= 0.0 {
             return Err(FieldError::new("neutral_velocity_dps", "must be positive"));
+        }
+        if self.start_ramp_ms > 60_000 {
+            return Err(FieldError::new("start_ramp_ms", "must be at most 60000 (a minute)"));
+        }
+        for (field, v) in [
+            ("start_ramp_velocity_dps", self.start_ramp_velocity_dps),
+            ("park_velocity_dps", self.park_velocity_dps),
+            ("park_tolerance_deg", self.park_tolerance_deg),
+        ] {
+            finite(field, v)?;
+            if v <= 0.0 {
+                return Err(FieldError::new(field, "must be positive"));
+            }
+        }
+        if !(1..=MAX_PARK_TIMEOUT_MS).contains(&self.park_timeout_ms) {
+            return Err(FieldError::new(
+                "park_timeout_ms",
+                format!(
+                    "must be within 1..={MAX_PARK_TIMEOUT_MS} (mimic launch waits 30 s for the motors stage to stop)"
+                ),
+            ));
         }
         finite("profile_velocity_dps", self.profile_velocity_dps)?;
         if !(0.0..=1000.0).contains(&self.profile_velocity_dps) {

@@ -11,6 +11,7 @@ use crate::config::{ExitAction, MotionMode, MotorsConfig, WatchdogAction};
 use crate::control_table::{le_bytes, le_value, ControlTable};
 use crate::emulator::{Emulator, EmulatorConfig, EmulatorError};
 use crate::motion::{rate_limit, JointLimits, SequenceEvent, SequenceRunner, Watchdog, N};
+use mimic_common::clock::monotonic_ns;
 
 pub fn protocol_name(p: Protocol) -> &'static str {
     match p {
@@ -57,10 +58,33 @@ struct Health {
     next_retry_ns: u64,
     /// Flags last logged, so a lasting fault is logged once, not every cycle.
     logged_flags: u8,
-    logged_hardware: u8,
+    /// The hardware error bits the servo last reported: non-zero, its joint is not commanded.
+    hardware: u8,
+    /// Rechecks (every `fault_retry_ms`) that still found the hardware error.
+    hardware_checks: u32,
+}
+
+impl Health {
+    /// Goals are sent to this servo: it answered at start and reports no hardware error.
+    fn commanded(&self) -> bool {
+        self.present && self.hardware == 0
+    }
 }
 
 const FAILURES_BEFORE_BACKOFF: u32 = 3;
+
+/// A joint moving at the ramp's speed at most, until it has caught up with its goal or `until_ns`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Ramp {
+    speed_dps: f64,
+    until_ns: u64,
+}
+
+/// A ramping joint this close to its goal has arrived there (the velocity limit lands on the
+/// goal exactly): the ramp is over.
+const RAMP_ARRIVED_DEG: f64 = 1e-6;
+/// The slowest ramp of a timed ramp (a joint a degree away still arrives in reasonable time).
+const MIN_RAMP_DPS: f64 = 2.0;
 
 /// Drives NICO's twelve arm servos. See the crate docs for the cycle.
 pub struct MotorController {
@@ -86,6 +110,13 @@ pub struct MotorController {
     goal_meta: SampleMeta,
     torque_on: bool,
     shut_down: bool,
+    /// Per joint: the ramp it is on (start, first goal, a cleared hardware error).
+    ramp: [Option<Ramp>; N],
+    /// Per joint: a ramp starts at the next cycle (its speed needs that cycle's target).
+    ramp_pending: [bool; N],
+    /// The motion sequence's clock (it stands still while the running group ramps).
+    sequence_clock_ns: u64,
+    last_sequence_ns: Option<u64>,
 }
 
 impl std::fmt::Debug for MotorController {
@@ -153,6 +184,10 @@ impl MotorController {
             goal_meta: SampleMeta::default(),
             torque_on: false,
             shut_down: false,
+            ramp: [None; N],
+            ramp_pending: [false; N],
+            sequence_clock_ns: 0,
+            last_sequence_ns: None,
         };
         c.identify(nico)?;
         c.set_up()?;
@@ -240,7 +275,7 @@ impl MotorController {
             }
             let id = self.joints[i].servo_id;
             let bus = &mut self.bus;
-            let r = (|| -> Result<u32, BusError> {
+            let r = (|| -> Result<(u32, u8), BusError> {
                 retry(|| bus.write(id, t.profile_velocity.addr, &le_bytes(velocity_raw, t.profile_velocity.size)))?;
                 retry(|| {
                     bus.write(id, t.profile_acceleration.addr, &le_bytes(accel_raw, t.profile_acceleration.size))
@@ -248,14 +283,30 @@ impl MotorController {
                 // Hold where the servo is: enabling torque must not jump to a stale goal.
                 let present = retry(|| bus.read(id, t.present_position.addr, t.present_position.size))?;
                 let ticks = le_value(&present.data);
-                retry(|| bus.write(id, t.goal_position.addr, &le_bytes(ticks, t.goal_position.size)))?;
-                retry(|| bus.write(id, t.torque_enable.addr, &[1]))?;
-                Ok(ticks)
+                // A servo in a hardware error shutdown refuses torque: it starts uncommanded.
+                let hardware = match (present.hardware_error, t.hardware_error) {
+                    (Some(bits), _) => bits,
+                    (None, Some(reg)) => retry(|| bus.read(id, reg.addr, reg.size))?.data[0],
+                    (None, None) => 0,
+                };
+                if hardware == 0 {
+                    retry(|| bus.write(id, t.goal_position.addr, &le_bytes(ticks, t.goal_position.size)))?;
+                    retry(|| bus.write(id, t.torque_enable.addr, &[1]))?;
+                }
+                Ok((ticks, hardware))
             })();
             match r {
-                Ok(ticks) => {
+                Ok((ticks, hardware)) => {
                     let deg = self.joints[i].ticks_to_deg(ticks);
-                    self.commanded_deg[i] = deg.clamp(self.limits[i].min_deg, self.limits[i].max_deg);
+                    let (min, max) = (self.limits[i].min_deg, self.limits[i].max_deg);
+                    if !(min..=max).contains(&deg) {
+                        tracing::warn!(joint = %self.joints[i].name, present_deg = deg, limits_deg = ?[min, max], "the joint starts outside its limits: its first goal is the nearest limit");
+                    }
+                    self.commanded_deg[i] = deg.clamp(min, max);
+                    self.ramp_pending[i] = true;
+                    if hardware != 0 {
+                        self.on_hardware_error(i, hardware, monotonic_ns());
+                    }
                 }
                 Err(e @ BusError::Io(_)) => return Err(self.setup_error(i, e)),
                 Err(e) if self.cfg.require_all_servos => return Err(self.setup_error(i, e)),
@@ -337,12 +388,26 @@ impl MotorController {
         };
         self.last_step_ns = Some(now_ns);
         let mode = self.choose_targets(now_ns);
-        rate_limit(&mut self.commanded_deg, &self.target_deg, &self.target_speed_dps, &self.limits, dt_s);
+        let was_waiting = matches!(self.state.mode, robot_mode::IDLE | robot_mode::WATCHDOG_HOLD);
+        if was_waiting && matches!(mode, robot_mode::TRACKING | robot_mode::SEQUENCE) {
+            // The first goal (or the first after the watchdog fired): every joint ramps from
+            // where it is to it.
+            self.ramp_pending = [true; N];
+        }
+        let speeds = self.ramped_speeds(now_ns);
+        let before = self.commanded_deg;
+        rate_limit(&mut self.commanded_deg, &self.target_deg, &speeds, &self.limits, dt_s);
+        // A joint that is not commanded (its servo absent or in a hardware error) stays where
+        // it was last sent: its goal in the state is not a move that never happens.
+        for i in (0..N).filter(|&i| !self.health[i].commanded()) {
+            self.commanded_deg[i] = before[i];
+        }
+        self.end_arrived_ramps();
 
         if self.torque_on {
             let t = self.table;
             let items: Vec<(u8, Vec<u8>)> = (0..N)
-                .filter(|&i| self.health[i].present)
+                .filter(|&i| self.health[i].commanded())
                 .map(|i| {
                     (
                         self.joints[i].servo_id,
@@ -372,13 +437,72 @@ impl MotorController {
             let s = &mut self.state.servos[i];
             s.servo_id = self.joints[i].servo_id;
             s.goal_deg = self.commanded_deg[i] as f32;
-            s.torque_enabled = (self.torque_on && self.health[i].present && s.hardware_error == 0) as u8;
+            s.torque_enabled = (self.torque_on && self.health[i].commanded()) as u8;
         }
         self.state.mode = mode;
         // The state derives from the goals it executes: their frame id and capture stamp, and
         // when they arrived here (the service sets published_ns).
         self.state.meta = self.goal_meta;
         Ok(self.state)
+    }
+
+    /// Where joint `i`'s ramp leads: its latest goal once goals arrive, else its target (the
+    /// neutral pose before the first goal).
+    fn ramp_goal_deg(&self, i: usize) -> f64 {
+        if self.watchdog.ever_fed() {
+            self.goal_deg[i]
+        } else {
+            self.target_deg[i]
+        }
+    }
+
+    /// Starts the pending ramps and ends those that ran out; the cycle's speeds, each ramping
+    /// joint at most at its ramp's speed.
+    fn ramped_speeds(&mut self, now_ns: u64) -> [f64; N] {
+        let mut speeds = self.target_speed_dps;
+        for (i, speed) in speeds.iter_mut().enumerate() {
+            let distance = (self.ramp_goal_deg(i) - self.commanded_deg[i]).abs();
+            if std::mem::take(&mut self.ramp_pending[i]) {
+                let (speed_dps, duration_s) = if self.cfg.start_ramp_ms > 0 {
+                    let secs = self.cfg.start_ramp_ms as f64 / 1000.0;
+                    ((distance / secs).max(MIN_RAMP_DPS), secs)
+                } else {
+                    let v = self.cfg.start_ramp_velocity_dps;
+                    (v, distance / v)
+                };
+                // A ramp that cannot catch a goal moving on (a person who keeps moving) ends
+                // anyway: after twice its time, plus the motion sequence's groups that may come
+                // first.
+                let sequence_s: f64 = match self.cfg.mode {
+                    MotionMode::Sequence => self.cfg.sequence.groups.iter().map(|g| g.timeout_ms as f64 / 1000.0).sum(),
+                    MotionMode::Tracking => 0.0,
+                };
+                let until_ns = now_ns + ((2.0 * duration_s + sequence_s + 1.0) * 1e9) as u64;
+                self.ramp[i] = Some(Ramp { speed_dps, until_ns });
+            }
+            if let Some(r) = self.ramp[i] {
+                if now_ns >= r.until_ns {
+                    self.ramp[i] = None;
+                } else {
+                    *speed = speed.min(r.speed_dps);
+                }
+            }
+        }
+        speeds
+    }
+
+    /// Ends the ramps of the joints that arrived at their goal this cycle.
+    fn end_arrived_ramps(&mut self) {
+        for i in 0..N {
+            if self.ramp[i].is_some() && (self.ramp_goal_deg(i) - self.commanded_deg[i]).abs() < RAMP_ARRIVED_DEG {
+                self.ramp[i] = None;
+            }
+        }
+    }
+
+    /// Whether joint `i` is on its ramp (start, first goal, a cleared hardware error).
+    pub fn ramping(&self, i: usize) -> bool {
+        self.ramp_pending[i] || self.ramp[i].is_some()
     }
 
     fn choose_targets(&mut self, now_ns: u64) -> u8 {
@@ -390,6 +514,19 @@ impl MotorController {
             std::array::from_fn(|i| self.cfg.neutral_velocity_dps.min(self.limits[i].max_velocity_dps));
         let tracking_speed: [f64; N] = std::array::from_fn(|i| self.limits[i].max_velocity_dps);
         let expired = self.watchdog.expired(now_ns);
+        // The sequence's clock: time a group's joints spend on their ramp is planned slowness,
+        // not a joint failing to settle, so it does not count against the group's timeout.
+        let elapsed_ns = self.last_sequence_ns.map_or(0, |last| now_ns.saturating_sub(last));
+        self.last_sequence_ns = Some(now_ns);
+        let group_ramping = self
+            .sequence
+            .as_ref()
+            .and_then(|seq| seq.active_joints())
+            .is_some_and(|joints| joints.iter().any(|&i| self.ramp[i].is_some() || self.ramp_pending[i]));
+        if !group_ramping {
+            self.sequence_clock_ns += elapsed_ns;
+        }
+        let sequence_now_ns = self.sequence_clock_ns;
         if let Some(seq) = &mut self.sequence {
             let present = {
                 let s = &self.state.servos;
@@ -397,7 +534,7 @@ impl MotorController {
             };
             let mut targets = self.target_deg;
             let running_before = seq.is_running();
-            for ev in seq.step(now_ns, &present, &mut targets) {
+            for ev in seq.step(sequence_now_ns, &present, &mut targets) {
                 match ev {
                     SequenceEvent::TimedOut { group } => {
                         tracing::warn!(%group, "motion sequence: group did not settle before its timeout")
@@ -482,6 +619,7 @@ impl MotorController {
                     };
                     self.decode_state(i, &reply.data, hardware);
                     self.health[i].consecutive_failures = 0;
+                    self.on_hardware_error(i, hardware, now_ns);
                 }
                 Err(e) => self.record_failure(i, &e, now_ns),
             }
@@ -510,6 +648,74 @@ impl MotorController {
         s.fresh = 1;
     }
 
+    /// A servo's hardware error status, as just read: a new error stops its joint being
+    /// commanded (the others go on); while it lasts it is rechecked every `fault_retry_ms`, with a
+    /// clear error after 3 rechecks; once it clears, torque comes back holding where the servo
+    /// is and the joint ramps back to its goal.
+    fn on_hardware_error(&mut self, i: usize, bits: u8, now_ns: u64) {
+        use crate::servo_info::{hardware_error_advice, hardware_error_names};
+        let retry_ms = self.cfg.fault_retry_ms;
+        let joint = self.joints[i].name.clone();
+        let id = self.joints[i].servo_id;
+        let h = &mut self.health[i];
+        match (h.hardware, bits) {
+            (0, 0) => {}
+            (0, _) => {
+                h.hardware = bits;
+                h.hardware_checks = 0;
+                h.next_retry_ns = now_ns + retry_ms * 1_000_000;
+                let s = &mut self.state.servos[i];
+                s.hardware_error = bits;
+                s.fault_flags |= fault::HARDWARE;
+                tracing::error!(
+                    %joint,
+                    id,
+                    hardware_error = format!("{bits:#04x}"),
+                    meaning = %hardware_error_names(bits),
+                    "servo hardware error: {joint} is no longer commanded (the other joints go on); rechecked every {retry_ms} ms"
+                );
+            }
+            (_, 0) => {
+                let t = self.table;
+                let ticks = self.state.servos[i].present_ticks;
+                let bus = &mut self.bus;
+                let resumed = retry(|| bus.write(id, t.goal_position.addr, &le_bytes(ticks, t.goal_position.size)))
+                    .and_then(|_| retry(|| bus.write(id, t.torque_enable.addr, &[1])));
+                match resumed {
+                    Ok(_) => {
+                        let h = &mut self.health[i];
+                        h.hardware = 0;
+                        h.hardware_checks = 0;
+                        let l = &self.limits[i];
+                        self.commanded_deg[i] = self.joints[i].ticks_to_deg(ticks).clamp(l.min_deg, l.max_deg);
+                        self.ramp_pending[i] = true;
+                        tracing::info!(%joint, id, "servo hardware error cleared: {joint} is commanded again, ramping from where it is");
+                    }
+                    Err(e) => {
+                        self.health[i].next_retry_ns = now_ns + retry_ms * 1_000_000;
+                        tracing::warn!(%joint, id, error = %e, "servo hardware error cleared, but torque does not come back; retrying");
+                    }
+                }
+            }
+            (_, _) => {
+                h.hardware = bits;
+                h.hardware_checks += 1;
+                h.next_retry_ns = now_ns + retry_ms * 1_000_000;
+                if h.hardware_checks == FAILURES_BEFORE_BACKOFF {
+                    tracing::error!(
+                        %joint,
+                        id,
+                        hardware_error = format!("{bits:#04x}"),
+                        "servo {id} ({joint}) still reports {} after {FAILURES_BEFORE_BACKOFF} checks {retry_ms} ms apart: \
+                         the joint stays uncommanded until the error clears. {}",
+                        hardware_error_names(bits),
+                        hardware_error_advice(bits)
+                    );
+                }
+            }
+        }
+    }
+
     fn record_failure(&mut self, i: usize, e: &BusError, now_ns: u64) {
         let h = &mut self.health[i];
         h.consecutive_failures += 1;
@@ -524,17 +730,10 @@ impl MotorController {
         }
     }
 
+    /// Logs a servo answering again (hardware errors: [`Self::on_hardware_error`]).
     fn log_fault_changes(&mut self, i: usize) {
         let s = self.state.servos[i];
         let h = &mut self.health[i];
-        if s.hardware_error != h.logged_hardware {
-            if s.hardware_error != 0 {
-                tracing::error!(joint = %self.joints[i].name, id = s.servo_id, hardware_error = format!("{:#04x}", s.hardware_error), meaning = %hardware_error_names(s.hardware_error), "servo hardware error");
-            } else {
-                tracing::info!(joint = %self.joints[i].name, "servo hardware error cleared");
-            }
-            h.logged_hardware = s.hardware_error;
-        }
         if s.fault_flags == 0 && h.logged_flags != 0 {
             tracing::info!(joint = %self.joints[i].name, "servo answers again");
         }
@@ -552,31 +751,97 @@ impl MotorController {
                 tracing::info!("motors: exit with torque held");
                 Ok(())
             }
-            ExitAction::TorqueOff => {
-                self.torque_on = false;
-                let t = self.table;
-                let items: Vec<(u8, Vec<u8>)> =
-                    (0..N).filter(|&i| self.health[i].present).map(|i| (self.joints[i].servo_id, vec![0])).collect();
-                // One broadcast reaches every servo even if one of them stopped answering...
+            ExitAction::Park => {
+                if let Err(e) = self.park() {
+                    tracing::error!(error = %e, "motors: parking failed; turning torque off where the arms are");
+                }
+                self.torque_off()
+            }
+            ExitAction::TorqueOff => self.torque_off(),
+        }
+    }
+
+    /// Moves every commanded joint to its rest pose at `park_velocity_dps` (never faster than
+    /// the joint's own limit), one control cycle at a time, until each is within
+    /// `park_tolerance_deg` of it or `park_timeout_ms` passed.
+    fn park(&mut self) -> Result<(), MotorError> {
+        if !self.torque_on {
+            return Ok(());
+        }
+        let rest: [f64; N] = std::array::from_fn(|i| self.joints[i].rest_deg());
+        let speed: [f64; N] = std::array::from_fn(|i| self.cfg.park_velocity_dps.min(self.limits[i].max_velocity_dps));
+        let period = std::time::Duration::from_nanos(self.cycle_period_ns().max(1_000_000));
+        let started_ns = monotonic_ns();
+        let deadline_ns = started_ns + self.cfg.park_timeout_ms * 1_000_000;
+        tracing::info!(
+            velocity_dps = self.cfg.park_velocity_dps,
+            timeout_ms = self.cfg.park_timeout_ms,
+            "motors: parking the arms at their rest pose"
+        );
+        let t = self.table;
+        let mut last_ns = started_ns;
+        loop {
+            let now_ns = monotonic_ns();
+            let dt_s = (now_ns.saturating_sub(last_ns) as f64 * 1e-9).min(0.1);
+            last_ns = now_ns;
+            rate_limit(&mut self.commanded_deg, &rest, &speed, &self.limits, dt_s);
+            let items: Vec<(u8, Vec<u8>)> = (0..N)
+                .filter(|&i| self.health[i].commanded())
+                .map(|i| {
+                    let ticks = self.joints[i].deg_to_ticks(self.commanded_deg[i]);
+                    (self.joints[i].servo_id, le_bytes(ticks, t.goal_position.size))
+                })
+                .collect();
+            if !items.is_empty() {
                 self.bus
-                    .sync_write(t.torque_enable.addr, 1, &items)
+                    .sync_write(t.goal_position.addr, t.goal_position.size, &items)
                     .map_err(|source| MotorError::Bus { port: self.port.clone(), source })?;
-                // ... then an acknowledged write to each servo that answers, to be sure.
-                let mut unconfirmed = Vec::new();
-                for i in (0..N).filter(|&i| self.health[i].present && self.health[i].consecutive_failures == 0) {
-                    let id = self.joints[i].servo_id;
-                    if let Err(e) = self.bus.write(id, t.torque_enable.addr, &[0]) {
-                        unconfirmed.push((id, e.to_string()));
-                    }
-                }
-                if unconfirmed.is_empty() {
-                    tracing::info!("motors: torque off");
-                } else {
-                    tracing::warn!(?unconfirmed, "motors: torque off broadcast, not confirmed by some servos");
-                }
-                Ok(())
+            }
+            self.read_states(now_ns)?;
+            let away: Vec<&str> = (0..N)
+                .filter(|&i| self.health[i].commanded())
+                .filter(|&i| {
+                    let s = &self.state.servos[i];
+                    s.fresh == 0 || (s.present_position_deg as f64 - rest[i]).abs() > self.cfg.park_tolerance_deg
+                })
+                .map(|i| self.joints[i].name.as_str())
+                .collect();
+            if away.is_empty() {
+                tracing::info!(elapsed_ms = (now_ns - started_ns) / 1_000_000, "motors: parked");
+                return Ok(());
+            }
+            if now_ns >= deadline_ns {
+                tracing::warn!(timeout_ms = self.cfg.park_timeout_ms, not_at_rest = ?away, "motors: the arms did not settle at their rest pose in time");
+                return Ok(());
+            }
+            std::thread::sleep(period);
+        }
+    }
+
+    /// Disables torque on every servo: one broadcast, then an acknowledged write to each.
+    fn torque_off(&mut self) -> Result<(), MotorError> {
+        self.torque_on = false;
+        let t = self.table;
+        let items: Vec<(u8, Vec<u8>)> =
+            (0..N).filter(|&i| self.health[i].present).map(|i| (self.joints[i].servo_id, vec![0])).collect();
+        // One broadcast reaches every servo even if one of them stopped answering...
+        self.bus
+            .sync_write(t.torque_enable.addr, 1, &items)
+            .map_err(|source| MotorError::Bus { port: self.port.clone(), source })?;
+        // ... then an acknowledged write to each servo that answers, to be sure.
+        let mut unconfirmed = Vec::new();
+        for i in (0..N).filter(|&i| self.health[i].present && self.health[i].consecutive_failures == 0) {
+            let id = self.joints[i].servo_id;
+            if let Err(e) = self.bus.write(id, t.torque_enable.addr, &[0]) {
+                unconfirmed.push((id, e.to_string()));
             }
         }
+        if unconfirmed.is_empty() {
+            tracing::info!("motors: torque off");
+        } else {
+            tracing::warn!(?unconfirmed, "motors: torque off broadcast, not confirmed by some servos");
+        }
+        Ok(())
     }
 
     /// Where the driver's port lives (for logs).

@@ -20,7 +20,7 @@
 //! # let goals = mimic_common::MotorGoals::default(); let now_ns = 0;
 //! motors.submit_goals(&goals, now_ns);               // whenever MotorGoals arrive
 //! let state = motors.step(now_ns)?;                  // every period_ns: publish `state`
-//! motors.shutdown()?;                                // torque off / hold per cfg.on_exit
+//! motors.shutdown()?;                                // park, torque off or hold per cfg.on_exit
 //! # Ok(()) }
 //! ```
 //!
@@ -30,8 +30,16 @@
 //! twelve goal positions in one packet, and (every `state_read_period_ms`) read position,
 //! velocity, load, voltage, temperature and hardware error status back (one Sync Read on 2.0).
 //! A servo that fails is reported in [`mimic_common::RobotState`] (`fault_flags`,
-//! `hardware_error`) and logged, and does not stop the others. `step` only errs when the port
-//! itself fails; the service should then call `shutdown` and exit.
+//! `hardware_error`) and logged, and does not stop the others; one reporting a hardware error
+//! (overload, overheating, voltage) is sent no goals until the error clears, rechecked every
+//! `fault_retry_ms`. `step` only errs when the port itself fails; the service should then call
+//! `shutdown` and exit.
+//!
+//! Safe start and stop: at start every joint ramps from its present position to its first goal
+//! (`start_ramp_ms` or `start_ramp_velocity_dps`: no cycle moves a joint further than the ramp
+//! allows), and again after the watchdog fired or a hardware error cleared; `shutdown` with
+//! `on_exit = "park"` (the default) moves the arms slowly to their rest pose (`rest_deg` of
+//! nico.toml), waits until they settle (or `park_timeout_ms`), then turns torque off.
 //!
 //! NICO's forward kinematics (the recorder's robot view, [`render`]) is `mimic_nico::kinematics`,
 //! fed NICO joint degrees (e.g. [`controller::present_positions_deg`]).

@@ -152,6 +152,11 @@ impl SequenceRunner {
         self.active.is_some()
     }
 
+    /// The joints (indices) of the group moving now.
+    pub fn active_joints(&self) -> Option<&[usize]> {
+        self.active.as_ref().map(|a| self.groups[a.group].joints.as_slice())
+    }
+
     /// Name of the group moving now.
     pub fn active_group(&self) -> Option<&str> {
         self.active.as_ref().map(|a| self.groups[a.group].name.as_str())

@@ -4,7 +4,8 @@
 //! transport; the tests below implement it in process, on the emulated servos.
 //!
 //! Whatever ends the loop (a stop request, a port error, a failed bus), [`run`] then shuts the
-//! servos down as configured (`on_exit`: torque off or hold).
+//! servos down as configured (`on_exit`: park the arms at their rest pose, then torque off (the
+//! default); torque off at once; or hold).
 
 use std::time::Duration;
 

@@ -16,9 +16,17 @@ fn nico(protocol: Protocol) -> NicoConfig {
     n
 }
 
-/// Defaults, with a reply timeout that survives a loaded test machine.
+/// Defaults, with a reply timeout that survives a loaded test machine; for the tests of other
+/// things than starting and stopping, no start ramp (it would only slow them) and torque off at
+/// exit.
 fn base() -> MotorsConfig {
-    MotorsConfig { reply_timeout_ms: 200, ..MotorsConfig::default() }
+    MotorsConfig {
+        reply_timeout_ms: 200,
+        start_ramp_ms: 0,
+        start_ramp_velocity_dps: 1000.0,
+        on_exit: ExitAction::TorqueOff,
+        ..MotorsConfig::default()
+    }
 }
 
 fn idx(name: &str) -> usize {
