@@ -172,29 +172,29 @@ pub fn run(args: Args) -> Result<()> {
             Ok(())
         }
         Cmd::Neutral { bus, velocity_dps } => {
-            let nico = bus.nico()?;
-            let all: Vec<NicoJoint> = NicoJoint::all().collect();
-            let mut b = bus.open(&nico, &all)?;
-            let targets: Vec<(NicoJoint, f64)> =
-                all.iter().map(|&j| (j, nico.joint(j).map(|c| c.neutral_deg).unwrap_or(0.0))).collect();
-            report_moves(&b.move_slowly(&targets, velocity_dps, TOLERANCE_DEG, move_timeout(velocity_dps))?);
+            pose_all(&bus, velocity_dps, |j| j.neutral_deg)?;
             println!("torque stays on; `mimic servo park --port {}` puts the arms down", bus.port.display());
             Ok(())
         }
         Cmd::Park { bus, velocity_dps } => {
-            let nico = bus.nico()?;
-            let all: Vec<NicoJoint> = NicoJoint::all().collect();
-            let mut b = bus.open(&nico, &all)?;
-            let targets: Vec<(NicoJoint, f64)> =
-                all.iter().map(|&j| (j, nico.joint(j).map(|c| c.rest_deg()).unwrap_or(0.0))).collect();
-            report_moves(&b.move_slowly(&targets, velocity_dps, TOLERANCE_DEG, move_timeout(velocity_dps))?);
-            for j in all {
+            let mut b = pose_all(&bus, velocity_dps, |j| j.rest_deg())?;
+            for j in NicoJoint::all() {
                 b.set_torque(j, false)?;
             }
             println!("torque off");
             Ok(())
         }
     }
+}
+
+/// Moves every arm joint slowly to the pose `deg_of` gives it; the bus, torque on.
+fn pose_all(bus: &Bus, velocity_dps: f64, deg_of: impl Fn(&mimic_nico::JointConfig) -> f64) -> Result<JointBus> {
+    let nico = bus.nico()?;
+    let all: Vec<NicoJoint> = NicoJoint::all().collect();
+    let mut b = bus.open(&nico, &all)?;
+    let targets: Vec<(NicoJoint, f64)> = nico.by_index().into_iter().zip(&all).map(|(c, &j)| (j, deg_of(c))).collect();
+    report_moves(&b.move_slowly(&targets, velocity_dps, TOLERANCE_DEG, move_timeout(velocity_dps))?);
+    Ok(b)
 }
 
 /// A joint has arrived within this of its goal.

@@ -378,3 +378,33 @@ fn launch_with_robot_drives_the_servos_on_the_port_and_parks_them_at_the_end() {
     }
     sim.stop(Duration::from_secs(10));
 }
+
+/// `mimic servo move` one joint slowly within its limits, `neutral` all, `park` all to rest and
+/// torque off.
+#[test]
+fn servo_move_neutral_and_park_check_the_calibration_by_eye() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut sim, link) = servo_sim(dir.path(), &[]);
+    let port = link.to_str().unwrap();
+    let elbow = shipped().joints.iter().find(|j| j.name == "l_elbow_y").unwrap().clone();
+    let started = std::time::Instant::now();
+    let o = mimic(&["servo", "move", "l_elbow_y", "30", "--port", port, "--velocity-dps", "60"], &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(started.elapsed() >= Duration::from_millis(450), "30 degrees at 60 deg/s: {:?}", started.elapsed());
+    let (ticks, torque) = servo_state(&mut sim, 6);
+    assert!(torque && (elbow.ticks_to_deg(ticks as u32) - 30.0).abs() <= 2.0, "{ticks}");
+    // Beyond its limits: the move stops at the limit (100).
+    let o = mimic(&["servo", "move", "l_elbow_y", "170", "--port", port, "--velocity-dps", "200"], &[]);
+    assert!(o.status.success() && text(&o).contains("goal   100.0"), "{}", text(&o));
+    let o = mimic(&["servo", "neutral", "--port", port, "--velocity-dps", "200"], &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!((elbow.ticks_to_deg(servo_state(&mut sim, 6).0 as u32) - elbow.neutral_deg).abs() <= 2.0);
+    let o = mimic(&["servo", "park", "--port", port], &[]);
+    assert!(o.status.success() && text(&o).contains("torque off"), "{}", text(&o));
+    for j in &shipped().joints {
+        assert!(!servo_state(&mut sim, j.servo_id).1, "{} still has torque", j.name);
+    }
+    let o = mimic(&["servo", "move", "l_knee", "3", "--port", port], &[]);
+    assert!(!o.status.success() && text(&o).contains("not one of NICO's arm joints"), "{}", text(&o));
+    sim.stop(Duration::from_secs(10));
+}
