@@ -408,3 +408,52 @@ fn servo_move_neutral_and_park_check_the_calibration_by_eye() {
     assert!(!o.status.success() && text(&o).contains("not one of NICO's arm joints"), "{}", text(&o));
     sim.stop(Duration::from_secs(10));
 }
+
+/// `mimic doctor`: one line per check; the servos on `--port` (a hardware error fails it); the
+/// resources a process killed with -9 left in the domain, and `--clean` removing them.
+#[test]
+fn doctor_reports_each_check_the_servos_and_stale_resources() {
+    let dir = tempfile::tempdir().unwrap();
+    let domain = mimic_tests::unique_domain("doctor");
+    let pipeline = mimic_tests::pipeline_config(dir.path(), &domain, |_| {});
+    let config = pipeline.to_str().unwrap();
+    let (mut sim, link) = servo_sim(dir.path(), &["--fault", "26=hw:0x04"]);
+    let port = link.to_str().unwrap();
+    let o = mimic(&["doctor", "--config", config, "--port", port], &[]);
+    let report = text(&o);
+    for check in ["config", "nico.toml", "models", "onnx", "cpu", "/dev/shm", "iceoryx2", "camera", "serial", "servos"]
+    {
+        assert!(
+            report.lines().any(|l| (l.starts_with("ok   ") || l.starts_with("FAIL "))
+                && l.get(5..).is_some_and(|r| r.starts_with(check))),
+            "no {check} line: {report}"
+        );
+    }
+    let servos = report.lines().find(|l| l.get(5..).is_some_and(|r| r.starts_with("servos"))).unwrap();
+    assert!(
+        servos.starts_with("FAIL") && servos.contains("12 of 12") && servos.contains("1 report a hardware error"),
+        "{report}"
+    );
+    assert!(report.contains("l_wrist_x (id 26): hardware error overheating: let the servo cool down"), "{report}");
+    assert!(!o.status.success(), "a check asked for failed: {report}");
+    sim.stop(Duration::from_secs(10));
+
+    // A stage killed with -9 leaves its node behind; doctor names it, --clean removes it.
+    let mut reconstruct = Proc::spawn("mimic-reconstruct", &["--config", config], &[]);
+    reconstruct.wait_for_log("reconstruct ready", Duration::from_secs(30));
+    reconstruct.signal(libc::SIGKILL);
+    reconstruct.wait(Duration::from_secs(10));
+    let o = mimic(&["doctor", "--config", config], &[]);
+    let line = |o: &Output| {
+        text(o).lines().find(|l| l.get(5..).is_some_and(|r| r.starts_with("iceoryx2"))).unwrap().to_string()
+    };
+    assert!(
+        line(&o).starts_with("FAIL") && line(&o).contains("1 dead processes") && line(&o).contains("--clean"),
+        "{}",
+        line(&o)
+    );
+    let o = mimic(&["doctor", "--config", config, "--clean"], &[]);
+    assert!(line(&o).starts_with("ok") && line(&o).contains("removed what 1 of 1 dead processes left"), "{}", line(&o));
+    let o = mimic(&["doctor", "--config", config], &[]);
+    assert!(line(&o).starts_with("ok") && line(&o).contains("no stale resources"), "{}", line(&o));
+}
