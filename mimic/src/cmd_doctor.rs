@@ -106,8 +106,7 @@ fn config_check(pipeline_path: &Path, pipeline: &Result<PipelineConfig, mimic_co
         Ok(()) => files.push(name),
         Err(e) => errors.push(e),
     };
-    let e = |r: Result<(), String>| r;
-    note(pipeline_path.display().to_string(), e(pipeline.as_ref().map(|_| ()).map_err(|e| e.to_string())));
+    note(pipeline_path.display().to_string(), pipeline.as_ref().map(|_| ()).map_err(|e| e.to_string()));
     note("models.toml".into(), mimic_vision::ModelCatalog::load_default().map(|_| ()).map_err(|e| e.to_string()));
     note("nico.toml".into(), NicoConfig::load_default().map(|_| ()).map_err(|e| e.to_string()));
     if let Some(user) = NicoConfig::user_path().filter(|p| p.is_file()) {
