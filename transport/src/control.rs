@@ -45,7 +45,7 @@ pub enum Stage {
 }
 
 impl Stage {
-    pub const ALL: [Stage; 8] = [
+    pub const ALL: [Stage; 9] = [
         Stage::Capture,
         Stage::Pose,
         Stage::Hands,

@@ -194,6 +194,8 @@ impl ImportStage {
                 capture_ns: clock.to_local(sent.capture_ns),
                 received_ns: m.received_ns,
                 published_ns: 0,
+                // The time in the source needs no mapping: trackers use its differences.
+                media_ns: sent.media_ns,
             },
             sender_capture_ns: sent.capture_ns,
             sender_published_ns: sent.published_ns,
@@ -296,7 +298,7 @@ mod tests {
 
     fn goals_message(frame_id: u64, sequence: u64, sender: &SenderIdentity) -> Vec<u8> {
         let mut goals = MotorGoals {
-            meta: SampleMeta { frame_id, capture_ns: 1_000, received_ns: 2_000, published_ns: 3_000 },
+            meta: SampleMeta { frame_id, capture_ns: 1_000, received_ns: 2_000, published_ns: 3_000, media_ns: 1_000 },
             ..MotorGoals::default()
         };
         goals.goals[0].goal_deg = 12.5;

@@ -343,7 +343,7 @@ fn test_peer(port: u16, auth: Option<(&str, &str)>) -> zenoh::Session {
 /// A goals message as a bridge of `layout_version` would send it.
 fn goals_message(frame_id: u64, sequence: u64, layout_version: u16, sender: &SenderIdentity) -> Vec<u8> {
     let goals = MotorGoals {
-        meta: mimic_common::SampleMeta { frame_id, capture_ns: 1, received_ns: 2, published_ns: 3 },
+        meta: mimic_common::SampleMeta { frame_id, capture_ns: 1, received_ns: 2, published_ns: 3, media_ns: 1 },
         ..MotorGoals::default()
     };
     let size = std::mem::size_of::<MotorGoals>();

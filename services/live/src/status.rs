@@ -162,6 +162,9 @@ impl StatusTracker {
                 }
                 return;
             }
+            // A bridge's receipt says how an imported sample travelled; the sample itself is
+            // what the status counts.
+            AnySample::Bridge(_) => return,
         }
         self.last_any_ns = Some(now_ns);
     }
@@ -343,6 +346,7 @@ mod tests {
             capture_ns: capture_ms * MS,
             received_ns: (capture_ms + latency_ms - 1) * MS,
             published_ns: (capture_ms + latency_ms) * MS,
+            media_ns: capture_ms * MS,
         };
         AnySample::Goals(MotorGoals { meta, ..Default::default() })
     }

@@ -117,6 +117,7 @@ fn hops(rec: &Recording) -> (Vec<StageProfile>, Vec<HopProfile>) {
                 frame_id: r.meta.frame_id,
                 capture_ns: r.meta.capture_ns,
                 received_ns: local(r.sender_published_ns, r),
+                media_ns: r.meta.media_ns,
                 published_ns: r.meta.received_ns,
             })
             .collect();
@@ -415,6 +416,7 @@ mod tests {
                     capture_ns: capture,
                     received_ns: received,
                     published_ns: received + 10_000,
+                    media_ns: capture,
                 },
                 ..MotorGoals::default()
             };
@@ -426,6 +428,7 @@ mod tests {
                     capture_ns: capture,
                     received_ns: received,
                     published_ns: received + 20_000,
+                    media_ns: capture,
                 },
                 sender_capture_ns: sender(capture),
                 sender_published_ns: sender(received - (2 + i as u64) * MS),
