@@ -33,6 +33,11 @@ pub struct Args {
     /// Reconstruction configuration (default config/reconstruct.toml).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// The records as one video stream, in order, as the reconstruct service takes frames
+    /// (T-pose calibration, depth-sign tracking, the angle filter, hands carried to frames
+    /// without their own): the angles the pipeline would command. Default: each record alone.
+    #[arg(long)]
+    stream: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -45,6 +50,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         format: args.format,
         nico_config: Some(args.nico_config.unwrap_or_else(mimic_nico::NicoConfig::in_effect_path)),
         config: args.config,
+        stream: args.stream,
     };
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());

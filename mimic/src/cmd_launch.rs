@@ -31,6 +31,11 @@ pub struct Args {
     /// Capture rate for file sources in frames per second (overrides capture.rate_fps).
     #[arg(long)]
     rate_fps: Option<f64>,
+    /// Every frame of a file source through every stage and into the recording, nothing
+    /// dropped: capture waits for the slowest stage, however slow the machine, and two runs give
+    /// the same angles bit for bit (sets ipc.every_frame). Refused for a camera.
+    #[arg(long)]
+    every_frame: bool,
     /// Plays of a file source (overrides capture.loop_count; 0 = forever).
     #[arg(long)]
     loop_count: Option<u32>,
@@ -68,7 +73,15 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let cfg = PipelineConfig::load_with_overrides(Some(&args.config), args.domain.as_deref())?;
+    let mut cfg = PipelineConfig::load_with_overrides(Some(&args.config), args.domain.as_deref())?;
+    cfg.ipc.every_frame |= args.every_frame;
+    let source = args.source.as_deref().unwrap_or(&cfg.capture.source);
+    if cfg.ipc.every_frame && source.starts_with("camera") {
+        anyhow::bail!(
+            "--every-frame needs a file source (a video, an image folder or glob): a camera cannot \
+             wait for a slow stage; {source} runs with the newest-frame policy without --every-frame"
+        );
+    }
     let only = match &args.only {
         Some(names) => Some(
             names

@@ -118,6 +118,9 @@ fn spawn(stage: Stage, opts: &LaunchOptions, source: &str) -> Result<Service> {
     let mut cmd = Command::new(&bin);
     cmd.arg("--config").arg(&opts.config_path).arg("--domain").arg(&opts.cfg.ipc.domain);
     cmd.env(mimic_common::config::DOMAIN_ENV, &opts.cfg.ipc.domain);
+    if opts.cfg.ipc.every_frame {
+        cmd.arg("--every-frame");
+    }
     match stage {
         Stage::Capture => {
             cmd.arg("--source").arg(source);

@@ -21,6 +21,8 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 const FRAMES_IN_SAMPLE: u64 = 49;
+/// Bytes of the SampleMeta every sample but the frame header starts with.
+const META_LEN: usize = std::mem::size_of::<mimic_common::SampleMeta>();
 
 /// `mimic launch` of the whole pipeline on a finite `source` at 30 fps, recording to `record`
 /// (`extra` flags appended), run until it stops by itself; it must succeed.
@@ -54,7 +56,8 @@ fn launch_records_every_channel_and_replay_through_reconstruct_is_bit_identical(
     let domain = unique_domain("e2e");
     let config = pipeline_config(dir.path(), &domain, |_| {});
     let first = dir.path().join("first.mcap");
-    launch_to_end(&config, Path::new(LANDMARKS), &first, &["--raw-images"]);
+    // Every frame: on a loaded machine the recorder's writer would otherwise drop images.
+    launch_to_end(&config, Path::new(LANDMARKS), &first, &["--raw-images", "--every-frame"]);
 
     // The mcap crate reads the file and its summary.
     let bytes = std::fs::read(&first).unwrap();
@@ -149,10 +152,10 @@ fn launch_records_every_channel_and_replay_through_reconstruct_is_bit_identical(
     let again = Recording::open(&second).unwrap();
     for kind in [TopicKind::Angles, TopicKind::Goals] {
         let body = |s: &AnySample| -> Vec<u8> {
-            // Everything but the stamps (the meta is the first 32 bytes of both types).
+            // Everything but the meta (it starts both types).
             match s {
-                AnySample::Angles(a) => sample_bytes(a)[32..].to_vec(),
-                AnySample::Goals(g) => sample_bytes(g)[32..].to_vec(),
+                AnySample::Angles(a) => sample_bytes(a)[META_LEN..].to_vec(),
+                AnySample::Goals(g) => sample_bytes(g)[META_LEN..].to_vec(),
                 _ => unreachable!(),
             }
         };
@@ -181,6 +184,138 @@ fn launch_records_every_channel_and_replay_through_reconstruct_is_bit_identical(
     assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
     assert!(text.contains("end to end (capture -> goal)") && text.contains("reconstruct (angles)"), "{text}");
     assert!(first.with_extension("latency.svg").is_file());
+}
+
+/// A sample's bytes after its meta: what the stage computed, without stamps.
+fn body(s: &AnySample) -> Vec<u8> {
+    s.to_bytes()[META_LEN..].to_vec()
+}
+
+/// `--every-frame` on the bundled gesture's images, twice, through the real pose, hands,
+/// reconstruct, motors and recorder: every frame reaches every stage and the recording, both
+/// runs compute the same landmarks, angles and goals bit for bit, and the angles are those of
+/// `mimic landmarks --mode video` on the same images followed by `mimic angles
+/// --stream` (the reconstruct stage's code on the records; equal within the landmark file's
+/// 7 decimals).
+#[test]
+fn every_frame_runs_are_identical_and_equal_the_offline_landmarks_and_reconstruction() {
+    let _one_at_a_time = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let config = pipeline_config(dir.path(), &unique_domain("every"), |_| {});
+    let images = repo_root().join("samples/gesture");
+    let runs: Vec<Recording> = ["a.mcap", "b.mcap"]
+        .iter()
+        .map(|name| {
+            let path = dir.path().join(name);
+            launch_to_end(&config, &images, &path, &["--every-frame"]);
+            Recording::open(&path).unwrap()
+        })
+        .collect();
+    let expected: Vec<u64> = (0..FRAMES_IN_SAMPLE).collect();
+    for rec in &runs {
+        for kind in [TopicKind::Frames, TopicKind::Pose, TopicKind::Hands, TopicKind::Angles, TopicKind::Goals] {
+            assert_eq!(ids(rec, kind), expected, "frame ids on {}", kind.name());
+        }
+        assert_eq!(rec.images.len() as u64, FRAMES_IN_SAMPLE);
+        assert_eq!(rec.metadata["recorder_stats"]["dropped_frames"], "0");
+    }
+    for kind in [TopicKind::Pose, TopicKind::Hands, TopicKind::Angles, TopicKind::Goals] {
+        let of = |rec: &Recording| rec.of_kind(kind).map(|s| body(&s.sample)).collect::<Vec<_>>();
+        assert!(of(&runs[0]) == of(&runs[1]), "{} differ between two runs", kind.name());
+    }
+    let hands_found = runs[0]
+        .of_kind(TopicKind::Hands)
+        .filter(|s| matches!(s.sample, AnySample::Hands(h) if h.present_hands().next().is_some()))
+        .count();
+    assert!(hands_found > 40, "hands on {hands_found} of 49 frames");
+
+    // Offline: the landmarks of the same images in video mode, then the stream reconstruction.
+    let records = dir.path().join("offline.jsonl");
+    // (The hands service finds hands from the pose in video mode only with from_pose.in_video,
+    // off as shipped: the plain video mode is its offline equal.)
+    let mut args = vec!["landmarks".to_string(), "--mode".into(), "video".into()];
+    args.extend(["--out".into(), records.display().to_string()]);
+    let mut frames: Vec<_> = std::fs::read_dir(&images)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "jpg"))
+        .collect();
+    frames.sort();
+    args.extend(frames.iter().map(|p| p.display().to_string()));
+    let (ok, log) = run_to_end("mimic", &args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(ok, "mimic landmarks failed: {log}");
+    // The landmarks first: the same within the file's 7 decimals, frame by frame.
+    let offline_records = mimic_common::landmarks_jsonl::read_records(&records).unwrap();
+    assert_eq!(offline_records.len() as u64, FRAMES_IN_SAMPLE);
+    let near = |a: &mimic_common::Landmark, b: &mimic_common::Landmark| {
+        (a.x - b.x).abs() < 1e-5 && (a.y - b.y).abs() < 1e-5 && (a.z - b.z).abs() < 1e-5
+    };
+    for ((p, h), rec) in runs[0].of_kind(TopicKind::Pose).zip(runs[0].of_kind(TopicKind::Hands)).zip(&offline_records) {
+        let (AnySample::Pose(p), AnySample::Hands(h)) = (p.sample, h.sample) else { unreachable!() };
+        let frame = p.meta.frame_id;
+        let (want_p, want_h) = (rec.pose_landmarks().unwrap(), rec.hand_landmarks().unwrap());
+        assert_eq!(p.is_present(), want_p.is_present(), "frame {frame}: person");
+        assert!(p.landmarks.iter().zip(&want_p.landmarks).all(|(a, b)| near(a, b)), "frame {frame}: pose landmarks");
+        let hands = |h: &mimic_common::HandLandmarks| {
+            h.present_hands().map(|x| (x.handedness, x.landmarks)).collect::<Vec<_>>()
+        };
+        let (got, want) = (hands(&h), hands(&want_h));
+        assert_eq!(got.len(), want.len(), "frame {frame}: hands found");
+        for ((gh, gl), (wh, wl)) in got.iter().zip(&want) {
+            assert_eq!(gh, wh, "frame {frame}: handedness");
+            assert!(gl.iter().zip(wl).all(|(a, b)| near(a, b)), "frame {frame}: hand landmarks");
+        }
+    }
+    let out = std::process::Command::new(mimic_tests::bin_dir().join("mimic"))
+        .args(["angles", "--stream", "--landmarks", records.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "mimic angles failed: {}", String::from_utf8_lossy(&out.stderr));
+    let offline: Vec<serde_json::Value> =
+        String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(offline.len() as u64, FRAMES_IN_SAMPLE);
+    use mimic_common::ArmJoint;
+    let joints = [
+        (ArmJoint::ShoulderPitch, "shoulder_pitch"),
+        (ArmJoint::ShoulderRoll, "shoulder_roll"),
+        (ArmJoint::ElbowBend, "elbow_bend"),
+        (ArmJoint::ForearmRotation, "forearm_rotation"),
+        (ArmJoint::WristBend, "wrist_bend"),
+    ];
+    let mut compared = 0;
+    for (s, want) in runs[0].of_kind(TopicKind::Angles).zip(&offline) {
+        let AnySample::Angles(a) = s.sample else { unreachable!() };
+        for (arm, side) in [(mimic_common::Arm::Left, "left"), (mimic_common::Arm::Right, "right")] {
+            for (joint, name) in joints {
+                let got = a.arm(arm).get_deg(joint);
+                let want = want[side][name].as_f64();
+                match (got, want) {
+                    (Some(g), Some(w)) => {
+                        // Forearm rotation is an angle on the circle.
+                        let d = (g - w).rem_euclid(360.0);
+                        assert!(d.min(360.0 - d) < 0.01, "frame {} {side} {name}: {g} vs {w}", a.meta.frame_id);
+                        compared += 1;
+                    }
+                    (g, w) => assert_eq!(g.is_some(), w.is_some(), "frame {} {side} {name}", a.meta.frame_id),
+                }
+            }
+        }
+    }
+    assert!(compared > 400, "{compared} angles compared");
+}
+
+/// A camera cannot wait for a slow stage: `--every-frame` with one is refused by the launcher
+/// before any process starts, and by the capture service itself.
+#[test]
+fn every_frame_with_a_camera_is_refused_before_anything_starts() {
+    let domain = unique_domain("camera");
+    let (ok, log) = run_to_end("mimic", &["launch", "--source", "camera:0", "--every-frame", "--domain", &domain]);
+    assert!(!ok, "{log}");
+    assert!(log.contains("--every-frame needs a file source"), "{log}");
+    assert!(!log.contains(" ready"), "a service started: {log}");
+    let (ok, log) = run_to_end("mimic-capture", &["--source", "camera:0", "--every-frame", "--domain", &domain]);
+    assert!(!ok, "{log}");
+    assert!(log.contains("every-frame mode needs a file source"), "{log}");
 }
 
 /// Frames as a polling probe takes them off the frame topic: header and whole payload.

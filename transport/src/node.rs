@@ -20,6 +20,25 @@ use crate::shutdown::{self, shutdown_requested};
 /// Publishers and subscribers the control topic allows (every process has one of each).
 const CONTROL_MAX_PORTS: usize = 16;
 
+/// With `ipc.every_frame`, how long a publisher waits for a subscriber that takes nothing
+/// before the send fails (a stage that died; a live one takes its next input well within it
+/// however slow the machine).
+pub const EVERY_FRAME_STALL_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// iceoryx2's backpressure handler for a waiting publisher: retry until `stall_timeout` passes
+/// without delivery, stop waiting on a shutdown request.
+fn wait_handler(stall_timeout: std::time::Duration) -> impl Fn(&BackpressureInfo) -> BackpressureAction {
+    move |info: &BackpressureInfo| {
+        if shutdown_requested() {
+            BackpressureAction::DiscardData
+        } else if info.elapsed_time > stall_timeout {
+            BackpressureAction::DiscardDataAndFail
+        } else {
+            BackpressureAction::Retry
+        }
+    }
+}
+
 /// The iceoryx2 node of one process plus the pipeline config it was opened with.
 pub struct Transport {
     node: Node<ipc::Service>,
@@ -191,10 +210,20 @@ impl Transport {
             .map_err(|source| TransportError::PubSubService { topic: topic.to_string(), source })
     }
 
-    /// Publisher of a fixed-layout sample topic for the live pipeline: a subscriber whose queue
-    /// is full misses the sample (it shows as a frame-id gap), nobody waits.
+    /// Publisher of a fixed-layout sample topic: in the live pipeline a subscriber whose queue
+    /// is full misses the sample (it shows as a frame-id gap), nobody waits; with
+    /// `ipc.every_frame` the publisher waits for it (the control topic never waits).
     pub fn sample_publisher<T: MetaSample>(&self, topic: &str) -> Result<SamplePublisher<T>> {
-        self.sample_publisher_with(topic, Delivery::DropWhenFull)
+        self.sample_publisher_with(topic, self.default_delivery(topic))
+    }
+
+    /// What a full subscriber queue means for this pipeline's publishers on `topic`.
+    pub fn default_delivery(&self, topic: &str) -> Delivery {
+        if self.cfg.ipc.every_frame && !self.is_control(topic) {
+            Delivery::WaitWhenFull { stall_timeout: EVERY_FRAME_STALL_TIMEOUT }
+        } else {
+            Delivery::DropWhenFull
+        }
     }
 
     /// Publisher of a fixed-layout sample topic with the given delivery (e.g.
@@ -209,15 +238,7 @@ impl Transport {
                 // iceoryx2 retries with an adaptive wait (yield, then sleeps); a subscriber that
                 // takes nothing for `stall_timeout` (e.g. killed) fails the send instead of
                 // blocking forever; a shutdown request stops waiting.
-                .set_backpressure_handler(move |info: &BackpressureInfo| {
-                    if shutdown_requested() {
-                        BackpressureAction::DiscardData
-                    } else if info.elapsed_time > stall_timeout {
-                        BackpressureAction::DiscardDataAndFail
-                    } else {
-                        BackpressureAction::Retry
-                    }
-                }),
+                .set_backpressure_handler(wait_handler(stall_timeout)),
         };
         let publisher =
             builder.create().map_err(|source| TransportError::PublisherCreate { topic: topic.to_string(), source })?;
@@ -260,7 +281,9 @@ impl Transport {
             // Two: `receive_latest` holds one frame while it takes the next.
             .subscriber_max_borrowed_samples(2)
             .history_size(0)
-            .enable_safe_overflow(true)
+            // Live: a slow subscriber's oldest queued frame is overwritten (it wants the newest).
+            // Every frame: no overwriting, the publisher waits (below).
+            .enable_safe_overflow(!ipc_cfg.every_frame)
             .open_or_create()
             .map_err(|source| TransportError::PubSubService { topic: topic.clone(), source })
     }
@@ -272,13 +295,19 @@ impl Transport {
         }
         let topic = &self.cfg.topics.frames;
         let service = self.frame_service()?;
-        let publisher = service
+        let builder = service
             .publisher_builder()
             .initial_max_slice_len(max_frame_bytes)
             .allocation_strategy(AllocationStrategy::Static)
-            .max_loaned_samples(1)
-            .create()
-            .map_err(|source| TransportError::PublisherCreate { topic: topic.clone(), source })?;
+            .max_loaned_samples(1);
+        let builder = match self.cfg.ipc.every_frame {
+            true => builder
+                .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+                .set_backpressure_handler(wait_handler(EVERY_FRAME_STALL_TIMEOUT)),
+            false => builder,
+        };
+        let publisher =
+            builder.create().map_err(|source| TransportError::PublisherCreate { topic: topic.clone(), source })?;
         let notifier = self
             .event_ports(topic)?
             .notifier_builder()

@@ -16,12 +16,18 @@ pub struct PipelineArgs {
     /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
     #[arg(long)]
     pub domain: Option<String>,
+    /// Every frame through every stage, nothing dropped (sets ipc.every_frame; every process
+    /// of the pipeline must be given it).
+    #[arg(long)]
+    pub every_frame: bool,
 }
 
 impl PipelineArgs {
-    /// The pipeline config, validated, with the domain override applied.
+    /// The pipeline config, validated, with the domain and every-frame overrides applied.
     pub fn load(&self) -> Result<PipelineConfig, ConfigError> {
-        PipelineConfig::load_with_overrides(Some(&self.config), self.domain.as_deref())
+        let mut cfg = PipelineConfig::load_with_overrides(Some(&self.config), self.domain.as_deref())?;
+        cfg.ipc.every_frame |= self.every_frame;
+        Ok(cfg)
     }
 }
 

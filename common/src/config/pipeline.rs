@@ -42,6 +42,12 @@ pub struct IpcConfig {
     /// policy). Needs write access to the device (root by default); without it the process
     /// logs that and runs with the kernel's policy.
     pub cpu_dma_latency_us: i32,
+    /// Every frame through every stage, nothing dropped (offline work on a file): publishers
+    /// wait while a subscriber's queue is full instead of dropping, so the source goes at the
+    /// slowest stage's pace; pose and hands take frames in order; the hands stage sheds no
+    /// frame; reconstruct waits for each frame's hands; the recorder keeps every image. A camera
+    /// refuses it (it cannot wait). `--every-frame` sets it for one run.
+    pub every_frame: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

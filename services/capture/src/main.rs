@@ -112,6 +112,13 @@ fn run(args: Args) -> Result<()> {
         }
     };
     let spec = parse_source(&resolved)?;
+    if cfg.ipc.every_frame && matches!(spec, SourceSpec::Camera { .. }) {
+        anyhow::bail!(
+            "every-frame mode needs a file source: a camera cannot wait for a slow stage (its frames \
+             come at the camera's rate). Use it on a video or an image folder, or drop --every-frame \
+             (ipc.every_frame) for a camera"
+        );
+    }
     let camera = CameraSettings {
         width: cfg.capture.camera_width,
         height: cfg.capture.camera_height,

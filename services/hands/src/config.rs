@@ -51,6 +51,10 @@ pub struct HandsConfig {
     /// the CPU, see [`LandmarkPrecision::Auto`]; config/hands.toml ships it). Palm detection and
     /// re-crop stay float32.
     pub landmark_precision: LandmarkPrecision,
+    /// The hands service, live: the largest stride at which it may run its models when it cannot
+    /// keep up with the camera (every n-th frame; reconstruct carries the hands forward between),
+    /// see [`crate::frame_budget`]. 1 (the default: MediaPipe's graph) never sheds a frame.
+    pub max_frame_stride: u32,
 }
 
 /// `landmark_workers`: `"auto"` or a fixed count (1 or 2, checked by validation).
@@ -166,6 +170,7 @@ impl Default for HandsConfig {
             from_pose: FromPoseConfig::default(),
             flip_average: FlipAverage::Off,
             landmark_precision: LandmarkPrecision::Float32,
+            max_frame_stride: 1,
         }
     }
 }
@@ -190,6 +195,13 @@ impl Validate for HandsConfig {
         }
         if self.intra_threads == 0 {
             return Err(FieldError::new("intra_threads", "must be at least 1"));
+        }
+        // Beyond 8 frames (a quarter second at 30 fps) carried hands no longer follow the hand.
+        if !(1..=8).contains(&self.max_frame_stride) {
+            return Err(FieldError::new(
+                "max_frame_stride",
+                format!("must be within 1..=8 (1: every frame), got {}", self.max_frame_stride),
+            ));
         }
         // A frame has at most max_num_hands (2) palm/tracked ROIs plus rare extras: a third
         // thread would only wait.

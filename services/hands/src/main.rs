@@ -12,7 +12,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use mimic_common::samples::PoseLandmarks;
+use mimic_common::samples::{FrameHeader, HandLandmarks, PoseLandmarks};
+use mimic_hands::frame_budget::FrameBudget;
 use mimic_hands::pose_feed::PoseFeed;
 use mimic_hands::{HandEstimator, HandsConfig, ImageView, RunMode};
 use mimic_transport::service::PipelineArgs;
@@ -46,8 +47,15 @@ fn run(args: Args) -> Result<()> {
     } else {
         None
     };
-    let max_wait = Duration::from_millis(hands_cfg.from_pose.max_pose_wait_ms);
+    // Every frame: the frame's pose is waited for as long as a publisher waits for a subscriber.
+    let max_wait = match cfg.ipc.every_frame {
+        true => mimic_transport::EVERY_FRAME_STALL_TIMEOUT,
+        false => Duration::from_millis(hands_cfg.from_pose.max_pose_wait_ms),
+    };
     let mut feed = PoseFeed::new();
+    // Live, a short CPU makes the stage run on every n-th frame (frame_budget); every frame: never.
+    let max_stride = if cfg.ipc.every_frame { 1 } else { hands_cfg.max_frame_stride };
+    let mut budget = FrameBudget::new(max_stride);
     // The landmark threads actually running (landmark_workers resolved, "auto" by the CPUs).
     tracing::info!(
         domain = %cfg.ipc.domain,
@@ -55,41 +63,55 @@ fn run(args: Args) -> Result<()> {
         landmark_threads = estimator.landmark_threads(),
         cpus = mimic_hands::config::available_cpus(),
         landmark_precision = %hands_cfg.landmark_precision.describe(hands_cfg.mode == mimic_hands::RunMode::Video),
+        max_frame_stride = max_stride,
+        every_frame = cfg.ipc.every_frame,
         cpu = %mimic_vision::cpu::host().summary(),
         "hands ready"
     );
+    // One frame's hands: the palm path, then (with `[from_pose]` in the service) the frame's pose.
+    let mut detect = |view: ImageView<'_>, header: &FrameHeader| -> Result<HandLandmarks> {
+        let Some(sub) = &pose_sub else { return Ok(estimator.process(view, header.media_ns)?) };
+        let mut hands = estimator.process_all(view)?;
+        if hands.len() < hands_cfg.max_num_hands {
+            match pose_for(sub, &mut feed, header.frame_id, header.capture_ns, max_wait)? {
+                // This frame's pose: its hands join this frame (and are tracked in video mode).
+                Some(p) if p.meta.frame_id == header.frame_id => {
+                    estimator.add_hands_from_pose(view, &p, &mut hands)?;
+                }
+                // A recent earlier pose: its ROIs are tried on the next frame (video mode).
+                Some(p) if hands_cfg.mode == RunMode::Video => {
+                    let seeded = estimator.seed_from_pose(view, &p)?;
+                    tracing::debug!(frame = header.frame_id, pose_frame = p.meta.frame_id, seeded, "hand ROIs seeded");
+                }
+                _ => {}
+            }
+        }
+        Ok(HandEstimator::sample(&hands, header.width, header.height))
+    };
     let stats = serve_frames(
         &transport,
         Stage::Hands,
         &cfg.topics.hands,
         |header, pixels| -> Result<_> {
-            let view = ImageView::new(pixels, header.width, header.height, header.stride as usize)?;
-            let Some(sub) = &pose_sub else { return Ok(estimator.process(view, header.media_ns)?) };
-            let mut hands = estimator.process_all(view)?;
-            if hands.len() < hands_cfg.max_num_hands {
-                match pose_for(sub, &mut feed, header.frame_id, header.capture_ns, max_wait)? {
-                    // This frame's pose: its hands join this frame (and are tracked in video mode).
-                    Some(p) if p.meta.frame_id == header.frame_id => {
-                        estimator.add_hands_from_pose(view, &p, &mut hands)?;
-                    }
-                    // A recent earlier pose: its ROIs are tried on the next frame (video mode).
-                    Some(p) if hands_cfg.mode == RunMode::Video => {
-                        let seeded = estimator.seed_from_pose(view, &p)?;
-                        tracing::debug!(
-                            frame = header.frame_id,
-                            pose_frame = p.meta.frame_id,
-                            seeded,
-                            "hand ROIs seeded"
-                        );
-                    }
-                    _ => {}
-                }
+            if !budget.is_due(header.frame_id, header.capture_ns) {
+                return Ok(None);
             }
-            Ok(HandEstimator::sample(&hands, header.width, header.height))
+            let started = Instant::now();
+            let view = ImageView::new(pixels, header.width, header.height, header.stride as usize)?;
+            let mut sample = detect(view, header)?;
+            let stride = budget.processed(header.frame_id, started.elapsed().as_nanos() as u64);
+            sample.frame_stride = stride;
+            Ok(Some(sample))
         },
         |header, e| tracing::warn!(frame = header.frame_id, "hands failed: {e}"),
     )?;
-    tracing::info!(processed = stats.processed, skipped = stats.skipped, failed = stats.failed, "hands stopped");
+    tracing::info!(
+        processed = stats.processed,
+        skipped = stats.skipped,
+        shed = stats.shed,
+        failed = stats.failed,
+        "hands stopped"
+    );
     Ok(())
 }
 

@@ -42,7 +42,7 @@ fn run(args: Args) -> Result<()> {
         &cfg.topics.pose,
         |header, pixels| {
             let view = ImageView::new(pixels, header.width, header.height, header.stride as usize)?;
-            estimator.process(view, header.media_ns)
+            estimator.process(view, header.media_ns).map(Some)
         },
         |header, e| tracing::warn!(frame = header.frame_id, "pose failed: {e}"),
     )?;

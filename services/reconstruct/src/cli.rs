@@ -3,7 +3,7 @@
 
 use mimic_common::config::ConfigError;
 use mimic_common::landmarks_jsonl::{read_records, JsonlError, LandmarkRecord};
-use mimic_common::samples::{ArmAngles, MotorGoals};
+use mimic_common::samples::{ArmAngles, MotorGoals, SampleMeta};
 use mimic_common::{AngleSource, Arm, ArmJoint, NicoJoint};
 use mimic_nico::NicoConfig;
 use serde::ser::SerializeMap;
@@ -13,6 +13,7 @@ use std::path::PathBuf;
 use std::str::FromStr;
 
 use crate::mapping::{GoalMapper, MissingJoint};
+use crate::stage::ReconstructStage;
 use crate::{reconstruct, LandmarkSource, Method, ParseNameError, ReconstructConfig, ReconstructOptions};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -51,6 +52,11 @@ pub struct AnglesRequest {
     pub nico_config: Option<PathBuf>,
     /// `config/reconstruct.toml` by default.
     pub config: Option<PathBuf>,
+    /// The records as one stream, in order, as the reconstruct service takes a video's frames
+    /// (T-pose calibration, depth-sign tracking, the angle filter, hands carried to frames
+    /// without their own, all in the records' media time): the angles the pipeline commands.
+    /// Else each record on its own.
+    pub stream: bool,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -76,41 +82,53 @@ pub struct AnglesSummary {
 }
 
 impl AnglesRequest {
-    /// The reconstruction options: the config file (default or `--config`), then the flags.
-    pub fn options(&self) -> Result<ReconstructOptions, ConfigError> {
-        let cfg = match &self.config {
+    /// The reconstruction config: the file (default or `--config`), then the flags.
+    pub fn config(&self) -> Result<ReconstructConfig, ConfigError> {
+        let mut cfg = match &self.config {
             Some(p) => ReconstructConfig::load(p)?,
             None => ReconstructConfig::load_default()?,
         };
-        let mut opts = cfg.options();
         if let Some(m) = self.method {
-            opts.method = m;
+            cfg.method = m;
         }
         if self.world {
-            opts.landmark_source = LandmarkSource::World;
+            cfg.landmark_source = LandmarkSource::World;
         }
         if self.mirrored {
-            opts.image_mirrored = true;
+            cfg.image_mirrored = true;
         }
         if self.no_hands {
-            opts.use_hands = false;
+            cfg.use_hands = false;
         }
-        Ok(opts)
+        Ok(cfg)
+    }
+
+    /// The reconstruction options of [`Self::config`].
+    pub fn options(&self) -> Result<ReconstructOptions, ConfigError> {
+        Ok(self.config()?.options())
     }
 }
 
 /// Runs `mimic angles`, writing to `out`.
 pub fn run_angles<W: Write>(req: &AnglesRequest, out: &mut W) -> Result<AnglesSummary, AnglesError> {
-    let opts = req.options()?;
+    let cfg = req.config()?;
+    let opts = cfg.options();
     let nico = match &req.nico_config {
         Some(p) => NicoConfig::load(p)?,
         None => NicoConfig::load_default()?,
     };
     let mut mapper = GoalMapper::new(&nico)?;
+    let mut stream = match req.stream {
+        true => Some(ReconstructStage::new(&cfg, &nico, std::time::Duration::ZERO, 1)?),
+        false => None,
+    };
     let records = read_records(&req.landmarks)?;
     let mut summary = AnglesSummary::default();
-    for rec in &records {
-        let (angles, goals) = angles_for_record(rec, &opts, &mut mapper)?;
+    for (index, rec) in records.iter().enumerate() {
+        let (angles, goals) = match stream.as_mut() {
+            Some(stage) => stream_record(stage, rec, index)?,
+            None => angles_for_record(rec, &opts, &mut mapper)?,
+        };
         summary.records += 1;
         if rec.pose.is_some() {
             summary.records_with_person += 1;
@@ -127,6 +145,33 @@ pub fn run_angles<W: Write>(req: &AnglesRequest, out: &mut W) -> Result<AnglesSu
         }
     }
     Ok(summary)
+}
+
+/// Angles and goals of the `index`-th record of a stream (frame id `index`, media time the
+/// record's timestamp, else its place at 30 fps, as `mimic landmarks` stamps): a record without
+/// hands has none of its own.
+pub fn stream_record(
+    stage: &mut ReconstructStage,
+    rec: &LandmarkRecord,
+    index: usize,
+) -> Result<(ArmAngles, MotorGoals), AnglesError> {
+    let err = |(field, reason): (String, String)| AnglesError::Record {
+        frame: rec.frame,
+        source_name: rec.source.clone(),
+        field,
+        reason,
+    };
+    let meta = SampleMeta {
+        frame_id: index as u64,
+        media_ns: rec.timestamp_us.map_or(mimic_common::clock::media_ns(index as u64, 30.0), |us| us * 1000),
+        ..SampleMeta::default()
+    };
+    let mut pose = rec.pose_landmarks().map_err(err)?;
+    pose.meta = meta;
+    let mut hands = rec.hand_landmarks().map_err(err)?;
+    hands.meta = meta;
+    let out = stage.process_frame(&pose, Some(&hands), 0);
+    Ok((out.angles, out.goals))
 }
 
 /// Angles and goals of one record (the mapper keeps held goals across records).

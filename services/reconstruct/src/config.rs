@@ -42,11 +42,20 @@ pub struct JoinConfig {
     pub hands_wait_ms: u64,
     /// Poses waiting for hands at most; beyond it the oldest is computed at once.
     pub max_pending_frames: usize,
+    /// A frame without hands of its own (the hands stage shed it, or they came too late) takes
+    /// the last measured hands moved with the pose's wrists ([`crate::hand_carry`]) if they are
+    /// at most this old in media time; 0 = never carry.
+    #[serde(default = "default_max_carried_hands_age_ms")]
+    pub max_carried_hands_age_ms: u64,
+}
+
+fn default_max_carried_hands_age_ms() -> u64 {
+    JoinConfig::default().max_carried_hands_age_ms
 }
 
 impl Default for JoinConfig {
     fn default() -> Self {
-        Self { hands_wait_ms: 40, max_pending_frames: 8 }
+        Self { hands_wait_ms: 40, max_pending_frames: 8, max_carried_hands_age_ms: 150 }
     }
 }
 
@@ -106,6 +115,13 @@ impl Validate for ReconstructConfig {
         }
         if self.join.hands_wait_ms > 10_000 {
             return Err(FieldError::new("join.hands_wait_ms", "at most 10000 ms"));
+        }
+        // Beyond a third of a second the arm has moved on from the carried hand's orientation.
+        if self.join.max_carried_hands_age_ms > 333 {
+            return Err(FieldError::new(
+                "join.max_carried_hands_age_ms",
+                format!("at most 333 ms (0: never carry), got {}", self.join.max_carried_hands_age_ms),
+            ));
         }
         if self.join.max_pending_frames == 0 {
             return Err(FieldError::new("join.max_pending_frames", "must be at least 1"));

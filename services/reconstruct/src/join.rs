@@ -31,10 +31,11 @@ pub struct Joiner {
     hands: BTreeMap<u64, (HandLandmarks, u64)>,
     /// Highest frame id emitted.
     emitted: Option<u64>,
-    /// Frame of the latest hands: the hands stage works in frame order and skips frames only
-    /// forward (it takes the newest frame when busy), so a pose of an earlier frame without
-    /// hands will get none and need not wait.
-    latest_hands: Option<u64>,
+    /// Frame and stride of the latest hands: the hands stage works in frame order and skips
+    /// frames only forward (it takes the newest frame when busy), so a pose of an earlier frame
+    /// without hands will get none and need not wait; nor one before the next frame its stride
+    /// makes due (`HandLandmarks::frame_stride`: it runs on every n-th frame when the CPU is short).
+    latest_hands: Option<(u64, u32)>,
     late_hands: u64,
 }
 
@@ -71,7 +72,7 @@ impl Joiner {
     /// A hand sample received at `received_ns`.
     pub fn push_hands(&mut self, hands: HandLandmarks, received_ns: u64) {
         let id = hands.meta.frame_id;
-        self.latest_hands = Some(id);
+        self.latest_hands = Some((id, hands.frame_stride.max(1)));
         if self.is_past(id) && !self.poses.contains_key(&id) {
             self.late_hands += 1;
             return;
@@ -88,7 +89,8 @@ impl Joiner {
         let mut out = Vec::new();
         while let Some((&id, first)) = self.poses.first_key_value() {
             let has_hands = self.hands.contains_key(&id);
-            let hands_skipped_it = self.latest_hands.is_some_and(|h| h > id);
+            let hands_skipped_it =
+                self.latest_hands.is_some_and(|(h, stride)| h > id || (id > h && id < h + stride as u64));
             let overdue =
                 now >= first.deadline || self.poses.len() > self.max_pending || self.wait.is_zero() || hands_skipped_it;
             if !has_hands && !overdue {
@@ -112,6 +114,11 @@ impl Joiner {
     /// Hands that came after their pose had left (dropped).
     pub fn late_hands(&self) -> u64 {
         self.late_hands
+    }
+
+    /// Poses waiting for their hands.
+    pub fn waiting(&self) -> usize {
+        self.poses.len()
     }
 
     /// When the oldest waiting pose times out.
@@ -179,6 +186,25 @@ mod tests {
         // A restarted source (ids from 0 again) waits for its hands again.
         j.push_pose(pose(0), 20, t0);
         assert!(j.ready(t0).is_empty());
+    }
+
+    #[test]
+    fn poses_between_the_hands_stages_strided_frames_do_not_wait() {
+        let t0 = Instant::now();
+        let mut j = Joiner::new(Duration::from_millis(40), 8);
+        let mut h = hands(3);
+        h.frame_stride = 3; // frames 4 and 5 are not due; 6 is
+        j.push_hands(h, 10);
+        j.push_pose(pose(3), 11, t0);
+        for id in [4, 5, 6] {
+            j.push_pose(pose(id), 12, t0);
+        }
+        let out = j.ready(t0);
+        assert_eq!(out.iter().map(|f| f.pose.meta.frame_id).collect::<Vec<_>>(), vec![3, 4, 5], "6 waits");
+        assert!(out[0].hands.is_some() && out[1].hands.is_none() && out[2].hands.is_none());
+        assert!(j.ready(t0 + Duration::from_millis(39)).is_empty());
+        j.push_hands(hands(6), 13);
+        assert_eq!(j.ready(t0)[0].hands.map(|h| h.meta.frame_id), Some(6));
     }
 
     #[test]

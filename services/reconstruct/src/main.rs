@@ -92,14 +92,23 @@ impl ReconstructPort for Pipeline<'_> {
     }
 }
 
+/// Poses that may wait for their hands with `ipc.every_frame`: the frame queue bounds how far
+/// the pose stage can run ahead of the hands stage, far below this.
+const EVERY_FRAME_MAX_PENDING: usize = 1024;
+
 fn run(args: Args) -> Result<()> {
     let cfg = args.pipeline.load()?;
     let reconstruct_cfg = ReconstructConfig::load(&args.reconstruct_config)?;
     let nico = NicoConfig::load(&args.nico_config)?;
     let join = &reconstruct_cfg.join;
-    let wait = Duration::from_millis(args.hands_wait_ms.unwrap_or(join.hands_wait_ms));
-    let mut stage =
-        ReconstructStage::new(&reconstruct_cfg, &nico, wait, join.max_pending_frames).context("nico config")?;
+    // Every frame: a pose waits for its frame's hands as long as a publisher waits for a
+    // subscriber (the hands stage publishes a sample for every frame then), and poses may
+    // queue while the hands stage catches up.
+    let (wait, max_pending) = match cfg.ipc.every_frame {
+        true => (mimic_transport::EVERY_FRAME_STALL_TIMEOUT, EVERY_FRAME_MAX_PENDING),
+        false => (Duration::from_millis(args.hands_wait_ms.unwrap_or(join.hands_wait_ms)), join.max_pending_frames),
+    };
+    let mut stage = ReconstructStage::new(&reconstruct_cfg, &nico, wait, max_pending).context("nico config")?;
 
     let transport = Transport::open(&cfg, "reconstruct").context("joining the pipeline")?;
     let q = cfg.ipc.sample_queue;
@@ -107,14 +116,24 @@ fn run(args: Args) -> Result<()> {
     let hands = transport.sample_subscriber::<HandLandmarks>(&cfg.topics.hands, q)?;
     let angles = transport.sample_publisher::<ArmAngles>(&cfg.topics.angles)?;
     let goals = transport.sample_publisher::<MotorGoals>(&cfg.topics.goals)?;
-    let eos = EndOfStreamWatch::new(&transport, Stage::Reconstruct, wait + Duration::from_millis(200))?;
+    // After the source's end the last frame's pose and hands come within the live wait.
+    let grace = Duration::from_millis(join.hands_wait_ms) + Duration::from_millis(200);
+    let eos = EndOfStreamWatch::new(&transport, Stage::Reconstruct, grace)?;
     let waiter = Waiter::new()?;
     let _g = [waiter.attach(pose.listener())?, waiter.attach(hands.listener())?, waiter.attach(eos.listener())?];
     eos.send_ready()?;
-    tracing::info!(domain = %cfg.ipc.domain, hands_wait_ms = wait.as_millis() as u64, method = reconstruct_cfg.method.name(), focal_px = reconstruct_cfg.focal_px, t_pose_frames = reconstruct_cfg.calibration.t_pose_frames, "reconstruct ready");
+    tracing::info!(domain = %cfg.ipc.domain, every_frame = cfg.ipc.every_frame, hands_wait_ms = wait.as_millis() as u64, method = reconstruct_cfg.method.name(), focal_px = reconstruct_cfg.focal_px, t_pose_frames = reconstruct_cfg.calibration.t_pose_frames, "reconstruct ready");
 
     let mut port = Pipeline { pose: &pose, hands: &hands, angles: &angles, goals: &goals, eos: &eos, waiter: &waiter };
     let summary = stage.run(&mut port)?;
-    tracing::info!(frames = summary.frames, late_hands = summary.late_hands, "reconstruct stopped");
+    let hd = summary.hand_data;
+    tracing::info!(
+        frames = summary.frames,
+        late_hands = summary.late_hands,
+        hands_fresh = hd.fresh,
+        hands_tracked = hd.tracked,
+        hands_none = hd.none,
+        "reconstruct stopped"
+    );
     Ok(())
 }

@@ -13,10 +13,11 @@ use std::time::{Duration, Instant};
 
 use mimic_common::clock::monotonic_ns;
 use mimic_common::port::Wake;
-use mimic_common::{ArmAngles, HandLandmarks, MotorGoals, PoseLandmarks};
+use mimic_common::{ArmAngles, HandData, HandLandmarks, MotorGoals, PoseLandmarks};
 use mimic_nico::NicoConfig;
 
 use crate::filter::AngleFilter;
+use crate::hand_carry::HandCarry;
 use crate::improved::CalibrationEvent;
 use crate::join::{Joined, Joiner};
 use crate::mapping::{GoalMapper, MissingJoint};
@@ -55,6 +56,8 @@ pub struct StageSummary {
     pub frames: u64,
     /// Hand samples that came after their pose had left (dropped).
     pub late_hands: u64,
+    /// Published frames by the hand data behind them.
+    pub hand_data: HandDataCounts,
 }
 
 /// The reconstruct stage: joiner, stream reconstruction, filter and goal mapper.
@@ -64,6 +67,20 @@ pub struct ReconstructStage {
     filter: AngleFilter,
     mapper: GoalMapper,
     joiner: Joiner,
+    carry: HandCarry,
+    max_carried_hands_age_ns: u64,
+    hand_data: HandDataCounts,
+}
+
+/// Frames by the hand data behind their angles (the freshest of either arm).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct HandDataCounts {
+    /// Hands measured on the frame itself.
+    pub fresh: u64,
+    /// Hands of an earlier frame carried forward with the pose's wrists.
+    pub tracked: u64,
+    /// No hands: wrist and forearm from the pose alone.
+    pub none: u64,
 }
 
 impl ReconstructStage {
@@ -81,6 +98,9 @@ impl ReconstructStage {
             filter: AngleFilter::new(cfg.filter),
             mapper: GoalMapper::new(nico)?,
             joiner: Joiner::new(hands_wait, max_pending_frames),
+            carry: HandCarry::new(),
+            max_carried_hands_age_ns: cfg.join.max_carried_hands_age_ms * 1_000_000,
+            hand_data: HandDataCounts::default(),
         })
     }
 
@@ -114,7 +134,8 @@ impl ReconstructStage {
                 self.joiner.push_hands(h, monotonic_ns());
             }
             let ready = self.joiner.ready(Instant::now());
-            if ready.is_empty() && wake == Wake::Timeout {
+            // Idle only with no pose waiting: a pose waiting for slow hands is work in progress.
+            if ready.is_empty() && wake == Wake::Timeout && self.joiner.waiting() == 0 {
                 port.idle()?;
             }
             for joined in ready {
@@ -124,16 +145,54 @@ impl ReconstructStage {
                 port.frame_done(joined.pose.meta.frame_id)?;
             }
         }
-        Ok(StageSummary { frames, late_hands: self.joiner.late_hands() })
+        Ok(StageSummary { frames, late_hands: self.joiner.late_hands(), hand_data: self.hand_data })
     }
 
-    /// One joined frame: its calibration change (if any) and its angles, published through
-    /// `port`, and the goals mapped from them.
+    /// One joined frame through the port: its calibration change (if any), its angles, then the
+    /// goals to publish.
     fn frame<P: ReconstructPort>(&mut self, joined: &Joined, port: &mut P) -> Result<MotorGoals, P::Error> {
         let frame_id = joined.pose.meta.frame_id;
-        let (mut angles, event) =
-            self.stream.reconstruct_with_events(&joined.pose, joined.hands.as_ref(), &self.options);
-        match &event {
+        let FrameOutput { mut angles, mut goals, calibration } =
+            self.process_frame(&joined.pose, joined.hands.as_ref(), joined.received_ns);
+        if let Some(event) = &calibration {
+            port.calibration(frame_id, event)?;
+        }
+        angles.meta.published_ns = port.publish_angles(&angles)?;
+        goals.meta.published_ns = angles.meta.published_ns;
+        Ok(goals)
+    }
+
+    /// One frame, given in frame order: its pose and its own hands if it has them (else the
+    /// last measured ones carried with the pose, within `join.max_carried_hands_age_ms`),
+    /// through the stream reconstruction (T-pose calibration, sign tracking), the angle filter
+    /// and the goal mapper, all in the frame's media time. What the service does with each
+    /// joined frame, so that offline work on landmark records (`mimic angles --stream`) gives
+    /// the pipeline's angles. `received_ns` stamps the outputs.
+    pub fn process_frame(
+        &mut self,
+        pose: &PoseLandmarks,
+        own_hands: Option<&HandLandmarks>,
+        received_ns: u64,
+    ) -> FrameOutput {
+        let frame_id = pose.meta.frame_id;
+        let (hands, hand_age_frames) = match own_hands {
+            Some(h) => {
+                self.carry.measured(h, pose);
+                (Some(*h), 0)
+            }
+            None if self.max_carried_hands_age_ns > 0 => {
+                match self.carry.carry_to(pose, self.max_carried_hands_age_ns) {
+                    Some(c) => (Some(c.hands), c.age_frames),
+                    None => (None, 0),
+                }
+            }
+            None => (None, 0),
+        };
+        let (mut angles, calibration) = self.stream.reconstruct_with_events(pose, hands.as_ref(), &self.options);
+        for arm in angles.arms.iter_mut() {
+            arm.hand_age_frames = hand_age_frames;
+        }
+        match &calibration {
             Some(CalibrationEvent::Calibrated(c)) => tracing::info!(
                 frame = frame_id,
                 shoulder_drop_per_torso = c.shoulder_drop_per_torso,
@@ -142,17 +201,33 @@ impl ReconstructStage {
             Some(CalibrationEvent::Forgotten) => tracing::info!(frame = frame_id, "person gone: calibration cleared"),
             None => {}
         }
-        if let Some(event) = &event {
-            port.calibration(frame_id, event)?;
-        }
-        angles.meta = joined.pose.meta;
+        angles.meta = pose.meta;
         let mut angles = self.filter.apply(&angles);
-        angles.meta.received_ns = joined.received_ns;
-        angles.meta.published_ns = port.publish_angles(&angles)?;
+        match angles.hand_data() {
+            HandData::Fresh => self.hand_data.fresh += 1,
+            HandData::Tracked => self.hand_data.tracked += 1,
+            HandData::None => self.hand_data.none += 1,
+        }
+        angles.meta.received_ns = received_ns;
+        angles.meta.published_ns = 0;
         let mut goals = self.mapper.map(&angles);
-        goals.meta.received_ns = joined.received_ns;
-        Ok(goals)
+        goals.meta.received_ns = received_ns;
+        FrameOutput { angles, goals, calibration }
     }
+
+    /// Frames by the hand data behind them, so far.
+    pub fn hand_data(&self) -> HandDataCounts {
+        self.hand_data
+    }
+}
+
+/// What the stage makes of one frame ([`ReconstructStage::process_frame`]).
+#[derive(Debug, Clone)]
+pub struct FrameOutput {
+    pub angles: ArmAngles,
+    pub goals: MotorGoals,
+    /// The calibration changed on this frame (calibrated on the T-pose, or forgotten).
+    pub calibration: Option<CalibrationEvent>,
 }
 
 #[cfg(test)]
@@ -274,29 +349,39 @@ mod tests {
         ]);
         let mut port = ScriptedPort { script, ..ScriptedPort::default() };
         let summary = stage(Duration::from_secs(10)).run(&mut port).unwrap();
-        assert_eq!(summary, StageSummary { frames: 4, late_hands: 0 });
+        let hand_data = HandDataCounts { fresh: 3, tracked: 1, none: 0 };
+        assert_eq!(summary, StageSummary { frames: 4, late_hands: 0, hand_data });
         assert_eq!(port.done, vec![0, 1, 2, 3]);
 
         // The same frames through the library directly: the same angles and goals, bit for bit.
+        // Frame 2 takes frame 1's hands carried with its pose, one frame old.
         let cfg = ReconstructConfig::load_default().unwrap();
+        let mut carry = HandCarry::new();
+        carry.measured(&h[1], &p[1]);
+        let carried = carry.carry_to(&p[2], cfg.join.max_carried_hands_age_ms * 1_000_000).unwrap();
+        assert_eq!(carried.age_frames, 1);
         let mut stream = StreamReconstructor::from_config(&cfg);
         let mut filter = AngleFilter::new(cfg.filter);
         let mut mapper = GoalMapper::new(&NicoConfig::load_default().unwrap()).unwrap();
-        let joined = [(p[0], Some(h[0])), (p[1], Some(h[1])), (p[2], None), (p[3], Some(h[3]))];
-        for (k, (pose, hands)) in joined.iter().enumerate() {
-            let mut want = stream.reconstruct(pose, hands.as_ref(), &cfg.options());
+        let joined = [(p[0], h[0], 0), (p[1], h[1], 0), (p[2], carried.hands, 1), (p[3], h[3], 0)];
+        for (k, (pose, hands, age)) in joined.iter().enumerate() {
+            let mut want = stream.reconstruct(pose, Some(hands), &cfg.options());
             want.meta = pose.meta;
+            for arm in want.arms.iter_mut() {
+                arm.hand_age_frames = *age;
+            }
             let want = filter.apply(&want);
             let got = &port.angles[k];
             assert_eq!(bits(got), bits(&want), "frame {k}");
+            assert_eq!(got.hand_data(), if *age == 0 { HandData::Fresh } else { HandData::Tracked }, "frame {k}");
             assert_eq!(got.meta.frame_id, k as u64);
             assert_eq!(got.meta.capture_ns, pose.meta.capture_ns);
             let goals = mapper.map(&want);
             assert_eq!(port.goals[k].goals, goals.goals, "frame {k}");
             assert_eq!(port.goals[k].meta.frame_id, k as u64);
         }
-        // Frame 2 left without hands: its hand-substituted points are the pose's.
-        assert_ne!(bits(&port.angles[2]), bits(&stream.reconstruct(&p[2], Some(&h[2]), &cfg.options())));
+        // Without carrying, frame 2 would have used the pose alone: other angles.
+        assert_ne!(bits(&port.angles[2]), bits(&stream.reconstruct(&p[2], None, &cfg.options())));
     }
 
     #[test]
@@ -310,7 +395,8 @@ mod tests {
         ]);
         let mut port = ScriptedPort { script, ..ScriptedPort::default() };
         let summary = stage(Duration::from_millis(20)).run(&mut port).unwrap();
-        assert_eq!(summary, StageSummary { frames: 1, late_hands: 1 });
+        let hand_data = HandDataCounts { fresh: 0, tracked: 0, none: 1 };
+        assert_eq!(summary, StageSummary { frames: 1, late_hands: 1, hand_data });
         assert_eq!(port.done, vec![0]);
         assert_eq!(port.idles, 1);
         let (angles, goals) = (&port.angles[0].meta, &port.goals[0].meta);
@@ -332,7 +418,12 @@ mod tests {
         cfg.calibration = CalibrationConfig { t_pose_frames: 3, forget_after_s: 1.0 };
         let t_pose = ArmTarget::table_row(1).unwrap();
         let person = synthesize(&t_pose, &t_pose, &BodyModel::default(), &Placement::default()).unwrap();
-        let stamped = |frame_id: u64, capture_ns: u64| SampleMeta { frame_id, capture_ns, ..SampleMeta::default() };
+        let stamped = |frame_id: u64, capture_ns: u64| SampleMeta {
+            frame_id,
+            capture_ns,
+            media_ns: capture_ns,
+            ..SampleMeta::default()
+        };
         // Frames 0-3 show the T-pose; then nobody, half a second (4) and a second (5) after the
         // last sighting.
         let mut script = VecDeque::new();

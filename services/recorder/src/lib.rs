@@ -366,15 +366,14 @@ mod tests {
     /// stamps and every later field keeps its value.
     #[test]
     fn older_samples_read_with_media_time_inserted_after_the_stamps() {
-        let mut pose = PoseLandmarks::default();
-        pose.meta = mimic_common::SampleMeta {
+        let meta = mimic_common::SampleMeta {
             frame_id: 9,
             capture_ns: 1000,
             received_ns: 1100,
             published_ns: 1200,
             media_ns: 0,
         };
-        pose.person_present = 1;
+        let mut pose = PoseLandmarks { meta, person_present: 1, ..PoseLandmarks::default() };
         pose.landmarks[32] = mimic_common::Landmark::new(0.5, 0.25, -0.1);
         let current = sample_bytes(&pose);
         let mut old = current[..PRE_MEDIA_TIME_META_LEN].to_vec();

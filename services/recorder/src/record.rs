@@ -250,6 +250,7 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
     let mut gaps = GapCounter { last: BTreeMap::new(), gaps: BTreeMap::new() };
     let mut dropped_frames = 0u64;
     let backlog = cfg.recorder.frame_backlog;
+    let every_frame = cfg.ipc.every_frame;
     let jpeg_encoding = cfg.recorder.image_encoding == ImageEncoding::Jpeg;
 
     let drain = |received: &mut BTreeMap<String, u64>, gaps: &mut GapCounter, dropped: &mut u64| -> Result<bool> {
@@ -264,6 +265,16 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
             let header = *frame.user_header();
             *received.entry("frames".into()).or_default() += 1;
             gaps.see(TopicKind::Frames, header.frame_id);
+            // Every frame: wait for the writer instead (the frame stays in shared memory, so
+            // the source waits too); it only stops waiting when the writer is gone or a stop
+            // was asked for.
+            while every_frame
+                && frames_in_flight.load(Ordering::SeqCst) >= backlog
+                && !writer_thread.is_finished()
+                && !mimic_transport::shutdown::shutdown_requested()
+            {
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
             if frames_in_flight.load(Ordering::SeqCst) >= backlog {
                 // The image is dropped, the header is kept: the profile still sees every frame.
                 *dropped += 1;
