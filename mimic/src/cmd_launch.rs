@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context;
+
 use crate::launch::{default_bin_dir, launch, LaunchOptions};
 use mimic_common::config::PipelineConfig;
 use mimic_transport::Stage;
@@ -131,9 +133,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("recording: {}", path.display());
         if args.profile {
             let rec = mimic_recorder::reader::Recording::open(&path)?;
-            print!("{}", mimic_recorder::profile::profile(&rec).table());
+            let profile = mimic_recorder::profile::profile(&rec);
+            print!("{}", profile.table());
+            // The same plot as `mimic profile` writes.
+            let plot = path.with_extension("latency.svg");
+            std::fs::write(&plot, profile.svg()).with_context(|| format!("writing {}", plot.display()))?;
+            println!("latency plot: {}", plot.display());
         }
     }
+    eprintln!("summary: {}", outcome.summary);
     eprintln!("stopped: {:?}", outcome.exit_codes);
     Ok(())
 }

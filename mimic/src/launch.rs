@@ -12,8 +12,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::watch::{RunSummary, RunWatch};
 use anyhow::{bail, Context, Result};
 use mimic_common::config::PipelineConfig;
+use mimic_common::{HandLandmarks, MotorGoals, PoseLandmarks};
 use mimic_transport::{Stage, StageEventKind, Transport};
 
 #[derive(Debug, Clone)]
@@ -249,6 +251,8 @@ fn stop_all(services: &mut [Service], order: &[Stage], timeout: Duration) {
 pub struct LaunchOutcome {
     /// Each started service's exit code, by stage name (None: ended by a signal).
     pub exit_codes: BTreeMap<String, Option<i32>>,
+    /// Frames in, goals out, the hand data behind them, the calibration.
+    pub summary: RunSummary,
 }
 
 pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
@@ -266,6 +270,12 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
     }
     let transport = Transport::open(cfg, "launch").context("joining the pipeline")?;
     let control = transport.control_subscriber()?;
+    // What the stages produce, for the warnings while it runs and the summary at the end.
+    let q = cfg.ipc.sample_queue;
+    let pose = transport.sample_subscriber::<PoseLandmarks>(&cfg.topics.pose, q)?;
+    let hands = transport.sample_subscriber::<HandLandmarks>(&cfg.topics.hands, q)?;
+    let goals = transport.sample_subscriber::<MotorGoals>(&cfg.topics.goals, q)?;
+    let mut watch = RunWatch::new(Instant::now());
     tracing::info!(domain = %cfg.ipc.domain, stages = ?stages.iter().map(|s| s.name()).collect::<Vec<_>>(), %source, "launching");
 
     let mut services: Vec<Service> = Vec::new();
@@ -303,11 +313,26 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
                 tracing::info!("stopping on request");
                 return Ok(());
             }
-            let _ = control.receive_timeout(Duration::from_millis(50))?.map(|ev| {
+            // Short waits: with ipc.every_frame the stages' publishers wait for these queues.
+            if let Some(ev) = control.receive_timeout(Duration::from_millis(20))? {
                 handle_event(&ev, &mut ready, &mut drained, &mut end_frame, &mut end_seen_at);
-            });
+                watch.control(&ev);
+            }
             while let Some(ev) = control.receive()? {
                 handle_event(&ev, &mut ready, &mut drained, &mut end_frame, &mut end_seen_at);
+                watch.control(&ev);
+            }
+            while let Some(p) = pose.receive()? {
+                watch.pose(&p);
+            }
+            while let Some(h) = hands.receive()? {
+                watch.hands(&h);
+            }
+            while let Some(g) = goals.receive()? {
+                watch.goals(&g);
+            }
+            for warning in watch.tick(Instant::now()) {
+                tracing::warn!("{warning}");
             }
             // A service that exits is either the finite source ending well, or a failure.
             for s in services.iter_mut().filter(|s| s.exited.is_none()) {
@@ -365,7 +390,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
     if !failed.is_empty() {
         bail!("services failed while stopping: {}", failed.join(", "));
     }
-    Ok(LaunchOutcome { exit_codes })
+    Ok(LaunchOutcome { exit_codes, summary: watch.summary() })
 }
 
 fn handle_event(

@@ -14,6 +14,7 @@ mod cmd_replay;
 mod cmd_servo;
 mod cmd_servo_sim;
 mod launch;
+mod watch;
 
 use clap::{Parser, Subcommand};
 

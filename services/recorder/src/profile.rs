@@ -254,6 +254,14 @@ impl Profile {
                 fmt_opt(st.throughput_fps, ""),
             );
         }
+        let _ = writeln!(
+            s,
+            "columns: count = frames the stage published; drops = source frames it has no output for \
+             (in a live run by design: a busy stage takes the newest frame, the hands stage may run on \
+             every n-th frame; none with --every-frame); p50..max = capture -> that stage's \
+             publish; in-stage = its receive -> publish (reconstruct's is its wait for the frame's hands, \
+             not compute); fps = its output rate"
+        );
         let drops: Vec<String> = self
             .recorder_stats
             .iter()
