@@ -4,6 +4,7 @@
 //! crop/model differs on the same ROI".
 //!
 //! cargo run -p mimic-hands --example trace_video -- MP_DEBUG.jsonl [FRAME_DIR]
+//! (FRAME_DIR: default the shared dev sequence, `../shared/data/dev-sequence`)
 
 use mimic_hands::pipeline::{associate, roi_from_landmarks, ASSOCIATION_IOU_THRESHOLD};
 use mimic_hands::{HandEstimator, HandsConfig, ImageView, RunMode};
@@ -37,8 +38,10 @@ fn show(r: &NormRect, w: u32, h: u32) -> String {
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let mp_path = args.get(1).expect("MP_DEBUG.jsonl");
-    let dir =
-        std::path::PathBuf::from(args.get(2).cloned().unwrap_or_else(|| "/work/shared/data/dev-sequence".to_string()));
+    let dir = args
+        .get(2)
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| mimic_common::config::shared_dir().join("data/dev-sequence"));
     let recs: Vec<serde_json::Value> =
         std::fs::read_to_string(mp_path)?.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     let cfg = HandsConfig { mode: RunMode::Video, ..HandsConfig::default() };

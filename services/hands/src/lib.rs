@@ -39,8 +39,8 @@
 //! ROI is chaotic at the float level (MediaPipe's own landmarks move 0.015 px when its ROI moves
 //! 1e-4 px), so ONNX Runtime vs XNNPACK rounding grows to ~0.1 px of ROI in three frames and a
 //! presence flag or handedness sitting at 0.5 can fall the other way (dev sequence frame 3: the
-//! fading right hand, MediaPipe 0.498, ours 0.556; frame 4 follows). See the test's docs and
-//! tools/mediapipe_hand_probe.py.
+//! fading right hand, MediaPipe 0.498, ours 0.556; frame 4 follows). See the docs of
+//! tests/mediapipe_equivalence.rs.
 
 pub mod config;
 pub mod estimator;

@@ -12,7 +12,7 @@
 //! * Free-running (`video_mode_free_running_tracks_like_mediapipe`): our own ROIs chained from
 //!   our own landmarks. Tracking is chaotic at the float level, so MediaPipe itself would not
 //!   reproduce its own trajectory from a ROI a ten-thousandth of a pixel away: measured with
-//!   MediaPipe's own ImageToTensor + TFLite/XNNPACK (services/hands/tools/mediapipe_hand_probe.py),
+//!   MediaPipe's own ImageToTensor + TFLite/XNNPACK (the wheel's `handlandmarkcpu` calculators),
 //!   moving dev-sequence frame 3's right-hand ROI by 1e-4 px changes 68 crop values by one
 //!   uint8 level and moves its landmarks by up to 0.015 px; moving it by 0.1 px moves the
 //!   presence flag from 0.498 to 0.482 / 0.519. Our model and crop on MediaPipe's own ROI give
