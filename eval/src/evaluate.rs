@@ -1,6 +1,5 @@
 //! Runs a reconstruction over a dataset and compares every arm with its reference angles.
 
-use indicatif::ProgressBar;
 use mimic_common::{AngleSource, Arm, ArmAngles, HandLandmarks, PoseLandmarks};
 
 use crate::manifest::{ArmReference, ManifestRecord};
@@ -122,19 +121,16 @@ fn degrees(angles: &ArmAngles, arm: Arm) -> ArmReference {
     out
 }
 
-/// Evaluates every manifest record: `observe` supplies perception's output for a record,
+/// Evaluates every manifest record with its observation (`observations[i]` for `manifest[i]`):
 /// `method` reconstructs it twice (with the hands, and with the hands withheld for the ablation).
 pub fn evaluate(
     manifest: &[ManifestRecord],
-    mut observe: impl FnMut(&ManifestRecord) -> Observation,
+    observations: &[Observation],
     method: &dyn Reconstructor,
-    progress: &ProgressBar,
 ) -> Vec<ArmOutcome> {
     let mut out = Vec::with_capacity(manifest.len() * 2);
-    for rec in manifest {
-        progress.set_message(rec.image.clone());
-        let obs = observe(rec);
-        let (angles, pose_only, miss) = match &obs {
+    for (rec, obs) in manifest.iter().zip(observations) {
+        let (angles, pose_only, miss) = match obs {
             Observation::Detected { pose, hands } => {
                 let no_hands = HandLandmarks {
                     image_width: hands.image_width,
@@ -164,8 +160,6 @@ pub fn evaluate(
                 table_deg: rec.table_deg.map(|t| t[arm.index()]),
             });
         }
-        progress.inc(1);
     }
-    progress.finish_and_clear();
     out
 }

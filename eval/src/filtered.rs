@@ -174,13 +174,13 @@ impl Reconstructor for FilteredMethod<'_> {
 /// withheld) have their own trackers. Each record's ingredients are the variant's for it (its
 /// body's calibration, its camera's focal length).
 pub struct SignTrackedMethod {
-    variant: crate::ablation::ImprovedVariant,
+    variant: crate::variant::ImprovedVariant,
     frame_period_ns: u64,
     state: RefCell<(SignTracker, SignTracker, Option<usize>)>,
 }
 
 impl SignTrackedMethod {
-    pub fn new(variant: crate::ablation::ImprovedVariant, fps: f64) -> Self {
+    pub fn new(variant: crate::variant::ImprovedVariant, fps: f64) -> Self {
         Self {
             variant,
             frame_period_ns: (1e9 / fps).round() as u64,

@@ -6,6 +6,7 @@
 //! `mimic landmarks`) or from our own inference, supplied by the caller as an observer.
 
 pub mod ablation;
+pub mod command;
 pub mod evaluate;
 pub mod filtered;
 pub mod manifest;
@@ -13,6 +14,7 @@ pub mod metrics;
 pub mod plots;
 pub mod report;
 pub mod summary;
+pub mod variant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use mimic_common::landmarks_jsonl::{read_records, LandmarkRecord};
@@ -35,6 +37,11 @@ pub enum EvalError {
     DuplicateLandmarks { path: String, source_name: String },
     #[error("drawing figures: {0}")]
     Plot(String),
+    /// Options that do not go together, or do not fit the data.
+    #[error("{0}")]
+    Usage(String),
+    #[error(transparent)]
+    Config(#[from] mimic_common::config::ConfigError),
 }
 
 /// Landmark records keyed by `source`, for joining with the manifest's `image`.
@@ -107,7 +114,8 @@ impl LandmarkFile {
 
 /// What to evaluate and where to write it.
 pub struct EvalJob<'a> {
-    pub manifest_path: PathBuf,
+    /// Shown in the report: the manifest file(s).
+    pub manifest_label: String,
     /// Shown in the report (e.g. the landmark file, or "our inference").
     pub landmarks_label: String,
     pub method_name: String,
@@ -115,7 +123,6 @@ pub struct EvalJob<'a> {
     pub out_dir: PathBuf,
     /// TTF for the figures' text.
     pub font: PathBuf,
-    pub show_progress: bool,
 }
 
 /// What a finished evaluation wrote.
@@ -129,29 +136,26 @@ pub struct EvalOutput {
     pub figure_error: Option<EvalError>,
 }
 
-fn write_file(path: &Path, text: &str) -> Result<(), EvalError> {
+pub(crate) fn write_file(path: &Path, text: &str) -> Result<(), EvalError> {
     std::fs::write(path, text).map_err(|source| EvalError::Io { path: path.display().to_string(), source })
 }
 
-/// Runs the evaluation: `observe` gets each manifest record and the image's path on disk.
+/// Runs the evaluation of `manifest` with its observations (`observations[i]` for `manifest[i]`)
+/// and writes results.json, report.md and the figures to the job's folder.
 pub fn run(
     job: &EvalJob<'_>,
-    mut observe: impl FnMut(&ManifestRecord, &Path) -> Observation,
+    manifest: &[ManifestRecord],
+    observations: &[Observation],
 ) -> Result<EvalOutput, EvalError> {
-    let manifest = read_manifest(&job.manifest_path)?;
-    let base = job.manifest_path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let outcomes = evaluate(manifest, observations, job.method);
+    write_outcomes(job, outcomes)
+}
+
+/// Writes results.json, report.md and the figures of evaluated outcomes to the job's folder.
+pub fn write_outcomes(job: &EvalJob<'_>, outcomes: Vec<ArmOutcome>) -> Result<EvalOutput, EvalError> {
     std::fs::create_dir_all(&job.out_dir)
         .map_err(|source| EvalError::Io { path: job.out_dir.display().to_string(), source })?;
-
-    let progress = if job.show_progress { ProgressBar::new(manifest.len() as u64) } else { ProgressBar::hidden() };
-    progress.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} images, {elapsed} ({eta} left) {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let outcomes = evaluate(&manifest, |rec| observe(rec, &base.join(&rec.image)), job.method, &progress);
-    let summary =
-        Summary::new(&job.method_name, &job.manifest_path.display().to_string(), &job.landmarks_label, &outcomes);
-
+    let summary = Summary::new(&job.method_name, &job.manifest_label, &job.landmarks_label, &outcomes);
     let (figures, figure_error) = match plots::write_figures(&summary, &job.out_dir, &job.font) {
         Ok(names) => (names, None),
         Err(e) => (Vec::new(), Some(e)),
@@ -184,24 +188,24 @@ impl Reconstructor for ReconstructMethod {
     }
 }
 
-/// Perception's output for every manifest record (keyed by `image`), with a progress bar:
-/// inference runs once even when several methods are evaluated on it.
+/// Perception's output for every record of `manifest` (in order), whose images lie relative to
+/// `dir` (the manifest's folder), with a progress bar: inference runs once even when several
+/// methods are evaluated on it.
 pub fn observe_all(
-    manifest_path: &Path,
+    dir: &Path,
     manifest: &[ManifestRecord],
     mut observe: impl FnMut(&ManifestRecord, &Path) -> Observation,
     show_progress: bool,
-) -> HashMap<String, Observation> {
-    let base = manifest_path.parent().map(Path::to_path_buf).unwrap_or_default();
+) -> Vec<Observation> {
     let progress = if show_progress { ProgressBar::new(manifest.len() as u64) } else { ProgressBar::hidden() };
     progress.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} images observed, {elapsed} ({eta} left) {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let mut out = HashMap::with_capacity(manifest.len());
+    let mut out = Vec::with_capacity(manifest.len());
     for rec in manifest {
         progress.set_message(rec.image.clone());
-        out.insert(rec.image.clone(), observe(rec, &base.join(&rec.image)));
+        out.push(observe(rec, &dir.join(&rec.image)));
         progress.inc(1);
     }
     progress.finish_and_clear();

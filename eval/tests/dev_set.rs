@@ -1,6 +1,7 @@
 //! The paper's method on MediaPipe's own landmarks for the development set: the figures the
 //! accuracy issue quotes (pitch 6.6, roll 44.7, elbow 39.9, forearm 59.9, wrist 30.6 vs truth).
 
+use mimic_eval::ablation::AblationSetup;
 use mimic_eval::{evaluate, EvalJob, LandmarkFile, Observation, ReconstructMethod};
 use mimic_reconstruct::improved::BodyCalibration;
 use mimic_reconstruct::ReconstructOptions;
@@ -13,15 +14,16 @@ fn paper_method_on_mediapipe_reference_reproduces_the_issue_figures() {
     let dir = tempfile::tempdir().unwrap();
     let method = ReconstructMethod(ReconstructOptions::paper());
     let job = EvalJob {
-        manifest_path: dev.join("manifest.jsonl"),
+        manifest_label: "manifest.jsonl".into(),
         landmarks_label: "mediapipe_reference.jsonl".into(),
         method_name: "paper".into(),
         method: &method,
         out_dir: dir.path().to_path_buf(),
         font: mimic_eval::plots::DEFAULT_FONT.into(),
-        show_progress: false,
     };
-    let out = mimic_eval::run(&job, |rec, _| lm.observe(rec)).unwrap();
+    let manifest = mimic_eval::read_manifest(&dev.join("manifest.jsonl")).unwrap();
+    let observations: Vec<_> = manifest.iter().map(|r| lm.observe(r)).collect();
+    let out = mimic_eval::run(&job, &manifest, &observations).unwrap();
     let mae = &out.summary.overall.vs_truth;
     let expected = [6.6, 44.7, 39.9, 59.9, 30.6];
     for (k, e) in expected.iter().enumerate() {
@@ -42,14 +44,15 @@ fn improved_method_beats_the_paper_on_the_dev_set() {
         ("paper".to_string(), mimic_reconstruct::improved::Ingredients::none()),
         ("improved".to_string(), mimic_reconstruct::improved::Ingredients::default()),
     ];
-    let rows = mimic_eval::ablation::run(
-        &manifest,
-        |r| lm.observe(r),
-        &ReconstructOptions::default(),
-        &variants,
-        &Default::default(),
-        false,
-    );
+    let observations: Vec<_> = manifest.iter().map(|r| lm.observe(r)).collect();
+    let setup = AblationSetup {
+        opts: ReconstructOptions::default(),
+        calibration_by_body: HashMap::new(),
+        manifest_focal: false,
+        focal_px: None,
+        track_signs_fps: None,
+    };
+    let rows = mimic_eval::ablation::run(&manifest, &observations, &variants, &setup);
     let (paper, ours) = (&rows[0].1.overall.vs_truth, &rows[1].1.overall.vs_truth);
     // The ingredient-free variant is the paper's method.
     assert!((paper.mean_of_joints_deg().unwrap() - 36.3).abs() < 0.05);
@@ -73,7 +76,7 @@ const IMPROVED_DEV_MAE_DEG: [f64; 5] = [6.460, 18.782, 7.762, 37.676, 17.205];
 /// `mimic eval` finds them by default (with the images used).
 struct Calibrated {
     manifest: Vec<mimic_eval::ManifestRecord>,
-    observations: HashMap<String, Observation>,
+    observations: Vec<Observation>,
     calibrations: HashMap<String, BodyCalibration>,
     used: Vec<String>,
 }
@@ -82,9 +85,9 @@ fn calibrated(set: &str, landmarks: &str) -> Calibrated {
     let dir = mimic_common::config::shared_dir().join(set);
     let lm = LandmarkFile::read(&dir.join(landmarks)).unwrap();
     let manifest = mimic_eval::read_manifest(&dir.join("manifest.jsonl")).unwrap();
-    let observations: HashMap<String, Observation> =
-        manifest.iter().map(|r| (r.image.clone(), lm.observe(r))).collect();
-    let (calibrations, used) = mimic_eval::ablation::t_pose_calibrations(&manifest, &observations);
+    let observations: Vec<Observation> = manifest.iter().map(|r| lm.observe(r)).collect();
+    let c = mimic_eval::variant::t_pose_calibrations(&manifest, &observations);
+    let (calibrations, used) = (c.by_body, c.images);
     Calibrated { manifest, observations, calibrations, used }
 }
 
@@ -92,18 +95,13 @@ impl Calibrated {
     /// The default improved method's MAE vs truth with these calibrations (or none), the
     /// manifest's focal length for calibrated pitch.
     fn mae_deg(&self, calibrated: bool) -> Vec<f64> {
-        let method = mimic_eval::ablation::ImprovedVariant {
+        let method = mimic_eval::variant::ImprovedVariant {
             opts: ReconstructOptions::default(),
             ingredients: Default::default(),
             calibration_by_body: if calibrated { self.calibrations.clone() } else { HashMap::new() },
             manifest_focal: true,
         };
-        let outcomes = evaluate(
-            &self.manifest,
-            |r| self.observations[&r.image].clone(),
-            &method,
-            &indicatif::ProgressBar::hidden(),
-        );
+        let outcomes = evaluate(&self.manifest, &self.observations, &method);
         let s = mimic_eval::Summary::new("", "", "", &outcomes);
         (0..5).map(|k| s.overall.vs_truth.mae_deg(k).unwrap()).collect()
     }
@@ -157,6 +155,6 @@ fn records_without_a_body_are_not_calibrated() {
     for r in c.manifest.iter_mut() {
         r.body = mimic_eval::manifest::UNKNOWN.to_string();
     }
-    let (cal, used) = mimic_eval::ablation::t_pose_calibrations(&c.manifest, &c.observations);
-    assert!(cal.is_empty() && used.is_empty(), "{used:?}");
+    let cal = mimic_eval::variant::t_pose_calibrations(&c.manifest, &c.observations);
+    assert!(cal.by_body.is_empty() && cal.images.is_empty(), "{:?}", cal.images);
 }

@@ -104,15 +104,16 @@ fn hand_built_dataset_gives_the_worked_answers() {
     let lm = LandmarkFile::read(&lm_path).unwrap();
     let out_dir = dir.path().join("out");
     let job = EvalJob {
-        manifest_path: dir.path().join("manifest.jsonl"),
+        manifest_label: "manifest.jsonl".into(),
         landmarks_label: "test".into(),
         method_name: "fake".into(),
         method: &fake_method,
         out_dir: out_dir.clone(),
         font: mimic_eval::plots::DEFAULT_FONT.into(),
-        show_progress: false,
     };
-    let out = mimic_eval::run(&job, |rec, _| lm.observe(rec)).unwrap();
+    let manifest = mimic_eval::read_manifest(&dir.path().join("manifest.jsonl")).unwrap();
+    let observations: Vec<_> = manifest.iter().map(|rec| lm.observe(rec)).collect();
+    let out = mimic_eval::run(&job, &manifest, &observations).unwrap();
     let j = read_json(&out.results_json);
 
     // 8 arms, 4 detected (a, c); 1 of 4 detected arms used a hand.
@@ -185,17 +186,7 @@ fn malformed_manifest_is_rejected_naming_line_and_field() {
         manifest_line("a.jpg", 1, 0, "b1", arm_json(1.0, 2.0, 3.0, 4.0, 5.0), arm_json(1.0, 2.0, 3.0, 4.0, 5.0), None);
     let bad = good.replace("a.jpg", "b.jpg").replace("\"forearm_rotation\": 4", "\"forearm_rotation\": [4]");
     std::fs::write(dir.path().join("m.jsonl"), format!("{good}\n{bad}\n")).unwrap();
-    let job = EvalJob {
-        manifest_path: dir.path().join("m.jsonl"),
-        landmarks_label: "t".into(),
-        method_name: "fake".into(),
-        method: &fake_method,
-        out_dir: dir.path().join("out"),
-        font: mimic_eval::plots::DEFAULT_FONT.into(),
-        show_progress: false,
-    };
-    let err =
-        mimic_eval::run(&job, |_, _| mimic_eval::Observation::Miss { reason: "x".into() }).err().unwrap().to_string();
+    let err = mimic_eval::read_manifest(&dir.path().join("m.jsonl")).err().unwrap().to_string();
     assert!(err.contains("m.jsonl:2") && err.contains("truth_deg.left.forearm_rotation"), "{err}");
 }
 

@@ -125,37 +125,19 @@ impl Reconstructor for Variant {
 fn mae(ing: Ingredients) -> [f64; 5] {
     let manifest = read_manifest(&mimic_common::config::shared_dir().join("data/dev/manifest.jsonl")).unwrap();
     let joints = read_joints();
-    let outcomes =
-        evaluate(&manifest, |r| observation(&joints[&r.image]), &Variant(ing), &indicatif::ProgressBar::hidden());
+    let observations: Vec<Observation> = manifest.iter().map(|r| observation(&joints[&r.image])).collect();
+    let outcomes = evaluate(&manifest, &observations, &Variant(ing));
     let s = mimic_eval::Summary::new("", "", "", &outcomes);
     std::array::from_fn(|k| s.overall.vs_truth.mae_deg(k).unwrap())
 }
 
+/// Scaled orthography leaves perspective error on perfect landmarks, but far less than the
+/// paper's formulas, whose branch switches flip on perfect input (forearm rotation).
 #[test]
-fn perspective_lifting_recovers_true_angles_from_perfect_landmarks() {
-    let focal = read_joints().values().next().unwrap().focal_px;
-    // The geometric ingredients only (the elbow's noise-bias correction shrinks exact bends by
-    // up to their assumed uncertainty, which perfect landmarks do not have).
-    let perspective = mae(Ingredients {
-        focal_px: Some(focal),
-        perspective_all_angles: true,
-        elbow_noise_debias: false,
-        ..Ingredients::default()
-    });
-    let perspective_debiased =
-        mae(Ingredients { focal_px: Some(focal), perspective_all_angles: true, ..Ingredients::default() });
+fn improved_formulations_beat_the_papers_on_perfect_landmarks() {
     let orthographic = mae(Ingredients::default());
     let paper = mae(Ingredients::none());
-    eprintln!("perfect landmarks, MAE vs truth: paper {paper:.2?}, improved {orthographic:.2?}, improved + perspective {perspective:.2?} (with the elbow's bias correction {perspective_debiased:.2?})");
-    // With the camera's focal length the geometry is exact up to the lift's conditioning.
-    assert!(perspective.iter().all(|e| *e < 1.0), "{perspective:?}");
-    // The bias correction costs about a degree of elbow bend on perfect landmarks, nothing else.
-    assert!(perspective_debiased[2] < 1.5, "{perspective_debiased:?}");
-    for k in [0, 1, 3, 4] {
-        assert!((perspective_debiased[k] - perspective[k]).abs() < 0.1, "{perspective_debiased:?}");
-    }
-    // Scaled orthography leaves perspective error, but far less than the paper's formulas,
-    // whose branch switches flip on perfect input (forearm rotation).
+    eprintln!("perfect landmarks, MAE vs truth: paper {paper:.2?}, improved {orthographic:.2?}");
     let mean = |a: &[f64; 5]| a.iter().sum::<f64>() / 5.0;
     assert!(mean(&orthographic) < 0.7 * mean(&paper), "{orthographic:?} vs {paper:?}");
     assert!(paper[3] > 2.0 * orthographic[3]);

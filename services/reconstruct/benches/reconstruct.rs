@@ -40,22 +40,20 @@ fn frame_bench<M: Measurement + 'static>(c: &mut Criterion<M>, clock: &str) {
             })
         });
     }
-    // The improved method's costlier ingredients, each against what it replaced: the exact depth
-    // fusion against the linearised one, and the default's second lift (shoulder pitch from the
-    // partner-bound lift) against one lift.
-    use mimic_reconstruct::improved::{reconstruct_with, DepthMagnitude, Ingredients};
+    // The improved method's costlier ingredient against one lift: the default's second lift
+    // (shoulder pitch from the bilateral lift).
+    use mimic_reconstruct::improved::{reconstruct_with, Ingredients};
     let opts = ReconstructOptions::default();
-    for (label, ing) in [
-        ("linearised depth fusion", Ingredients { depth_magnitude: DepthMagnitude::Fused, ..Default::default() }),
-        ("pitch from the same lift", Ingredients { pitch_partner_bound: None, ..Default::default() }),
-    ] {
-        c.bench_function(&format!("{clock}: improved, {label}, reconstruct + map, image landmarks"), |b| {
+    let ing = Ingredients { pitch_bilateral_lift: false, ..Default::default() };
+    c.bench_function(
+        &format!("{clock}: improved, pitch from the same lift, reconstruct + map, image landmarks"),
+        |b| {
             b.iter(|| {
                 let angles = reconstruct_with(black_box(&frame.pose), Some(black_box(&frame.hands)), &opts, &ing);
                 black_box(mapper.map(&angles))
             })
-        });
-    }
+        },
+    );
     let opts = ReconstructOptions::paper();
     c.bench_function(&format!("{clock}: paper reconstruct only, both arms, hands, image landmarks"), |b| {
         b.iter(|| reconstruct(black_box(&frame.pose), Some(black_box(&frame.hands)), &opts))

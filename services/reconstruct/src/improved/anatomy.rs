@@ -52,7 +52,7 @@ pub const RANGE_COST_CAP: f64 = 3.0;
 
 /// Which of an arm's two lifted depth differences are flipped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct SignFlip {
+pub(crate) struct SignFlip {
     pub upper_arm: bool,
     pub forearm: bool,
 }
@@ -70,7 +70,7 @@ impl SignFlip {
 /// Flips an arm's depth differences in place (image z, units of image width): the elbow mirrored
 /// in depth about the shoulder, the wrist about the elbow; the points below each move with it
 /// (a matched hand follows the pose wrist when it is substituted).
-pub fn flip_arm_depth(pose: &mut PoseLandmarks, idx: ArmIndices, flip: SignFlip) {
+pub(crate) fn flip_arm_depth(pose: &mut PoseLandmarks, idx: ArmIndices, flip: SignFlip) {
     let lm = &mut pose.landmarks;
     // The knuckle points of this arm's pose hand: 17/19/21 (left) or 18/20/22 (right).
     let hand = [idx.pinky, idx.index, idx.index + 2];
@@ -90,11 +90,11 @@ pub fn flip_arm_depth(pose: &mut PoseLandmarks, idx: ArmIndices, flip: SignFlip)
 
 /// The world landmarks' evidence on an arm's two depth signs.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SignEvidence {
+pub(crate) struct SignEvidence {
     /// Per limb (upper arm, forearm): the world landmarks' signed out-of-plane sine w and the
     /// lifted one's magnitude m.
-    pub world_sine: [f64; 2],
-    pub lifted_sine: [f64; 2],
+    pub(crate) world_sine: [f64; 2],
+    pub(crate) lifted_sine: [f64; 2],
 }
 
 impl SignEvidence {
@@ -143,7 +143,7 @@ fn smoothstep(t: f64) -> f64 {
 }
 
 /// Cost (nats) of an excess over a range limit (degrees).
-pub fn excess_cost(excess_deg: f64) -> f64 {
+fn excess_cost(excess_deg: f64) -> f64 {
     if excess_deg > 0.0 {
         (0.5 * (excess_deg / RANGE_SIGMA_DEG).powi(2)).min(RANGE_COST_CAP)
     } else {
@@ -155,7 +155,7 @@ pub fn excess_cost(excess_deg: f64) -> f64 {
 /// pronation only for a bent arm (weight rising over the straight-arm blend `straight_blend_deg`
 /// of the elbow's deviation from straight); forearm and wrist count only where the palm comes from
 /// a matched hand (the pose's own knuckles do not resolve it).
-pub fn penalty(a: &PaperArmAngles, points: &ArmPoints, straight_blend_deg: (f64, f64)) -> f64 {
+pub(crate) fn penalty(a: &PaperArmAngles, points: &ArmPoints, straight_blend_deg: (f64, f64)) -> f64 {
     let mut cost = 0.0;
     let v_la = points.upper_arm();
     let n = v_la.norm();
@@ -189,7 +189,7 @@ pub fn penalty(a: &PaperArmAngles, points: &ArmPoints, straight_blend_deg: (f64,
 /// and capped at [`RANGE_COST_CAP`]; `sigma_deg` s is the elbow's 2D uncertainty
 /// ([`super::elbow_sigma_deg`]). A straight-looking arm then prefers the depth signs that keep it
 /// straight in 3D (the same sign for both limbs) unless the evidence says otherwise.
-pub fn generic_view_cost(bend3_deg: f64, bend2_deg: f64, sigma_deg: f64) -> f64 {
+pub(crate) fn generic_view_cost(bend3_deg: f64, bend2_deg: f64, sigma_deg: f64) -> f64 {
     if !(bend3_deg.is_finite() && bend2_deg.is_finite() && sigma_deg > 0.0) {
         return 0.0;
     }
@@ -206,7 +206,7 @@ pub const TEMPORAL_PRIOR_MAX_GAP_S: f64 = 0.5;
 
 /// An arm's chosen limb directions (prepared frame: torso yaw removed, right arm mirrored), unit.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct ArmDirections {
+pub(crate) struct ArmDirections {
     pub upper_arm: Option<Vec3>,
     pub forearm: Option<Vec3>,
 }
@@ -223,7 +223,7 @@ impl ArmDirections {
 
 /// The previous frame's directions and the time since it, for [`super::reconstruct_with_prior`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TemporalPrior {
+pub(crate) struct TemporalPrior {
     /// Indexed by [`Arm::index`].
     pub previous: [ArmDirections; 2],
     pub dt_s: f64,

@@ -37,6 +37,23 @@ fn exact() -> Ingredients {
     Ingredients { elbow_noise_debias: false, ..Ingredients::default() }
 }
 
+/// The forward model's limb lengths per torso height, as its T-pose image shows them (both sides'
+/// image lengths averaged): a perfect length prior.
+fn known() -> lift::KnownLengths {
+    let (pose, _) = frame(&ArmTarget::table_row(1).unwrap(), 0.0, false);
+    let (w, h) = (pose.image_width as f64, pose.image_height as f64);
+    let p = |i: usize| [pose.landmarks[i].x as f64 * w, pose.landmarks[i].y as f64 * h];
+    let d = |a: usize, b: usize| (p(b)[0] - p(a)[0]).hypot(p(b)[1] - p(a)[1]);
+    let mid = |a: usize, b: usize| [(p(a)[0] + p(b)[0]) / 2.0, (p(a)[1] + p(b)[1]) / 2.0];
+    let (s, hp) = (mid(11, 12), mid(23, 24));
+    let torso = (s[0] - hp[0]).hypot(s[1] - hp[1]);
+    lift::KnownLengths {
+        upper_arm_per_torso: (d(11, 13) + d(12, 14)) / 2.0 / torso,
+        forearm_per_torso: (d(13, 15) + d(14, 16)) / 2.0 / torso,
+        shoulder_width_per_torso: d(11, 12) / torso,
+    }
+}
+
 fn frame(t: &ArmTarget, yaw_deg: f64, mirrored: bool) -> (PoseLandmarks, HandLandmarks) {
     let placement = Placement { yaw_deg, mirrored, ..Placement::default() };
     let f = synthesize(t, t, &BodyModel::default(), &placement).unwrap();
@@ -126,8 +143,8 @@ fn pose_only_round_trip_uses_the_pose_knuckles() {
 }
 
 /// Without a hand the wrist bend is the neutral 180 (a flexed wrist is not seen) and flagged by
-/// the arm's PoseOnly source; forearm rotation keeps the pose palm's estimate unless its gating
-/// is on; with the hand the flexion is measured exactly.
+/// the arm's PoseOnly source; forearm rotation keeps the pose palm's estimate; with the hand the
+/// flexion is measured exactly.
 #[test]
 fn unobserved_wrist_reports_neutral_and_observed_wrist_is_exact() {
     let t = ArmTarget::new(45.0, 135.0, 180.0, 0.0, 240.0);
@@ -142,48 +159,25 @@ fn unobserved_wrist_reports_neutral_and_observed_wrist_is_exact() {
         assert!(circ(ArmJoint::ForearmRotation, set.get_deg(ArmJoint::ForearmRotation).unwrap(), 0.0) < 0.1);
         assert!((set.get_deg(ArmJoint::ElbowBend).unwrap() - 180.0).abs() < 0.1);
     }
-    let gated = reconstruct_with(&pose, None, &opts, &Ingredients { neutral_unobserved_forearm: true, ..exact() });
-    for arm in Arm::BOTH {
-        assert!((gated.arm(arm).get_deg(ArmJoint::ForearmRotation).unwrap() - 180.0).abs() < 1e-4);
-    }
     let with_hands = reconstruct_with(&pose, Some(&hands), &opts, &exact());
     assert!(errors(&with_hands, &t).iter().all(|e| *e < 0.1));
     // No forearm, no neutral: the gating never invents an arm.
     let none =
         PaperArmAngles { elbow_bend: None, forearm_rotation: Some(1.0), wrist_bend: Some(2.0), ..Default::default() };
-    let g = gate_unobserved_palm(&none, true, true);
-    assert_eq!((g.forearm_rotation, g.wrist_bend), (None, None));
+    let g = gate_unobserved_wrist(&none);
+    assert_eq!((g.forearm_rotation, g.wrist_bend), (Some(1.0), None));
 }
 
-/// The neutral angles are the robot's resting wrist: config/nico.toml maps them onto each wrist
+/// The neutral wrist bend is the robot's resting wrist: config/nico.toml maps it onto each wrist
 /// joint's `neutral_deg`.
 #[test]
 fn unobserved_neutral_angles_map_to_nicos_neutral_wrist() {
     let nico = mimic_nico::NicoConfig::load_default().expect("config/nico.toml");
-    for (name, neutral_rad) in [
-        ("l_wrist_z", UNOBSERVED_FOREARM_ROTATION_RAD),
-        ("r_wrist_z", UNOBSERVED_FOREARM_ROTATION_RAD),
-        ("l_wrist_x", UNOBSERVED_WRIST_BEND_RAD),
-        ("r_wrist_x", UNOBSERVED_WRIST_BEND_RAD),
-    ] {
+    for (name, neutral_rad) in [("l_wrist_x", UNOBSERVED_WRIST_BEND_RAD), ("r_wrist_x", UNOBSERVED_WRIST_BEND_RAD)] {
         let joint = nico.joints.iter().find(|j| j.name == name).expect(name);
         let motor = crate::mapping::linear_map_deg(joint, neutral_rad.to_degrees());
         assert!((motor - joint.neutral_deg).abs() < 1e-9, "{name}: {motor} vs {}", joint.neutral_deg);
     }
-}
-
-/// Of two palm solutions the one nearer the neutral forearm rotation wins, with its wrist bend.
-#[test]
-fn nearest_neutral_solution_by_hand() {
-    let a = PaperArmAngles { forearm_rotation: Some(20f64.to_radians()), wrist_bend: Some(1.0), ..Default::default() };
-    let b = PaperArmAngles { forearm_rotation: Some(200f64.to_radians()), wrist_bend: Some(2.0), ..Default::default() };
-    assert_eq!(nearest_neutral_solution(&a, &b), b);
-    assert_eq!(nearest_neutral_solution(&b, &a), b);
-    // Circular: 350 is 170 from neutral, 20 is 160.
-    let c = PaperArmAngles { forearm_rotation: Some(350f64.to_radians()), ..Default::default() };
-    assert_eq!(nearest_neutral_solution(&c, &a), a);
-    let unknown = PaperArmAngles { forearm_rotation: None, ..Default::default() };
-    assert_eq!(nearest_neutral_solution(&a, &unknown), a);
 }
 
 #[test]
@@ -288,109 +282,50 @@ fn degrades_gracefully_with_noise_and_beats_the_paper_under_depth_noise() {
     assert!(ours_z < 0.6 * paper_z, "ours {ours_z} paper {paper_z}");
 }
 
+/// The depth fusion: agreeing noise-free evidence gives its depth; near the image plane the
+/// length's bound holds against a world angle that says the limb points out of it; it is the
+/// minimum of its cost, found against a dense search; a limb pointing at the camera gets its
+/// length, a limb without length no depth.
 #[test]
-fn knuckle_line_constraint_by_hand() {
-    // Forearm pointing straight at the camera: the knuckle line must be in the image plane,
-    // whatever depth the hand model gave it; the knuckles' mean depth is kept.
-    let (mut i, mut p) = ([10.0, 0.0, 4.0], [0.0, 0.0, -2.0]);
-    constrain_knuckle_line([0.0, 0.0, -1.0], &mut i, &mut p);
-    assert!((i[2] - p[2]).abs() < 1e-12 && (i[2] + p[2] - 2.0).abs() < 1e-12, "{i:?} {p:?}");
-    // Forearm in the image plane: no information, the hand's depth stays.
-    let (mut i, mut p) = ([10.0, 0.0, 4.0], [0.0, 0.0, -2.0]);
-    constrain_knuckle_line([0.0, 1.0, 0.0], &mut i, &mut p);
-    assert_eq!((i[2], p[2]), (4.0, -2.0));
-    // Forearm at 45 degrees out of the plane along x: u = (10, 0, uz) with u.f = 0 -> uz = 10
-    // for f = (1, 0, -1); blended half and half with the hand's 6.
-    let (mut i, mut p) = ([10.0, 0.0, 4.0], [0.0, 0.0, -2.0]);
-    constrain_knuckle_line([1.0, 0.0, -1.0], &mut i, &mut p);
-    assert!(((i[2] - p[2]) - 8.0).abs() < 1e-12, "{i:?} {p:?}");
-}
-
-#[test]
-fn fused_depth_trusts_each_source_where_it_is_well_conditioned() {
-    use super::lift::{depth_magnitude, fused_depth};
-    // Limb pointing nearly at the camera (d small): the length is well conditioned.
-    let (l, d) = (100.0, 10.0);
-    let f = fused_depth(l, d, 5.0f64.atan()); // the world slope says 50, the length says ~99.5
-    assert!((f - depth_magnitude(l, d)).abs() < 5.0, "{f}");
-    // Limb near the image plane (d close to L): the slope is well conditioned.
-    let (l, d) = (100.0, 99.0);
-    let f = fused_depth(l, d, 0.3f64.atan()); // slope says 29.7, length says 14.1
-    assert!((f - 29.7).abs() < 5.0, "{f}");
-    // Agreeing sources give their common value.
-    let f = fused_depth(100.0, 60.0, (80.0f64 / 60.0).atan());
-    assert!((f - 80.0).abs() < 1e-9, "{f}");
-    // World limb pointing straight at the camera: its slope is undefined, the length decides.
-    let f = fused_depth(100.0, 0.0, std::f64::consts::FRAC_PI_2);
-    assert!((f - 100.0).abs() < 1e-6, "{f}");
-}
-
-/// The exact fusion: agreeing noise-free evidence gives its depth; near the image plane the
-/// length's bound holds against a world angle that says the limb points out of it (where the
-/// linearised fusion follows the world), less so the noisier the image length; it is the minimum
-/// of its cost, found against a dense search; a limb pointing at the camera gets its length.
-#[test]
-fn exact_fusion_keeps_the_length_bound_near_the_image_plane() {
-    use lift::{fused_depth, fused_depth_exact, LENGTH_REL_SIGMA, WORLD_SLOPE_SIGMA_RAD};
+fn depth_fusion_keeps_the_length_bound_near_the_image_plane() {
+    use lift::{fused_depth, LENGTH_REL_SIGMA, WORLD_SLOPE_SIGMA_RAD};
     let (l, t) = (100.0, 40f64.to_radians());
     let d = l * t.cos();
-    assert!((fused_depth_exact(l, d, t, 0.0) - d * t.tan()).abs() < 1e-6);
-    assert!((fused_depth_exact(l, d, t, 5.0) - d * t.tan()).abs() < 1e-6);
+    assert!((fused_depth(l, d, t) - d * t.tan()).abs() < 1e-6);
     // As long in the image as its length, the world says 30 degrees out of the plane.
     let w = 30f64.to_radians();
-    let linear = fused_depth(l, l, w);
-    assert!(linear > 0.95 * l * w.tan(), "{linear}");
-    let (sharp, noisy) = (fused_depth_exact(l, l, w, 0.0), fused_depth_exact(l, l, w, 15.0));
-    assert!(sharp < 0.8 * l * w.tan() && sharp < noisy && noisy < linear, "{sharp} {noisy} {linear}");
-    for sigma_d in [0.0, 8.0] {
-        let cost = |t: f64, d: f64, w: f64| {
-            let var = (LENGTH_REL_SIGMA * l * t.cos()).powi(2) + f64::max(sigma_d, 1e-6 * l).powi(2);
-            (d - l * t.cos()).powi(2) / var + ((t - w) / WORLD_SLOPE_SIGMA_RAD).powi(2)
-        };
-        for (d, w_deg) in [(100.0, 30.0), (60.0, 0.0), (99.0, 60.0), (20.0, 85.0), (80.0, 10.0), (105.0, 20.0)] {
-            let w = f64::to_radians(w_deg);
-            let m = fused_depth_exact(l, d, w, sigma_d);
-            // The elevation it chose, from its depth and its length estimate's projection.
-            let best =
-                (0..=90_000).map(|k| (k as f64 * 1e-3).to_radians()).map(|t| cost(t, d, w)).fold(f64::MAX, f64::min);
-            let chosen = (0..=90_000)
-                .map(|k| (k as f64 * 1e-3).to_radians())
-                .filter(|t| {
-                    let (s, c) = t.sin_cos();
-                    let (sl, sd) = (LENGTH_REL_SIGMA * l, f64::max(sigma_d, 1e-6 * l));
-                    let lh = (l / (sl * sl) + d * c / (sd * sd)) / (1.0 / (sl * sl) + c * c / (sd * sd));
-                    (lh * s - m).abs() < 0.05
-                })
-                .map(|t| cost(t, d, w))
-                .fold(f64::MAX, f64::min);
-            assert!(chosen <= best + 1e-3, "sigma_d {sigma_d} d {d} w {w_deg}: {chosen} vs {best}");
-        }
+    assert!(fused_depth(l, l, w) < 0.8 * l * w.tan(), "{}", fused_depth(l, l, w));
+    let sd = 1e-6 * l;
+    let cost = |t: f64, d: f64, w: f64| {
+        let var = (LENGTH_REL_SIGMA * l * t.cos()).powi(2) + sd * sd;
+        (d - l * t.cos()).powi(2) / var + ((t - w) / WORLD_SLOPE_SIGMA_RAD).powi(2)
+    };
+    for (d, w_deg) in [(100.0, 30.0), (60.0, 0.0), (99.0, 60.0), (20.0, 85.0), (80.0, 10.0), (105.0, 20.0)] {
+        let w = f64::to_radians(w_deg);
+        let m = fused_depth(l, d, w);
+        // The elevation it chose, from its depth and its length estimate's projection.
+        let best = (0..=90_000).map(|k| (k as f64 * 1e-3).to_radians()).map(|t| cost(t, d, w)).fold(f64::MAX, f64::min);
+        let chosen = (0..=90_000)
+            .map(|k| (k as f64 * 1e-3).to_radians())
+            .filter(|t| {
+                let (s, c) = t.sin_cos();
+                let sl = LENGTH_REL_SIGMA * l;
+                let lh = (l / (sl * sl) + d * c / (sd * sd)) / (1.0 / (sl * sl) + c * c / (sd * sd));
+                (lh * s - m).abs() < 0.05
+            })
+            .map(|t| cost(t, d, w))
+            .fold(f64::MAX, f64::min);
+        assert!(chosen <= best + 1e-3, "d {d} w {w_deg}: {chosen} vs {best}");
     }
-    assert!((fused_depth_exact(l, 0.0, 1.5, 0.0) - l).abs() < 1e-3);
-    assert!((fused_depth_exact(l, 0.0, 1.5, 5.0) - l).abs() < 0.005 * l);
-    // Degenerate input (no length) falls back to the linearised fusion.
-    assert_eq!(fused_depth_exact(0.0, 10.0, 0.3, 1.0).to_bits(), fused_depth(0.0, 10.0, 0.3).to_bits());
+    assert!((fused_depth(l, 0.0, 1.5) - l).abs() < 1e-3);
+    assert_eq!(fused_depth(0.0, 10.0, 0.3), 0.0);
 }
 
+/// The known-lengths test double the sign tests use: with the forward model's lengths the round
+/// trip is exact although the world landmarks' forearms are 20% short.
 #[test]
-fn t_pose_calibration_measures_the_body_and_lifts_exactly() {
-    use crate::forward::BodyModel;
-    let body = BodyModel::default();
-    let (pose, hands) = frame(&ArmTarget::table_row(1).unwrap(), 0.0, false);
-    let c = BodyCalibration::from_t_pose(&pose).unwrap();
-    // Torso image height: shoulders at y 0, hips at torso_m (the forward model is orthographic).
-    assert!((c.upper_arm_per_torso - body.upper_arm_m / body.torso_m).abs() < 1e-4, "{c:?}");
-    assert!((c.forearm_per_torso - body.forearm_m / body.torso_m).abs() < 1e-4);
-    assert!((c.shoulder_width_per_torso - body.shoulder_width_m / body.torso_m).abs() < 1e-4);
-    let _ = hands;
-    // The calibration carries over to other poses and views: exact round trip without the world
-    // landmarks' lengths (they are scrambled here).
-    let ing = Ingredients {
-        calibration: Some(c),
-        calibrated_lengths: true,
-        depth_magnitude: DepthMagnitude::Lengths,
-        ..exact()
-    };
+fn known_lengths_lift_exactly_without_the_world_lengths() {
+    let ing = Ingredients { known_lengths: Some(known()), ..exact() };
     for t in targets() {
         for yaw in [0.0, 30.0, 45.0] {
             let (mut pose, hands) = frame(&t, yaw, false);
@@ -455,28 +390,22 @@ fn palmar_offset_tells_a_right_hand_from_its_depth_mirror() {
     for (tip, x) in [(8, 20.0), (12, 0.0), (16, -18.0), (20, -35.0)] {
         p[tip] = [x, -140.0, -25.0];
     }
-    for cue in [PalmarCue::AllTips, PalmarCue::Thumb, PalmarCue::FingersAndThumb] {
-        let right = lift::palmar_offset(&p, cue).unwrap();
-        assert!(right > 0.1, "{cue:?}: {right}");
-        let mirrored = p.map(|q| [q[0], q[1], -q[2]]);
-        assert!((lift::palmar_offset(&mirrored, cue).unwrap() + right).abs() < 1e-12);
-        // The left hand is the right one mirrored in x: the other sign.
-        let left = p.map(|q| [-q[0], q[1], q[2]]);
-        assert!(lift::palmar_offset(&left, cue).unwrap() < -0.1);
-    }
+    let right = lift::palmar_offset(&p).unwrap();
+    // The weaker of the two cues when they agree: the thumb's 15 of an 85-long palm (the
+    // fingertips' 25); the palm's normal here is along -z times its length.
+    let palm = 85f64;
+    assert!((right - 15.0 / palm).abs() < 1e-9, "{right}");
+    let mirrored = p.map(|q| [q[0], q[1], -q[2]]);
+    assert!((lift::palmar_offset(&mirrored).unwrap() + right).abs() < 1e-12);
+    // The left hand is the right one mirrored in x: the other sign.
+    let left = p.map(|q| [-q[0], q[1], q[2]]);
+    assert!(lift::palmar_offset(&left).unwrap() < -0.1);
     // Degenerate palm: no normal.
-    assert_eq!(lift::palmar_offset(&[[0.0; 3]; 21], PalmarCue::AllTips), None);
-    // The combined cue is the weaker of the two when they agree (here the fingertips' 25 of an
-    // 85-long palm against the thumb's 15), and abstains when they disagree: fingers curled
-    // palmar with the thumb swung dorsal of the palm is not read as a mirrored hand.
-    let both = lift::palmar_offset(&p, PalmarCue::FingersAndThumb).unwrap();
-    let thumb = lift::palmar_offset(&p, PalmarCue::Thumb).unwrap();
-    assert!((both - thumb).abs() < 1e-12 && both < lift::palmar_offset(&p, PalmarCue::AllTips).unwrap());
+    assert_eq!(lift::palmar_offset(&[[0.0; 3]; 21]), None);
+    // Fingers curled palmar with the thumb swung dorsal of the palm: the cues disagree, abstain.
     let mut disagree = p;
     disagree[4][2] = 15.0;
-    assert!(lift::palmar_offset(&disagree, PalmarCue::Thumb).unwrap() < -0.1);
-    assert!(lift::palmar_offset(&disagree, PalmarCue::AllTips).unwrap() > 0.1);
-    assert_eq!(lift::palmar_offset(&disagree, PalmarCue::FingersAndThumb), Some(0.0));
+    assert_eq!(lift::palmar_offset(&disagree), Some(0.0));
 }
 
 /// A forward-model hand with its fingertips and thumb tip curled toward the palmar side of the
@@ -506,7 +435,7 @@ fn curl_tips(hand: &mut mimic_common::samples::Hand, palmar_sign: f64, by: f64, 
 /// still never mirrored while the mirrored one is still repaired.
 #[test]
 fn fingers_and_thumb_check_repairs_a_mirrored_curled_hand_and_keeps_a_correct_one() {
-    let ing = Ingredients { hand_chirality: Some(PalmarCue::FingersAndThumb), ..exact() };
+    let ing = exact();
     let mut rng = Lcg(11);
     for t in targets() {
         for (yaw, mirrored) in [(0.0, false), (30.0, false), (45.0, true)] {
@@ -540,10 +469,7 @@ fn fingers_and_thumb_check_repairs_a_mirrored_curled_hand_and_keeps_a_correct_on
                 for (slot, arm) in [(0usize, Arm::Left), (1, Arm::Right)] {
                     let raw_arm = if mirrored { other_arm(arm) } else { arm };
                     let expected = if raw_arm == Arm::Right { 1.0 } else { -1.0 };
-                    let off =
-                        lift::hand_palmar_offset(&noisy.hands[slot], w as u32, h as u32, PalmarCue::FingersAndThumb)
-                            .unwrap()
-                            * expected;
+                    let off = lift::hand_palmar_offset(&noisy.hands[slot], w as u32, h as u32).unwrap() * expected;
                     assert_eq!(off < -lift::PALMAR_OFFSET_MIN, must_mirror, "{t:?} yaw {yaw} slot {slot}: {off}");
                 }
             }
@@ -568,16 +494,13 @@ fn mirroring_a_hand_twice_is_the_identity_and_keeps_its_2d() {
 /// The forward model's hands are flat (tips in the palm plane): the check must abstain.
 #[test]
 fn hand_chirality_check_keeps_the_exact_round_trip() {
-    for cue in [PalmarCue::AllTips, PalmarCue::Thumb, PalmarCue::FingersAndThumb] {
-        let ing = Ingredients { hand_chirality: Some(cue), ..exact() };
-        for t in targets() {
-            for (yaw, mirrored) in [(0.0, false), (30.0, false), (45.0, true)] {
-                let (pose, hands) = frame(&t, yaw, mirrored);
-                let opts = ReconstructOptions { image_mirrored: mirrored, ..ReconstructOptions::default() };
-                let a = reconstruct_with(&pose, Some(&hands), &opts, &ing);
-                let e = errors(&a, &t);
-                assert!(e.iter().all(|x| *x < 0.1), "{cue:?} {t:?} yaw {yaw} mirrored {mirrored}: {e:?}");
-            }
+    for t in targets() {
+        for (yaw, mirrored) in [(0.0, false), (30.0, false), (45.0, true)] {
+            let (pose, hands) = frame(&t, yaw, mirrored);
+            let opts = ReconstructOptions { image_mirrored: mirrored, ..ReconstructOptions::default() };
+            let a = reconstruct_with(&pose, Some(&hands), &opts, &exact());
+            let e = errors(&a, &t);
+            assert!(e.iter().all(|x| *x < 0.1), "{t:?} yaw {yaw} mirrored {mirrored}: {e:?}");
         }
     }
 }
@@ -689,144 +612,13 @@ fn elbow_debias_lowers_the_straight_arm_bias_under_noise() {
     assert!(bent_on < bent_off + 1.5, "bent arms: {bent_on} with vs {bent_off} without");
 }
 
-#[test]
-fn mirror_solutions_combine_at_the_arc_midpoint() {
-    let deg = |d: f64| Some(d.to_radians());
-    let a = PaperArmAngles {
-        forearm_rotation: deg(350.0),
-        wrist_bend: deg(170.0),
-        elbow_bend: deg(120.0),
-        ..Default::default()
-    };
-    let b = PaperArmAngles {
-        forearm_rotation: deg(30.0),
-        wrist_bend: deg(200.0),
-        elbow_bend: deg(60.0),
-        ..Default::default()
-    };
-    let c = combine_mirror_solutions(&a, &b);
-    // Across 0: the midpoint of the short arc is 10, not 190.
-    assert!((c.forearm_rotation.unwrap().to_degrees() - 10.0).abs() < 1e-9, "{c:?}");
-    assert!((c.wrist_bend.unwrap().to_degrees() - 185.0).abs() < 1e-9);
-    // Angles that do not depend on the palm stay the first solution's.
-    assert_eq!(c.elbow_bend, a.elbow_bend);
-    // Opposite solutions: the midpoint on the side of the neutral 90 degrees.
-    let a = PaperArmAngles { forearm_rotation: deg(0.0), ..Default::default() };
-    let b = PaperArmAngles { forearm_rotation: deg(180.0), ..Default::default() };
-    assert!((combine_mirror_solutions(&a, &b).forearm_rotation.unwrap().to_degrees() - 90.0).abs() < 1e-9);
-    assert!((combine_mirror_solutions(&b, &a).forearm_rotation.unwrap().to_degrees() - 90.0).abs() < 1e-9);
-    // One solution missing: the other.
-    let none = PaperArmAngles::default();
-    assert_eq!(combine_mirror_solutions(&none, &b).forearm_rotation, b.forearm_rotation);
-}
-
-#[test]
-fn mirroring_the_pose_knuckles_twice_is_the_identity_and_keeps_the_2d() {
-    let (pose, _) = frame(&ArmTarget::table_row(3).unwrap(), 30.0, false);
-    let m = mirror_pose_knuckle_depth(&pose);
-    for k in [17, 19, 18, 20] {
-        assert_eq!((m.landmarks[k].x, m.landmarks[k].y), (pose.landmarks[k].x, pose.landmarks[k].y));
-        let wrist = if k % 2 == 1 { 15 } else { 16 };
-        let (before, after) = (pose.landmarks[k].z - pose.landmarks[wrist].z, m.landmarks[k].z - m.landmarks[wrist].z);
-        assert!((before + after).abs() < 1e-6, "{k}: {before} {after}");
-    }
-    let back = mirror_pose_knuckle_depth(&m);
-    assert!(back.landmarks.iter().zip(pose.landmarks.iter()).all(|(a, b)| (a.z - b.z).abs() < 1e-6));
-}
-
-/// The options measured and left off keep the exact round trip where the input determines the
-/// answer: hand depth in the hand's own scale and lifted from its lengths, the partner's image
-/// bound restricted or off, the image length's noise in the depth fusion, on every target; the
-/// pose palm's mirror average on a palm facing the camera (both solutions agree there).
-#[test]
-fn optional_hand_ingredients_keep_the_exact_round_trip() {
-    for ing in [
-        Ingredients { hand_own_scale: true, ..exact() },
-        Ingredients { hand_lift: true, ..exact() },
-        Ingredients { hand_lift_exact: Some(lift::HandLiftScale::Body), ..exact() },
-        Ingredients { hand_lift_exact: Some(lift::HandLiftScale::Hand), ..exact() },
-        Ingredients { partner_image_bound: lift::PartnerBound::FartherOnly, ..exact() },
-        Ingredients { partner_image_bound: lift::PartnerBound::Never, ..exact() },
-        Ingredients { depth_image_length_noise: true, ..exact() },
-    ] {
-        for t in targets() {
-            for yaw in [0.0, 30.0, 45.0] {
-                let (pose, hands) = frame(&t, yaw, false);
-                let a = reconstruct_with(&pose, Some(&hands), &ReconstructOptions::default(), &ing);
-                let e = errors(&a, &t);
-                assert!(e.iter().all(|x| *x < 0.1), "{ing:?} {t:?} yaw {yaw}: {e:?}");
-            }
-        }
-    }
-    let ing = Ingredients { pose_palm_mirror_average: true, ..exact() };
-    let t = ArmTarget::table_row(3).unwrap();
-    let (pose, _) = frame(&t, 0.0, false);
-    let a = reconstruct_with(&pose, None, &ReconstructOptions::default(), &ing);
-    let e = errors(&a, &t);
-    assert!(e.iter().all(|x| *x < 0.1), "{e:?}");
-}
-
-/// The depth's noise-bias correction leaves limbs in the image plane exact (their depth is zero
-/// either way) and shrinks the spurious depth noise gives them.
-#[test]
-fn depth_debias_keeps_in_plane_arms_and_shrinks_their_noise_depth() {
-    let ing = Ingredients { depth_noise_debias: true, ..exact() };
-    let t = ArmTarget::table_row(1).unwrap();
-    let (pose, hands) = frame(&t, 0.0, false);
-    let e = errors(&reconstruct_with(&pose, Some(&hands), &ReconstructOptions::default(), &ing), &t);
-    assert!(e.iter().all(|x| *x < 0.1), "{e:?}");
-    // With 2D noise the upper arms' lifted depth is smaller with the correction.
-    let params = |depth_noise_debias| {
-        Ingredients {
-            depth_magnitude: DepthMagnitude::Fused,
-            partner_image_bound: lift::PartnerBound::Always,
-            depth_noise_debias,
-            ..exact()
-        }
-        .lift_params()
-    };
-    let mut rng = Lcg(3);
-    let (mut with, mut without) = (0.0, 0.0);
-    for _ in 0..20 {
-        let (mut pose, _) = frame(&t, 0.0, false);
-        for l in pose.landmarks.iter_mut() {
-            l.x += (6.0 * rng.next() / pose.image_width as f64) as f32;
-            l.y += (6.0 * rng.next() / pose.image_height as f64) as f32;
-        }
-        let dz = |p: &PoseLandmarks| {
-            (p.landmarks[13].z - p.landmarks[11].z).abs() + (p.landmarks[14].z - p.landmarks[12].z).abs()
-        };
-        with += dz(&lift::lift_pose(&pose, &params(true)).unwrap());
-        without += dz(&lift::lift_pose(&pose, &params(false)).unwrap());
-    }
-    assert!(with < without, "{with} vs {without}");
-}
-
-#[test]
-fn debias_about_a_centre_by_hand() {
-    let s = 10f64.to_radians();
-    // Roll 150 with sigma 10 -> 180 - sqrt(30^2 - 10^2); the side of the centre is kept.
-    let r = debias_about(150f64.to_radians(), PI, s).to_degrees();
-    assert!((r - (180.0 - 800f64.sqrt())).abs() < 1e-9, "{r}");
-    let r = debias_about(210f64.to_radians(), PI, s).to_degrees();
-    assert!((r - (180.0 + 800f64.sqrt())).abs() < 1e-9, "{r}");
-    // Within the noise of the centre: the centre; no uncertainty: unchanged.
-    assert_eq!(debias_about(PI - 0.5 * s, PI, s), PI);
-    assert_eq!(debias_about(2.0, PI, 0.0), 2.0);
-    // The elbow's correction is the same about a straight arm.
-    assert!((debias_about(2.0, PI, s) - debias_elbow(2.0, s)).abs() < 1e-12);
-}
-
 /// Weak, wrong-signed world evidence on one limb (its world depth difference reversed and cut to a
-/// quarter, as MediaPipe's often reads an arm out of the image plane) with exact lengths (a T-pose
-/// calibration, depth magnitudes from the lengths): the world's sign puts the forearm outside its
+/// quarter, as MediaPipe's often reads an arm out of the image plane) with exact lengths (the
+/// known-lengths test double, depth magnitudes from the lengths): the world's sign puts the forearm outside its
 /// pronation range, the anatomical choice recovers the posture exactly.
 #[test]
 fn anatomical_signs_repair_weak_wrong_world_signs() {
-    let tp = ArmTarget::table_row(1).unwrap();
-    let cal = BodyCalibration::from_t_pose(&frame(&tp, 0.0, false).0);
-    let base =
-        Ingredients { depth_magnitude: DepthMagnitude::Lengths, calibration: cal, calibrated_lengths: true, ..exact() };
+    let base = Ingredients { known_lengths: Some(known()), ..exact() };
     let opts = ReconstructOptions::default();
     let cases = [
         (ArmTarget::new(30.0, 100.0, 60.0, 60.0, 180.0), anatomy::SignFlip { upper_arm: false, forearm: true }),
@@ -947,10 +739,7 @@ fn reverse_world_depth(pose: &mut PoseLandmarks, raw: Arm) {
 #[test]
 fn sign_tracker_keeps_the_previous_frames_side_against_weak_evidence() {
     let t = ArmTarget::new(90.0, 150.0, 180.0, 180.0, 180.0);
-    let tp = ArmTarget::table_row(1).unwrap();
-    let cal = BodyCalibration::from_t_pose(&frame(&tp, 0.0, false).0);
-    let ing =
-        Ingredients { depth_magnitude: DepthMagnitude::Lengths, calibration: cal, calibrated_lengths: true, ..exact() };
+    let ing = Ingredients { known_lengths: Some(known()), ..exact() };
     let opts = ReconstructOptions::default();
     let (good, hands) = frame(&t, 0.0, false);
     let mut bad = good;
@@ -1025,17 +814,6 @@ fn sign_tracker_holds_a_lost_hands_palm_and_fades_it() {
     }
 }
 
-/// A body with Winter's (2009) segment proportions ([`lift::UPPER_ARM_PER_TORSO`],
-/// [`lift::FOREARM_PER_TORSO`]): the anthropometric length is then the true one.
-fn winter_body() -> BodyModel {
-    let b = BodyModel::default();
-    BodyModel {
-        upper_arm_m: lift::UPPER_ARM_PER_TORSO * b.torso_m,
-        forearm_m: lift::FOREARM_PER_TORSO * b.torso_m,
-        ..b
-    }
-}
-
 /// The world landmarks' arms shortened by `k` about their shoulders (MediaPipe's world upper arm
 /// is about 0.8 of the true length relative to its torso), image landmarks unchanged.
 fn shorten_world_arms(pose: &mut PoseLandmarks, k: f32) {
@@ -1057,92 +835,14 @@ fn shorten_world_arm(pose: &mut PoseLandmarks, arm: Arm, k: f32) {
     }
 }
 
+/// Shoulder pitch from the lift with bilateral lengths, every other angle from the own world
+/// lengths (the default): on noisy landmarks of a turned body with short world arms (MediaPipe's)
+/// and the right arm in the image plane (its image length bounds the left's), pitch is the
+/// bilateral lift's and every other angle the own lift's (without the option, pitch too).
 #[test]
-fn anthropometric_lengths_by_hand() {
-    // Equal relative uncertainties: nearly the mean, pulled toward the shorter (tighter) one.
-    let l = lift::fuse_lengths(0.8, 0.1, 1.0, 0.1);
-    let (wa, wb) = (1.0 / 0.08f64.powi(2), 1.0 / 0.1f64.powi(2));
-    assert!((l - (wa * 0.8 + wb) / (wa + wb)).abs() < 1e-12 && l > 0.8 && l < 0.9, "{l}");
-    // Agreeing estimates are kept exactly.
-    assert!((lift::fuse_lengths(0.3, 0.1, 0.3, 0.2) - 0.3).abs() < 1e-15);
-    // Winter's proportions of a 0.5 m torso; nothing for the shoulder line or the hands.
-    let t = ArmTarget::table_row(1).unwrap();
-    let f = synthesize(&t, &t, &winter_body(), &Placement::default()).unwrap();
-    let torso = lift::torso_px(&f.pose).unwrap();
-    let ua = lift::anthropometric_length_px(&f.pose, 11, 13).unwrap();
-    assert!((ua / torso - 0.186 / 0.288).abs() < 1e-12);
-    assert!((lift::anthropometric_length_px(&f.pose, 14, 16).unwrap() / torso - 0.146 / 0.288).abs() < 1e-12);
-    assert!(lift::anthropometric_length_px(&f.pose, 11, 12).is_none());
-    assert!(lift::anthropometric_length_px(&f.pose, 15, 17).is_none());
-}
-
-/// Noise-free round trip on a body of Winter's proportions, at every view and partner bound;
-/// with the world arms 20% short (MediaPipe's), the anthropometric fusion lifts the out-of-plane
-/// upper arms closer to their true depth than the world lengths alone; graceful under 2D noise.
-#[test]
-fn anthropometric_lengths_round_trip_and_repair_short_world_arms() {
-    let body = winter_body();
-    let frame_of = |t: &ArmTarget, yaw: f64| {
-        let f = synthesize(t, t, &body, &Placement { yaw_deg: yaw, ..Placement::default() }).unwrap();
-        (f.pose, f.hands)
-    };
-    for bound in [lift::PartnerBound::Always, lift::PartnerBound::Never] {
-        let ing =
-            Ingredients { anthropometric_length: true, length_bound: true, partner_image_bound: bound, ..exact() };
-        for t in targets() {
-            for yaw in [0.0, 30.0, 45.0] {
-                let (pose, hands) = frame_of(&t, yaw);
-                let e = errors(&reconstruct_with(&pose, Some(&hands), &ReconstructOptions::default(), &ing), &t);
-                assert!(e.iter().all(|x| *x < 0.1), "{bound:?} {t:?} yaw {yaw}: {e:?}");
-            }
-        }
-    }
-    let params =
-        |anthropometric_length| Ingredients { anthropometric_length, length_bound: true, ..exact() }.lift_params();
-    // Straight arms horizontal and 45 degrees forward (row 7: both limbs out of the image plane),
-    // 2D noise 0 and 4 px.
-    let t = ArmTarget::table_row(7).unwrap();
-    let (clean, _) = frame_of(&t, 0.0);
-    let true_dz = |p: &PoseLandmarks| (p.landmarks[13].z - p.landmarks[11].z).abs() as f64;
-    let want = true_dz(&lift::lift_pose(&clean, &params(false)).unwrap());
-    let mut rng = Lcg(11);
-    for noise_px in [0.0, 4.0] {
-        let (mut with, mut without) = (0.0, 0.0);
-        for _ in 0..20 {
-            let (mut pose, _) = frame_of(&t, 0.0);
-            shorten_world_arms(&mut pose, 0.8);
-            for l in pose.landmarks.iter_mut() {
-                l.x += (noise_px * rng.next() / pose.image_width as f64) as f32;
-                l.y += (noise_px * rng.next() / pose.image_height as f64) as f32;
-            }
-            with += (true_dz(&lift::lift_pose(&pose, &params(true)).unwrap()) - want).abs();
-            without += (true_dz(&lift::lift_pose(&pose, &params(false)).unwrap()) - want).abs();
-        }
-        assert!(with < 0.7 * without, "noise {noise_px}: {with} vs {without}");
-    }
-}
-
-/// Shoulder pitch from the lift with bounded lengths and the partner bound, every other angle
-/// from the own world lengths (the default): on noisy landmarks of a turned body with short world
-/// arms (MediaPipe's) and the right arm in the image plane (its image length bounds the left's),
-/// each angle is the one of its own lift, and without the option (or with the same lift for both)
-/// the result is that lift's alone.
-#[test]
-fn pitch_takes_the_partner_bound_lift_and_the_other_angles_the_own_one() {
+fn pitch_takes_the_bilateral_lift_and_the_other_angles_the_own_one() {
     let split = Ingredients::default();
-    assert_eq!(
-        (split.length_bound, split.partner_image_bound, split.pitch_partner_bound),
-        (false, lift::PartnerBound::Never, Some(lift::PartnerBound::Always))
-    );
-    let never = Ingredients { pitch_partner_bound: None, ..split };
-    let always = Ingredients {
-        length_bound: true,
-        partner_image_bound: lift::PartnerBound::Always,
-        pitch_partner_bound: None,
-        ..split
-    };
-    let bounded = Ingredients { length_bound: true, pitch_partner_bound: None, ..split };
-    let same = Ingredients { length_bound: true, pitch_partner_bound: Some(lift::PartnerBound::Never), ..split };
+    let own = Ingredients { pitch_bilateral_lift: false, ..split };
     let mut rng = Lcg(5);
     let mut pitch_differs = false;
     for mirrored in [false, true] {
@@ -1157,20 +857,23 @@ fn pitch_takes_the_partner_bound_lift_and_the_other_angles_the_own_one() {
                     l.x += (4.0 * rng.next() / pose.image_width as f64) as f32;
                     l.y += (4.0 * rng.next() / pose.image_height as f64) as f32;
                 }
-                let run = |ing: &Ingredients| reconstruct_with(&pose, Some(&hands), &opts, ing);
-                let (s, n, a) = (run(&split), run(&never), run(&always));
-                assert_eq!(run(&same), run(&bounded));
+                let (s, n) = (
+                    reconstruct_with(&pose, Some(&hands), &opts, &split),
+                    reconstruct_with(&pose, Some(&hands), &opts, &own),
+                );
+                // Pitch from the bilateral lift's points directly.
+                let lifted = lift::lift_pose(&pose, lift::LimbLengths::Bilateral).unwrap();
+                let body = prepare::prepare(&lifted, None, &opts).unwrap();
                 for arm in Arm::BOTH {
                     for j in JOINTS {
-                        let (got, want) = (s.arm(arm).get_rad(j), n.arm(arm).get_rad(j));
+                        let (got, other) = (s.arm(arm).get_rad(j), n.arm(arm).get_rad(j));
                         if j != ArmJoint::ShoulderPitch {
-                            assert_eq!(got, want, "{t:?} yaw {yaw} {arm} {j}");
+                            assert_eq!(got, other, "{t:?} yaw {yaw} {arm} {j}");
                             continue;
                         }
-                        // Pitch from the lifted points directly: the full method's up to f32 rounding.
-                        let want = a.arm(arm).get_rad(j).unwrap();
+                        let want = paper::shoulder_pitch(&body.arm(arm).upper_arm()).unwrap() as f32;
                         assert!((got.unwrap() - want).abs() < 1e-5, "{t:?} yaw {yaw} {arm}: {got:?} vs {want}");
-                        pitch_differs |= (want - n.arm(arm).get_rad(j).unwrap()).abs() > 1e-3;
+                        pitch_differs |= (want - other.unwrap()).abs() > 1e-3;
                     }
                 }
             }
@@ -1178,62 +881,6 @@ fn pitch_takes_the_partner_bound_lift_and_the_other_angles_the_own_one() {
     }
     // The two lifts do differ somewhere (the test can fail).
     assert!(pitch_differs);
-}
-
-/// The anatomical hand scale by hand: a straight middle finger chain of 0.2 m in the hand's world
-/// landmarks (bent at the PIP, so the chain, not the wrist-to-tip distance, counts) for a torso
-/// 288 px high is the Winter hand of 108 px, 540 px per metre.
-#[test]
-fn anthropometric_hand_scale_by_hand() {
-    let (_, hands) = frame(&ArmTarget::table_row(1).unwrap(), 0.0, false);
-    let mut hand = hands.hands[0];
-    let set = |h: &mut mimic_common::samples::Hand, i: usize, x: f32, y: f32| {
-        h.world_landmarks_m[i] = mimic_common::samples::Landmark::new(x, y, 0.0);
-    };
-    set(&mut hand, 0, 0.0, 0.0);
-    set(&mut hand, 9, 0.1, 0.0);
-    set(&mut hand, 10, 0.15, 0.0);
-    set(&mut hand, 11, 0.15, 0.03);
-    set(&mut hand, 12, 0.15, 0.05);
-    let s = lift::anthropometric_hand_scale(&hand, 288.0).unwrap();
-    assert!((s - 540.0).abs() < 1e-3, "{s}");
-    assert!(lift::anthropometric_hand_scale(&hand, 0.0).is_none());
-}
-
-/// The exact hand lift: on noise-free hands the depth it gives each landmark is the forward
-/// model's (lengths and world angle agree). A hand model whose depth alone is shallow (world z
-/// halved) is not deepened: its metric lengths shrink with its depth, so the lengths agree with
-/// the shallow angle (why the lift does not repair MediaPipe's shallow hands, eval/RESULTS.md).
-/// Under 2D and depth noise the angles stay within a degree of the default's.
-#[test]
-fn exact_hand_lift_round_trips_and_keeps_a_shallow_hands_depth() {
-    let t = ArmTarget::new(80.0, 70.0, 140.0, 200.0, 170.0);
-    let (pose, hands) = frame(&t, 30.0, false);
-    let px_per_m = lift::torso_scale(&pose).unwrap();
-    let (w, h) = (pose.image_width, pose.image_height);
-    for hand in hands.hands.iter().filter(|x| x.is_present()) {
-        let reference = lift::hand_depth_from_world(hand, w, px_per_m).unwrap();
-        let lifted = lift::hand_depth_lifted_exact(hand, w, h, px_per_m).unwrap();
-        for k in [5, 9, 17] {
-            let (a, b) = (reference.landmarks[k].z, lifted.landmarks[k].z);
-            assert!((a - b).abs() < 1e-4, "landmark {k}: {a} vs {b}");
-        }
-        let mut shallow = *hand;
-        let z0 = shallow.world_landmarks_m[0].z;
-        for q in shallow.world_landmarks_m.iter_mut() {
-            q.z = z0 + 0.5 * (q.z - z0);
-        }
-        let flat = lift::hand_depth_from_world(&shallow, w, px_per_m).unwrap();
-        let deep = lift::hand_depth_lifted_exact(&shallow, w, h, px_per_m).unwrap();
-        for k in [5, 17] {
-            let (truth, f, d) = (reference.landmarks[k].z, flat.landmarks[k].z, deep.landmarks[k].z);
-            assert!((d - f).abs() < 1e-4 && (f - 0.5 * truth).abs() < 1e-4, "landmark {k}: {truth} {f} {d}");
-        }
-    }
-    let default = mean_error(6.0, 0.05, Some(&Ingredients::default()));
-    let exact_lift = Ingredients { hand_lift_exact: Some(lift::HandLiftScale::Body), ..Ingredients::default() };
-    let lifted = mean_error(6.0, 0.05, Some(&exact_lift));
-    assert!(lifted < default + 1.0, "exact hand lift {lifted} vs default {default}");
 }
 
 #[test]
@@ -1258,10 +905,7 @@ fn generic_view_cost_by_hand() {
 #[test]
 fn generic_viewpoint_keeps_a_straight_looking_arm_straight() {
     let t = ArmTarget::new(90.0, 150.0, 180.0, 180.0, 180.0);
-    let tp = ArmTarget::table_row(1).unwrap();
-    let cal = BodyCalibration::from_t_pose(&frame(&tp, 0.0, false).0);
-    let base =
-        Ingredients { depth_magnitude: DepthMagnitude::Lengths, calibration: cal, calibrated_lengths: true, ..exact() };
+    let base = Ingredients { known_lengths: Some(known()), ..exact() };
     let opts = ReconstructOptions::default();
     let (mut pose, _) = frame(&t, 0.0, false);
     for raw in Arm::BOTH {
@@ -1281,8 +925,8 @@ fn generic_viewpoint_keeps_a_straight_looking_arm_straight() {
 
 /// Every angle but shoulder pitch lifts each limb with its own world length (the default): a
 /// left arm whose world limbs alone are short changes the left arm's angles and no right-arm
-/// angle but pitch (whose lift's symmetric lengths couple the arms); with bounded lengths for
-/// every angle the right arm's angles move too.
+/// angle but pitch (whose lift's bilateral lengths couple the arms, as its lifted right elbow
+/// shows).
 #[test]
 fn own_world_lengths_keep_one_arms_length_error_out_of_the_other_arm() {
     let body = BodyModel::default();
@@ -1291,19 +935,20 @@ fn own_world_lengths_keep_one_arms_length_error_out_of_the_other_arm() {
     let mut short_left = f.pose;
     shorten_world_arm(&mut short_left, Arm::Left, 0.8);
     let opts = ReconstructOptions::default();
-    let bounded = Ingredients { length_bound: true, ..Ingredients::default() };
-    for (ing, right_moves) in [(Ingredients::default(), false), (bounded, true)] {
-        let (a, b) = (
-            reconstruct_with(&f.pose, Some(&f.hands), &opts, &ing),
-            reconstruct_with(&short_left, Some(&f.hands), &opts, &ing),
-        );
-        let moved =
-            |arm: Arm, j: ArmJoint| (a.arm(arm).get_rad(j).unwrap() - b.arm(arm).get_rad(j).unwrap()).abs() > 1e-4;
-        assert!(JOINTS.iter().any(|j| moved(Arm::Left, *j)), "left arm unchanged under {ing:?}");
-        let right_moved: Vec<ArmJoint> =
-            JOINTS.iter().copied().filter(|j| *j != ArmJoint::ShoulderPitch && moved(Arm::Right, *j)).collect();
-        assert_eq!(!right_moved.is_empty(), right_moves, "right arm's {right_moved:?} (bounded {})", ing.length_bound);
-    }
+    let (a, b) = (reconstruct(&f.pose, Some(&f.hands), &opts), reconstruct(&short_left, Some(&f.hands), &opts));
+    let moved = |arm: Arm, j: ArmJoint| (a.arm(arm).get_rad(j).unwrap() - b.arm(arm).get_rad(j).unwrap()).abs() > 1e-4;
+    assert!(JOINTS.iter().any(|j| moved(Arm::Left, *j)), "left arm unchanged");
+    let right_moved: Vec<ArmJoint> =
+        JOINTS.iter().copied().filter(|j| *j != ArmJoint::ShoulderPitch && moved(Arm::Right, *j)).collect();
+    assert!(right_moved.is_empty(), "right arm's {right_moved:?}");
+    let elbow_dz = |p: &PoseLandmarks, lengths| {
+        let l = lift::lift_pose(p, lengths).unwrap();
+        l.landmarks[14].z - l.landmarks[12].z
+    };
+    let bilateral = lift::LimbLengths::Bilateral;
+    assert!((elbow_dz(&f.pose, bilateral) - elbow_dz(&short_left, bilateral)).abs() > 1e-4);
+    let own = lift::LimbLengths::OwnWorld;
+    assert_eq!(elbow_dz(&f.pose, own), elbow_dz(&short_left, own));
 }
 
 /// Both shoulder landmarks raised along the torso by `fraction` of the torso's unbiased image
@@ -1352,7 +997,7 @@ fn t_pose_calibration_puts_raised_shoulder_landmarks_back_on_the_joints() {
     assert!(BodyCalibration::from_t_pose(&shrug).is_none());
     // A calibration without offset changes nothing.
     let (pose, hands) = frame(&ArmTarget::table_row(3).unwrap(), 30.0, false);
-    let zero = BodyCalibration { shoulder_drop_per_torso: 0.0, ..c };
+    let zero = BodyCalibration { shoulder_drop_per_torso: 0.0 };
     assert_eq!(
         reconstruct_with(
             &pose,
@@ -1390,7 +1035,7 @@ fn t_pose_detector_wants_straight_arms_out_sideways_facing_the_camera() {
     assert!(!BodyCalibration::is_t_pose(&pose));
     // Mean of calibrations.
     let c = BodyCalibration::from_t_pose(&frame(&t_pose, 0.0, false).0).unwrap();
-    let c2 = BodyCalibration { shoulder_drop_per_torso: c.shoulder_drop_per_torso + 0.02, ..c };
+    let c2 = BodyCalibration { shoulder_drop_per_torso: c.shoulder_drop_per_torso + 0.02 };
     let m = BodyCalibration::mean(&[c, c2]).unwrap();
     assert!((m.shoulder_drop_per_torso - c.shoulder_drop_per_torso - 0.01).abs() < 1e-12);
     assert!(BodyCalibration::mean(&[]).is_none());
