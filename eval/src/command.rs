@@ -1,6 +1,6 @@
 //! `mimic eval` as a library: read the manifests and their landmarks (or our inference, from the
 //! caller), calibrate each body on its T-poses, evaluate the chosen method, and optionally the
-//! ingredient ablation. The command line only parses
+//! ingredient ablation or the leave-one-body-out cross-validation. The command line only parses
 //! its arguments into an [`EvalCommand`] and supplies our perception.
 
 use mimic_common::config::Validate;
@@ -9,6 +9,7 @@ use std::fmt::Write;
 use std::path::{Path, PathBuf};
 
 use crate::ablation::{self, AblationSetup};
+use crate::cross_validate::{self, CrossValidateBy};
 use crate::filtered::{FilteredMethod, SignTrackedMethod};
 use crate::manifest::ManifestRecord;
 use crate::metrics::JOINTS;
@@ -60,6 +61,9 @@ pub struct EvalCommand {
     pub track_signs: bool,
     /// Also the ingredient ablation (ablation.md, ablation.json).
     pub ablation: bool,
+    /// Leave-one-out cross-validation of the improved method's data-chosen settings instead of
+    /// one evaluation ([`cross_validate`]).
+    pub cross_validate: Option<CrossValidateBy>,
     pub show_progress: bool,
 }
 
@@ -93,11 +97,15 @@ impl EvalCommand {
             return Err(usage("--fps must be positive"));
         }
         let improved = self.method == Method::Improved;
-        if (self.track_signs || self.focal_px.is_some() || self.ablation) && !improved {
-            return Err(usage("--track-signs, --focal-px and --ablation apply to --method improved"));
+        if (self.track_signs || self.focal_px.is_some() || self.ablation || self.cross_validate.is_some()) && !improved
+        {
+            return Err(usage("--track-signs, --focal-px, --ablation and --cross-validate apply to --method improved"));
         }
         if (self.track_signs || self.filter.is_some()) && self.manifests.len() > 1 {
             return Err(usage("--track-signs and --filter take the records of one manifest as a sequence"));
+        }
+        if self.cross_validate.is_some() && (self.filter.is_some() || self.track_signs) {
+            return Err(usage("--cross-validate evaluates single images (no --filter, --track-signs)"));
         }
         Ok(())
     }
@@ -177,6 +185,28 @@ pub fn run(cmd: &EvalCommand, observe: impl FnMut(&ManifestRecord, &Path) -> Obs
         focal_px: cmd.focal_px,
         track_signs_fps: cmd.track_signs.then_some(cmd.fps),
     };
+    if let Some(by) = cmd.cross_validate {
+        let cv = cross_validate::run(&manifest, &observations, &cross_validate::candidates(), &setup, by);
+        let job = EvalJob {
+            manifest_label: cmd.manifest_label(),
+            landmarks_label: cmd.landmarks_label(),
+            method_name: cv.method_name(),
+            method: &ReconstructMethod(opts),
+            out_dir: cmd.out_dir.clone(),
+            font: cmd.font.clone(),
+        };
+        let out = crate::write_outcomes(&job, cv.held_out_outcomes())?;
+        warn_figures(&out);
+        let table = cv.markdown();
+        let md = cmd.out_dir.join("cross_validation.md");
+        crate::write_file(&md, &format!("# Leave-one-{by}-out cross-validation (MAE vs truth, degrees)\n\n{table}"))?;
+        let json = cmd.out_dir.join("cross_validation.json");
+        crate::write_file(&json, &cv.json())?;
+        let _ = write!(text, "{table}");
+        let _ = writeln!(text, "wrote {}, {} and {}", md.display(), json.display(), out.results_json.display());
+        return Ok(text);
+    }
+
     let improved_variant = ImprovedVariant {
         opts,
         ingredients: Ingredients { focal_px: cmd.focal_px, ..Default::default() },

@@ -7,6 +7,7 @@
 
 pub mod ablation;
 pub mod command;
+pub mod cross_validate;
 pub mod evaluate;
 pub mod filtered;
 pub mod manifest;

@@ -158,3 +158,46 @@ fn records_without_a_body_are_not_calibrated() {
     let cal = mimic_eval::variant::t_pose_calibrations(&c.manifest, &c.observations);
     assert!(cal.by_body.is_empty() && cal.images.is_empty(), "{:?}", cal.images);
 }
+
+/// `mimic eval --cross-validate body` over dev and dev2 (MediaPipe's landmarks): one fold per
+/// body, six in all; the held-out predictions it writes as results.json are each fold's choice on
+/// its own body (its per-body figures are the folds'), and their pooled figures the table's.
+#[test]
+fn cross_validation_over_the_two_sets_holds_out_each_of_the_six_bodies() {
+    let data = mimic_common::config::shared_dir().join("data");
+    let out = tempfile::tempdir().unwrap();
+    let cmd = mimic_eval::command::EvalCommand {
+        manifests: vec![data.join("dev/manifest.jsonl"), data.join("dev2/manifest.jsonl")],
+        landmarks: vec![data.join("dev/mediapipe_reference.jsonl"), data.join("dev2/mediapipe_reference.jsonl")],
+        observer_label: String::new(),
+        method: mimic_reconstruct::Method::Improved,
+        landmark_source: mimic_reconstruct::LandmarkSource::Image,
+        use_hands: true,
+        out_dir: out.path().to_path_buf(),
+        font: mimic_eval::plots::DEFAULT_FONT.into(),
+        focal_px: None,
+        manifest_focal: true,
+        calibration: mimic_eval::command::CalibrationSource::TPoses,
+        filter: None,
+        fps: 30.0,
+        track_signs: false,
+        ablation: false,
+        cross_validate: Some(mimic_eval::cross_validate::CrossValidateBy::Body),
+        show_progress: false,
+    };
+    let text = mimic_eval::command::run(&cmd, |_, _| Observation::Miss { reason: "unused".into() }).unwrap();
+    eprintln!("{text}");
+    let read = |name: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(out.path().join(name)).unwrap()).unwrap()
+    };
+    let (cv, results) = (read("cross_validation.json"), read("results.json"));
+    let folds = cv["folds"].as_array().unwrap();
+    let bodies: Vec<&str> = folds.iter().map(|f| f["held_out"].as_str().unwrap()).collect();
+    assert_eq!(bodies, ["f152", "f168", "f174", "m170", "m183", "m194"]);
+    for f in folds {
+        let body = f["held_out"].as_str().unwrap();
+        assert_eq!(f["held_out_mae_vs_truth_deg"], results["per_body"][body]["mae_vs_truth_deg"], "{body}");
+    }
+    assert_eq!(cv["held_out_mae_vs_truth_deg"], results["mae_vs_truth_deg"]);
+    assert_eq!(results["arms"].as_array().unwrap().len(), 2 * (66 + 132));
+}

@@ -3,6 +3,7 @@
 
 use anyhow::Context;
 use mimic_eval::command::{CalibrationSource, EvalCommand, FilterOverrides};
+use mimic_eval::cross_validate::CrossValidateBy;
 use mimic_eval::Observation;
 use std::path::{Path, PathBuf};
 
@@ -74,6 +75,11 @@ pub struct Args {
     /// Also run the improved method's ingredient ablation (writes ablation.md / ablation.json).
     #[arg(long)]
     pub ablation: bool,
+    /// Leave-one-out cross-validation (`body`): every data-chosen setting of the improved method
+    /// chosen on the other bodies, the held-out body scored (writes cross_validation.md / .json,
+    /// and the held-out predictions as results.json).
+    #[arg(long)]
+    pub cross_validate: Option<CrossValidateBy>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -105,6 +111,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         fps: args.fps,
         track_signs: args.track_signs,
         ablation: args.ablation,
+        cross_validate: args.cross_validate,
         show_progress: !args.quiet,
     };
     let mut inference = if cmd.landmarks.is_empty() {
