@@ -1,7 +1,7 @@
 //! Ablation of the improved method's ingredients: the same dataset under each variant, one
 //! table row per variant (overall MAE vs truth).
 
-use mimic_reconstruct::improved::Ingredients;
+use mimic_reconstruct::improved::{Ingredients, StraightArmDepth};
 use mimic_reconstruct::ReconstructOptions;
 use std::collections::HashMap;
 use std::fmt::Write;
@@ -38,6 +38,10 @@ pub fn variants(video: bool) -> Vec<(String, Ingredients)> {
         ("+ elbow noise-bias correction only".into(), Ingredients { elbow_noise_debias: true, ..none }),
         ("+ neutral wrist without a hand only".into(), Ingredients { neutral_unobserved_wrist: true, ..none }),
         ("+ anatomical depth signs (with lifted depth)".into(), Ingredients { anatomical_signs: true, ..lifted }),
+        (
+            "+ straight-arm depth (with lifted depth)".into(),
+            Ingredients { straight_arm_depth: StraightArmDepth::UpperArm, ..lifted },
+        ),
         ("improved (all)".into(), all),
         ("improved - lifted depth".into(), Ingredients { lift_depth: false, ..all }),
         ("improved - shoulder pitch's own lift".into(), Ingredients { pitch_bilateral_lift: false, ..all }),
@@ -50,6 +54,11 @@ pub fn variants(video: bool) -> Vec<(String, Ingredients)> {
         ("improved - neutral wrist without a hand".into(), Ingredients { neutral_unobserved_wrist: false, ..all }),
         ("improved - anatomical depth signs".into(), Ingredients { anatomical_signs: false, ..all }),
         ("improved - generic viewpoint in the depth signs".into(), Ingredients { generic_view_signs: false, ..all }),
+        ("improved - straight-arm depth".into(), Ingredients { straight_arm_depth: StraightArmDepth::Off, ..all }),
+        (
+            "improved, straight-arm depth for both limbs".into(),
+            Ingredients { straight_arm_depth: StraightArmDepth::BothLimbs, ..all },
+        ),
     ];
     if video {
         v.push(("improved - temporal depth-sign consistency".into(), Ingredients { temporal_signs: false, ..all }));

@@ -3,7 +3,7 @@
 //! is scored with the choice. The held-out figures are what to expect on a person the method has
 //! never seen; the choice on every body is what ships.
 
-use mimic_reconstruct::improved::Ingredients;
+use mimic_reconstruct::improved::{Evidence, Ingredients, StraightArmDepth};
 use std::collections::BTreeSet;
 use std::fmt::Write;
 use std::str::FromStr;
@@ -72,6 +72,23 @@ pub fn candidates() -> Vec<(String, Ingredients)> {
         *on = !*on;
         let sign = if *on { '+' } else { '-' };
         v.push((format!("improved {sign} {name}"), i));
+    }
+    // Straight-arm depth for both limbs is not a candidate: it lowers the mean but raises the
+    // wrist's error on the dev set and the dev sequence (eval/RESULTS.md).
+    v.push((
+        "improved, straight-arm depth off".to_string(),
+        Ingredients { straight_arm_depth: StraightArmDepth::Off, ..all },
+    ));
+    // The lift's two uncertainties, each a step either way.
+    let e = all.evidence;
+    for (name, evidence) in [
+        ("length sigma", Evidence { length_rel_sigma: 0.5 * e.length_rel_sigma, ..e }),
+        ("length sigma", Evidence { length_rel_sigma: 1.5 * e.length_rel_sigma, ..e }),
+        ("world-angle sigma", Evidence { world_angle_sigma_rad: 0.75 * e.world_angle_sigma_rad, ..e }),
+        ("world-angle sigma", Evidence { world_angle_sigma_rad: 1.5 * e.world_angle_sigma_rad, ..e }),
+    ] {
+        let value = if name == "length sigma" { evidence.length_rel_sigma } else { evidence.world_angle_sigma_rad };
+        v.push((format!("improved, {name} {value:.3}"), Ingredients { evidence, ..all }));
     }
     v
 }

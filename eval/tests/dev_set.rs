@@ -70,7 +70,7 @@ fn improved_method_beats_the_paper_on_the_dev_set() {
 }
 
 /// The improved method's MAE vs truth on the dev set with MediaPipe's reference landmarks.
-const IMPROVED_DEV_MAE_DEG: [f64; 5] = [6.460, 18.782, 7.762, 37.676, 17.205];
+const IMPROVED_DEV_MAE_DEG: [f64; 5] = [6.477, 17.436, 5.457, 36.506, 17.205];
 
 /// A set's manifest and landmark file, observed once, and its per-body T-pose calibrations as
 /// `mimic eval` finds them by default (with the images used).
@@ -129,7 +129,7 @@ fn calibrated_improved_method_on_the_dev_set() {
 }
 
 /// [`calibrated_improved_method_on_the_dev_set`]'s MAE vs truth.
-const CALIBRATED_DEV_MAE_DEG: [f64; 5] = [5.38, 18.26, 7.22, 37.21, 17.05];
+const CALIBRATED_DEV_MAE_DEG: [f64; 5] = [5.177, 16.865, 5.234, 36.140, 17.050];
 
 /// The dev sequence shows its body only turned (view 30): the calibration falls back to the
 /// frames nearest to facing the camera among those whose arms look like a T-pose, and every

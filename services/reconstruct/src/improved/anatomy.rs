@@ -22,7 +22,6 @@
 
 use mimic_common::samples::PoseLandmarks;
 
-use super::lift::WORLD_SLOPE_SIGMA_RAD;
 use crate::geom::Vec3;
 use crate::paper::PaperArmAngles;
 use crate::prepare::{ArmIndices, ArmPoints};
@@ -129,9 +128,10 @@ impl SignEvidence {
 
     /// Cost (nats) of flipping: the world sine w ~ N(true sine, sigma^2) with the true sine +m
     /// (the world's sign) or -m (flipped), so flipping costs ((w + m)^2 - (w - m)^2) / (2 sigma^2)
-    /// = 2 |w| m / sigma^2, sigma the lift's world-angle uncertainty [`WORLD_SLOPE_SIGMA_RAD`].
-    pub fn flip_cost(&self, flip: SignFlip) -> f64 {
-        let s2 = WORLD_SLOPE_SIGMA_RAD * WORLD_SLOPE_SIGMA_RAD;
+    /// = 2 |w| m / sigma^2, sigma the lift's world-angle uncertainty
+    /// ([`super::Evidence::world_angle_sigma_rad`]).
+    pub fn flip_cost(&self, flip: SignFlip, world_angle_sigma_rad: f64) -> f64 {
+        let s2 = world_angle_sigma_rad * world_angle_sigma_rad;
         let limb = |k: usize| 2.0 * self.world_sine[k].abs() * self.lifted_sine[k] / s2;
         (if flip.upper_arm { limb(0) } else { 0.0 }) + (if flip.forearm { limb(1) } else { 0.0 })
     }
@@ -194,6 +194,73 @@ pub(crate) fn generic_view_cost(bend3_deg: f64, bend2_deg: f64, sigma_deg: f64) 
         return 0.0;
     }
     (bend3_deg.max(sigma_deg) / bend2_deg.max(sigma_deg)).ln().clamp(0.0, RANGE_COST_CAP)
+}
+
+/// How [`straighten_world_arms`] makes a straight-looking arm straight in depth.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StraightArmDepth {
+    /// Not at all: each limb keeps its own world angle.
+    Off,
+    /// The upper arm takes the forearm's out-of-plane angle where the forearm leaves the image
+    /// plane more (MediaPipe's world landmarks flatten the upper arm of a straight arm pointing
+    /// forward; eval/RESULTS.md).
+    UpperArm,
+    /// Both limbs take the angle of the one that leaves the image plane more.
+    BothLimbs,
+}
+
+/// The pose with each straight-looking arm's world depth made straight: an arm whose image
+/// shows its elbow bent by at most `max_image_bend_deg` is, by the generic viewpoint (see
+/// [`generic_view_cost`]), almost surely straight in 3D, so its two limbs share one angle out of
+/// the image plane. MediaPipe's world landmarks often put one limb of such an arm into the image
+/// plane while the other keeps its depth (straight arms pointing forward: the upper arm's world
+/// sine ~0 against a true 0.6, the forearm's 0.45 against 0.5; eval/RESULTS.md), so the flattened
+/// limb takes the other's out-of-plane angle (with its sign), as `how` says; each limb keeps its
+/// world direction in the image plane. The hand points (17, 19, 21 / 18, 20, 22) move with the
+/// wrist. Image landmarks unchanged.
+pub(crate) fn straighten_world_arms(
+    pose: &PoseLandmarks,
+    max_image_bend_deg: f64,
+    how: StraightArmDepth,
+) -> PoseLandmarks {
+    let mut out = *pose;
+    if how == StraightArmDepth::Off {
+        return out;
+    }
+    let (w, h) = (pose.image_width as f64, pose.image_height as f64);
+    for raw in Arm::BOTH {
+        let idx = ArmIndices::of(raw);
+        let hand = [idx.pinky, idx.index, idx.index + 2];
+        let px = |i: usize| Vec3::new(pose.landmarks[i].x as f64 * w, pose.landmarks[i].y as f64 * h, 0.0);
+        let (u2, f2) = (px(idx.elbow) - px(idx.shoulder), px(idx.wrist) - px(idx.elbow));
+        let Some(bend) = crate::geom::unsigned_angle(&u2, &f2) else { continue };
+        if bend.to_degrees() > max_image_bend_deg {
+            continue;
+        }
+        let wl = &mut out.world_landmarks_m;
+        let v = |a: usize, b: usize, wl: &[mimic_common::samples::Landmark; 33]| {
+            Vec3::new((wl[b].x - wl[a].x) as f64, (wl[b].y - wl[a].y) as f64, (wl[b].z - wl[a].z) as f64)
+        };
+        let (vu, vf) = (v(idx.shoulder, idx.elbow, wl), v(idx.elbow, idx.wrist, wl));
+        let (hu, hf) = (vu.x.hypot(vu.y), vf.x.hypot(vf.y));
+        if !(vu.norm() > 0.0 && vf.norm() > 0.0 && hu > 0.0 && hf > 0.0 && vu.z.is_finite() && vf.z.is_finite()) {
+            continue;
+        }
+        let (su, sf) = (vu.z / vu.norm(), vf.z / vf.norm());
+        if su.abs() >= sf.abs() && how == StraightArmDepth::UpperArm {
+            continue;
+        }
+        let sine = if su.abs() >= sf.abs() { su } else { sf };
+        let tan = sine / (1.0 - sine * sine).max(1e-12).sqrt();
+        let old_wrist = wl[idx.wrist].z;
+        wl[idx.elbow].z = (wl[idx.shoulder].z as f64 + tan * hu) as f32;
+        wl[idx.wrist].z = (wl[idx.elbow].z as f64 + tan * hf) as f32;
+        let shift = wl[idx.wrist].z - old_wrist;
+        for i in hand {
+            wl[i].z += shift;
+        }
+    }
+    out
 }
 
 /// Angular speed of a limb that one frame's direction change is measured against (degrees per

@@ -267,6 +267,29 @@ pub(crate) enum LimbLengths {
     Known(KnownLengths),
 }
 
+/// How far the lift trusts its two pieces of evidence on a limb's depth: its length and the world
+/// landmarks' angle out of the image plane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Evidence {
+    /// Relative uncertainty of a limb length (adult proportions and MediaPipe's landmark placement).
+    pub length_rel_sigma: f64,
+    /// Uncertainty of the world landmarks' angle out of the image plane (radians).
+    pub world_angle_sigma_rad: f64,
+}
+
+impl Default for Evidence {
+    fn default() -> Self {
+        Self { length_rel_sigma: 0.1, world_angle_sigma_rad: 0.2 }
+    }
+}
+
+/// What a lift lifts with: the limb lengths and the evidence's uncertainties.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Lift {
+    pub lengths: LimbLengths,
+    pub evidence: Evidence,
+}
+
 /// Known limb lengths per torso image height ([`LimbLengths::Known`]).
 #[cfg(test)]
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -348,18 +371,18 @@ const TORSO: [usize; 4] = [11, 12, 23, 24];
 
 /// A limb's depth magnitude from its length L and image length d, both pixels, and the world
 /// landmarks' angle out of the image plane: the elevation theta of largest likelihood given the
-/// image length (d = l cos(theta), the limb's length l ~ N(L, ([`LENGTH_REL_SIGMA`] L)^2)) and the
-/// world angle (theta_w ~ N(theta, [`WORLD_SLOPE_SIGMA_RAD`]^2)); the depth is l_hat sin(theta)
+/// image length (d = l cos(theta), the limb's length l ~ N(L, (s_L L)^2)) and the world angle
+/// (theta_w ~ N(theta, s_w^2)), s_L and s_w the [`Evidence`]'s; the depth is l_hat sin(theta)
 /// with l_hat the length's posterior mean at that theta. The length bounds how far a limb can
 /// leave the image plane (a limb as long in the image as its length cannot point far out of it),
 /// which a linearised fusion of sqrt(L^2 - d^2) with d tan(theta_w) loses near the plane, where
 /// sqrt(L^2 - d^2) has an unbounded slope in L. A limb without length has no depth.
-pub(crate) fn fused_depth(length: f64, d: f64, world_elevation_rad: f64) -> f64 {
+pub(crate) fn fused_depth(length: f64, d: f64, world_elevation_rad: f64, evidence: Evidence) -> f64 {
     if !(length > 0.0 && d >= 0.0 && world_elevation_rad.is_finite()) {
         return depth_magnitude(length, d);
     }
     let tw = world_elevation_rad.abs().min(std::f64::consts::FRAC_PI_2);
-    let sl = LENGTH_REL_SIGMA * length;
+    let sl = evidence.length_rel_sigma * length;
     // An exact image length, as the limit of a tiny error: keeps the limb pointing at the camera
     // (d = 0, every theta below 90 degrees equally unlikely) defined, and the truth the exact
     // minimum on noise-free input.
@@ -370,7 +393,7 @@ pub(crate) fn fused_depth(length: f64, d: f64, world_elevation_rad: f64) -> f64 
     let cost = |t: f64| {
         let c = t.cos();
         let var = (sl * c).powi(2) + sigma_d * sigma_d;
-        let b = (t - tw) / WORLD_SLOPE_SIGMA_RAD;
+        let b = (t - tw) / evidence.world_angle_sigma_rad;
         (d - length * c).powi(2) / var + b * b
     };
     // Grid, then golden-section refinement around the best point: the cost can have two minima
@@ -418,20 +441,15 @@ pub(crate) fn fused_depth(length: f64, d: f64, world_elevation_rad: f64) -> f64 
     }
 }
 
-/// Relative uncertainty of a limb length (adult proportions and MediaPipe's landmark placement).
-pub(crate) const LENGTH_REL_SIGMA: f64 = 0.1;
-/// Uncertainty of the world landmarks' slope angle out of the image plane (radians, ~11 degrees).
-pub(crate) const WORLD_SLOPE_SIGMA_RAD: f64 = 0.2;
-
 /// Standard deviations (pixels) of a limb's two depth estimates: from its length (uncertain when
 /// the limb is near the image plane: dz = sqrt(L^2 - d^2) has slope L / dz in L) and from the
 /// world landmarks' angle out of the image plane (uncertain when it points at the camera:
 /// dz = d tan(theta) has slope d / cos^2(theta) in theta).
-fn depth_sigmas(length: f64, d: f64, world_elevation_rad: f64) -> (f64, f64) {
+fn depth_sigmas(length: f64, d: f64, world_elevation_rad: f64, evidence: Evidence) -> (f64, f64) {
     let m1 = depth_magnitude(length, d);
-    let s1 = LENGTH_REL_SIGMA * length * length / m1.max(0.05 * length).max(1e-9);
+    let s1 = evidence.length_rel_sigma * length * length / m1.max(0.05 * length).max(1e-9);
     let cos = world_elevation_rad.abs().cos().max(1e-9);
-    let s2 = WORLD_SLOPE_SIGMA_RAD * d.max(1e-9 * length) / (cos * cos);
+    let s2 = evidence.world_angle_sigma_rad * d.max(1e-9 * length) / (cos * cos);
     (s1, s2)
 }
 
@@ -479,29 +497,25 @@ fn sign(x: f64) -> f64 {
 /// replaced by lifted depth ([`fused_depth`] with `lengths`, the sign from the world landmarks).
 /// `None` when the world landmarks are missing or degenerate (the caller then keeps MediaPipe's
 /// depth).
-pub(crate) fn lift_pose(pose: &PoseLandmarks, lengths: LimbLengths) -> Option<PoseLandmarks> {
-    lift_pose_with_sigma(pose, lengths).map(|(p, _)| p)
+pub(crate) fn lift_pose(pose: &PoseLandmarks, lift: Lift) -> Option<PoseLandmarks> {
+    lift_pose_with_sigma(pose, lift).map(|(p, _)| p)
 }
 
 /// [`lift_pose`], and for each lifted child landmark the standard deviation (pixels) of its
 /// depth difference to its parent: the two estimates' of [`depth_sigmas`] combined (NaN where not
 /// lifted).
-pub(crate) fn lift_pose_with_sigma(pose: &PoseLandmarks, lengths: LimbLengths) -> Option<(PoseLandmarks, [f64; 33])> {
-    lift_chain(pose, lengths, &ARM_CHAIN)
+pub(crate) fn lift_pose_with_sigma(pose: &PoseLandmarks, lift: Lift) -> Option<(PoseLandmarks, [f64; 33])> {
+    lift_chain(pose, lift, &ARM_CHAIN)
 }
 
 /// The shoulder line and the two upper arms of [`lift_pose`] only (the same depths; the other
 /// landmarks keep their z): all that shoulder pitch needs, at a quarter of the cost.
-pub(crate) fn lift_upper_arms(pose: &PoseLandmarks, lengths: LimbLengths) -> Option<PoseLandmarks> {
-    lift_chain(pose, lengths, &[ARM_CHAIN[0], ARM_CHAIN[1], ARM_CHAIN[6]]).map(|(p, _)| p)
+pub(crate) fn lift_upper_arms(pose: &PoseLandmarks, lift: Lift) -> Option<PoseLandmarks> {
+    lift_chain(pose, lift, &[ARM_CHAIN[0], ARM_CHAIN[1], ARM_CHAIN[6]]).map(|(p, _)| p)
 }
 
 /// [`lift_pose_with_sigma`] over the limbs `chain` (parents before children).
-fn lift_chain(
-    pose: &PoseLandmarks,
-    lengths: LimbLengths,
-    chain: &[(usize, usize)],
-) -> Option<(PoseLandmarks, [f64; 33])> {
+fn lift_chain(pose: &PoseLandmarks, lift: Lift, chain: &[(usize, usize)]) -> Option<(PoseLandmarks, [f64; 33])> {
     let mut sigma_px = [f64::NAN; 33];
     let (w, h) = (pose.image_width as f64, pose.image_height as f64);
     if !(w > 0.0 && h > 0.0) {
@@ -527,7 +541,7 @@ fn lift_chain(
             continue;
         }
         let (qa, qb) = (wv(&wl[parent]), wv(&wl[child]));
-        let Some(length_m) = limb_length_m(pose, parent, child, s, lengths) else {
+        let Some(length_m) = limb_length_m(pose, parent, child, s, lift.lengths) else {
             continue;
         };
         let length_px = s * length_m;
@@ -536,8 +550,8 @@ fn lift_chain(
         let dz_sign = sign(qb[2] - qa[2]);
         // World angle out of the image plane.
         let elevation = (qb[2] - qa[2]).abs().atan2((qb[0] - qa[0]).hypot(qb[1] - qa[1]));
-        let (s1, s2) = depth_sigmas(length_px, d, elevation);
-        let m = match lengths {
+        let (s1, s2) = depth_sigmas(length_px, d, elevation, lift.evidence);
+        let m = match lift.lengths {
             #[cfg(test)]
             LimbLengths::Known(_) => {
                 sigma_px[child] = s1;
@@ -545,7 +559,7 @@ fn lift_chain(
             }
             _ => {
                 sigma_px[child] = 1.0 / (1.0 / (s1 * s1).max(1e-30) + 1.0 / (s2 * s2).max(1e-30)).sqrt();
-                fused_depth(length_px, d, elevation)
+                fused_depth(length_px, d, elevation, lift.evidence)
             }
         };
         z_px[child] = z_px[parent] + dz_sign * m;
@@ -566,11 +580,7 @@ fn lift_chain(
 /// scaled-orthographic lift's conditioning (an exact ray-sphere intersection does not: it is
 /// tangent exactly where limbs lie in the image plane). Returns the arm points moved to their
 /// appearance at the torso's depth, with lifted z.
-pub(crate) fn lift_pose_perspective(
-    pose: &PoseLandmarks,
-    lengths: LimbLengths,
-    focal_px: f64,
-) -> Option<PoseLandmarks> {
+pub(crate) fn lift_pose_perspective(pose: &PoseLandmarks, lift: Lift, focal_px: f64) -> Option<PoseLandmarks> {
     let (w, h) = (pose.image_width as f64, pose.image_height as f64);
     if focal_px.is_nan() || focal_px <= 0.0 {
         return None;
@@ -581,7 +591,7 @@ pub(crate) fn lift_pose_perspective(
     let torso_z = TORSO.iter().map(|&i| wl[i].z as f64).sum::<f64>() / TORSO.len() as f64;
     let shoulder_dz_m = wl[11].z as f64 - torso_z;
     let mut corrected = *pose;
-    let mut lifted = lift_pose(pose, lengths)?;
+    let mut lifted = lift_pose(pose, lift)?;
     for _ in 0..3 {
         let s = torso_scale(&corrected)?;
         let z0 = focal_px / s;
@@ -596,7 +606,7 @@ pub(crate) fn lift_pose_perspective(
             l.x = ((cx + (l.x as f64 * w - cx) * k) / w) as f32;
             l.y = ((cy + (l.y as f64 * h - cy) * k) / h) as f32;
         }
-        lifted = lift_pose(&corrected, lengths)?;
+        lifted = lift_pose(&corrected, lift)?;
     }
     Some(lifted)
 }

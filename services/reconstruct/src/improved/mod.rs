@@ -86,10 +86,12 @@ use crate::paper::{self, PaperArmAngles};
 use crate::prepare::{self, ArmPoints};
 use crate::{LandmarkSource, ReconstructOptions};
 
-use lift::LimbLengths;
+pub use anatomy::StraightArmDepth;
+pub use lift::Evidence;
 pub use lift::{
     BodyCalibration, CalibrationEvent, TPoseCalibrator, MAX_SHOULDER_DROP_PER_TORSO, T_POSE_MAX_WORLD_YAW_DEG,
 };
+use lift::{Lift, LimbLengths};
 
 /// Sine of the band behind the frontal plane within which an arm still counts as in front:
 /// the spurious relative depth sqrt(2 * 0.05) that a 5% limb-length error gives (see the module
@@ -176,6 +178,11 @@ pub struct Ingredients {
     /// evidence plus a penalty for leaving the anatomical ranges ([`anatomy`]); off: the world
     /// landmarks' signs. Needs `lift_depth`.
     pub anatomical_signs: bool,
+    /// Straight-looking arms straight in depth ([`anatomy::straighten_world_arms`]): an arm whose
+    /// image elbow is bent by less than the lower bound of [`STRAIGHT_BLEND_DEG`] (within the
+    /// elbow's typical error) gives its flattened limb the other's out-of-plane angle. Needs
+    /// `lift_depth`.
+    pub straight_arm_depth: StraightArmDepth,
     /// The anatomical sign choice also weighs the generic viewpoint ([`anatomy::generic_view_cost`]).
     /// Needs `anatomical_signs`.
     pub generic_view_signs: bool,
@@ -189,6 +196,9 @@ pub struct Ingredients {
     /// The person's T-pose calibration ([`BodyCalibration`]): the shoulder landmarks moved onto
     /// the shoulder joint centres ([`BodyCalibration::place_shoulders`]); `None`: uncalibrated.
     pub calibration: Option<BodyCalibration>,
+    /// The lift's uncertainties (its length and world-angle evidence), which also weigh the world
+    /// landmarks' evidence in the anatomical sign choice.
+    pub evidence: Evidence,
     /// Camera focal length in pixels (its intrinsics). With a `calibration`, shoulder pitch's own
     /// lift is perspective ([`lift::lift_pose_perspective`]); uncalibrated it is not, because
     /// perspective is exact for joint centres and the uncalibrated shoulder landmark is not one.
@@ -213,9 +223,11 @@ impl Default for Ingredients {
             neutral_unobserved_wrist: true,
             anatomical_signs: true,
             generic_view_signs: true,
+            straight_arm_depth: StraightArmDepth::UpperArm,
             temporal_signs: true,
             hold_unobserved_palm: true,
             calibration: None,
+            evidence: Evidence::default(),
             focal_px: None,
             #[cfg(test)]
             known_lengths: None,
@@ -238,6 +250,7 @@ impl Ingredients {
             neutral_unobserved_wrist: false,
             anatomical_signs: false,
             generic_view_signs: false,
+            straight_arm_depth: StraightArmDepth::Off,
             temporal_signs: false,
             hold_unobserved_palm: false,
             ..Self::default()
@@ -252,22 +265,22 @@ impl Ingredients {
         self.continuous_reference.then_some(STRAIGHT_BLEND_DEG)
     }
 
-    /// The limb lengths of the lift behind every angle but (with `pitch_bilateral_lift`) pitch.
-    fn lengths(&self) -> LimbLengths {
-        #[cfg(test)]
-        if let Some(k) = self.known_lengths {
-            return LimbLengths::Known(k);
-        }
-        LimbLengths::OwnWorld
+    /// The lift behind every angle but (with `pitch_bilateral_lift`) pitch.
+    fn lift(&self) -> Lift {
+        self.lift_with(LimbLengths::OwnWorld)
     }
 
-    /// The limb lengths of shoulder pitch's own lift.
-    fn pitch_lengths(&self) -> LimbLengths {
+    /// Shoulder pitch's own lift.
+    fn pitch_lift(&self) -> Lift {
+        self.lift_with(LimbLengths::Bilateral)
+    }
+
+    fn lift_with(&self, lengths: LimbLengths) -> Lift {
         #[cfg(test)]
         if let Some(k) = self.known_lengths {
-            return LimbLengths::Known(k);
+            return Lift { lengths: LimbLengths::Known(k), evidence: self.evidence };
         }
-        LimbLengths::Bilateral
+        Lift { lengths, evidence: self.evidence }
     }
 }
 
@@ -388,7 +401,7 @@ fn refine_landmarks(
     let mut opts = *opts;
     let mut pose_out = *pose;
     if ing.lift_depth {
-        if let Some((lifted, sig)) = lift::lift_pose_with_sigma(pose, ing.lengths()) {
+        if let Some((lifted, sig)) = lift::lift_pose_with_sigma(pose, ing.lift()) {
             sigma_px = sig;
             pose_out = lifted;
             opts.landmark_source = LandmarkSource::Image;
@@ -451,6 +464,13 @@ fn reconstruct_with_prior(
         }
         None => pose,
     };
+    let straightened;
+    let pose = if ing.straight_arm_depth != StraightArmDepth::Off && ing.lift_depth {
+        straightened = anatomy::straighten_world_arms(pose, STRAIGHT_BLEND_DEG.0, ing.straight_arm_depth);
+        &straightened
+    } else {
+        pose
+    };
     let (mut angles, directions) = reconstruct_inner(pose, hands, opts, ing, prior);
     if ing.pitch_bilateral_lift && ing.lift_depth {
         let pitch = pitch_from_bilateral_lift(pose, opts, ing);
@@ -472,7 +492,7 @@ fn reconstruct_with_prior(
 /// perspective lift ([`lift::lift_pose_perspective`]) in the prepared frame.
 fn pitch_from_bilateral_lift(pose: &PoseLandmarks, opts: &ReconstructOptions, ing: &Ingredients) -> [Option<f64>; 2] {
     if let (Some(f), Some(_)) = (ing.focal_px, ing.calibration) {
-        let Some(lifted) = lift::lift_pose_perspective(pose, ing.pitch_lengths(), f) else { return [None, None] };
+        let Some(lifted) = lift::lift_pose_perspective(pose, ing.pitch_lift(), f) else { return [None, None] };
         let opts = ReconstructOptions { landmark_source: LandmarkSource::Image, ..*opts };
         let Ok(body) = prepare::prepare(&lifted, None, &opts) else { return [None, None] };
         return Arm::BOTH.map(|arm| {
@@ -481,7 +501,7 @@ fn pitch_from_bilateral_lift(pose: &PoseLandmarks, opts: &ReconstructOptions, in
             is_nonzero(&v, points.min_length).then(|| paper::shoulder_pitch(&v)).flatten()
         });
     }
-    let Some(lifted) = lift::lift_upper_arms(pose, ing.pitch_lengths()) else { return [None, None] };
+    let Some(lifted) = lift::lift_upper_arms(pose, ing.pitch_lift()) else { return [None, None] };
     let (w, h) = (pose.image_width as f64, pose.image_height as f64);
     let px = |i: usize| {
         let l = &lifted.landmarks[i];
@@ -558,7 +578,7 @@ fn reconstruct_inner(
                     (true, Some(p)) => p.change_cost(arm, pts),
                     _ => 0.0,
                 };
-                evidence.flip_cost(f)
+                evidence.flip_cost(f, ing.evidence.world_angle_sigma_rad)
                     + anatomy::penalty(&a, pts, straight_blend_deg.unwrap_or(STRAIGHT_BLEND_DEG))
                     + temporal
                     + generic

@@ -32,9 +32,11 @@ fn targets() -> Vec<ArmTarget> {
 }
 
 /// The geometric ingredients only: without the elbow's noise-bias correction, which by design
-/// shrinks a measured bend by up to its uncertainty (exact only on straight arms).
+/// shrinks a measured bend by up to its uncertainty (exact only on straight arms), and without
+/// the straight-arm depth, which by design straightens a bent arm seen from an accidental view
+/// (its bend in a plane through the camera, e.g. an arm raised forward at yaw 0).
 fn exact() -> Ingredients {
-    Ingredients { elbow_noise_debias: false, ..Ingredients::default() }
+    Ingredients { elbow_noise_debias: false, straight_arm_depth: StraightArmDepth::Off, ..Ingredients::default() }
 }
 
 /// The forward model's limb lengths per torso height, as its T-pose image shows them (both sides'
@@ -265,7 +267,8 @@ fn mean_error(noise_px: f64, depth_noise: f32, ing: Option<&Ingredients>) -> f64
 
 #[test]
 fn degrades_gracefully_with_noise_and_beats_the_paper_under_depth_noise() {
-    let ours = Ingredients::default();
+    // Without the straight-arm depth, which straightens one target's accidental view (see exact()).
+    let ours = Ingredients { straight_arm_depth: StraightArmDepth::Off, ..Ingredients::default() };
     assert!(mean_error(0.0, 0.0, Some(&exact())) < 0.1);
     let clean = mean_error(0.0, 0.0, Some(&ours));
     let small = mean_error(2.0, 0.0, Some(&ours));
@@ -277,7 +280,7 @@ fn degrades_gracefully_with_noise_and_beats_the_paper_under_depth_noise() {
     assert!(small < 5.0 && larger < 12.0, "{small} {larger}");
     // MediaPipe-like depth noise (0.05 of the image width, ~64 px) hurts the paper's method
     // (which uses depth magnitudes) far more than ours (which only uses its sign).
-    let ours_z = mean_error(2.0, 0.05, Some(&ours));
+    let ours_z = mean_error(2.0, 0.05, Some(&Ingredients::default()));
     let paper_z = mean_error(2.0, 0.05, None);
     assert!(ours_z < 0.6 * paper_z, "ours {ours_z} paper {paper_z}");
 }
@@ -288,7 +291,9 @@ fn degrades_gracefully_with_noise_and_beats_the_paper_under_depth_noise() {
 /// length, a limb without length no depth.
 #[test]
 fn depth_fusion_keeps_the_length_bound_near_the_image_plane() {
-    use lift::{fused_depth, LENGTH_REL_SIGMA, WORLD_SLOPE_SIGMA_RAD};
+    let e = Evidence::default();
+    let (length_rel_sigma, world_angle_sigma_rad) = (e.length_rel_sigma, e.world_angle_sigma_rad);
+    let fused_depth = |l: f64, d: f64, w: f64| lift::fused_depth(l, d, w, e);
     let (l, t) = (100.0, 40f64.to_radians());
     let d = l * t.cos();
     assert!((fused_depth(l, d, t) - d * t.tan()).abs() < 1e-6);
@@ -297,8 +302,8 @@ fn depth_fusion_keeps_the_length_bound_near_the_image_plane() {
     assert!(fused_depth(l, l, w) < 0.8 * l * w.tan(), "{}", fused_depth(l, l, w));
     let sd = 1e-6 * l;
     let cost = |t: f64, d: f64, w: f64| {
-        let var = (LENGTH_REL_SIGMA * l * t.cos()).powi(2) + sd * sd;
-        (d - l * t.cos()).powi(2) / var + ((t - w) / WORLD_SLOPE_SIGMA_RAD).powi(2)
+        let var = (length_rel_sigma * l * t.cos()).powi(2) + sd * sd;
+        (d - l * t.cos()).powi(2) / var + ((t - w) / world_angle_sigma_rad).powi(2)
     };
     for (d, w_deg) in [(100.0, 30.0), (60.0, 0.0), (99.0, 60.0), (20.0, 85.0), (80.0, 10.0), (105.0, 20.0)] {
         let w = f64::to_radians(w_deg);
@@ -309,7 +314,7 @@ fn depth_fusion_keeps_the_length_bound_near_the_image_plane() {
             .map(|k| (k as f64 * 1e-3).to_radians())
             .filter(|t| {
                 let (s, c) = t.sin_cos();
-                let sl = LENGTH_REL_SIGMA * l;
+                let sl = length_rel_sigma * l;
                 let lh = (l / (sl * sl) + d * c / (sd * sd)) / (1.0 / (sl * sl) + c * c / (sd * sd));
                 (lh * s - m).abs() < 0.05
             })
@@ -710,10 +715,11 @@ fn anatomical_penalty_and_evidence_by_hand() {
     assert!((penalty(&angles(90.0, 90.0, 260.0), &points, band) - 0.5).abs() < 1e-9);
     // Evidence: flipping a limb costs 2 |w| m / sigma^2, nothing for a limb in the image plane.
     let e = SignEvidence { world_sine: [-0.2, 0.5], lifted_sine: [0.3, 0.0] };
-    let s2 = lift::WORLD_SLOPE_SIGMA_RAD.powi(2);
-    assert_eq!(e.flip_cost(SignFlip::NONE), 0.0);
-    assert!((e.flip_cost(SignFlip { upper_arm: true, forearm: false }) - 2.0 * 0.2 * 0.3 / s2).abs() < 1e-12);
-    assert_eq!(e.flip_cost(SignFlip { upper_arm: false, forearm: true }), 0.0);
+    let sigma = Evidence::default().world_angle_sigma_rad;
+    let s2 = sigma.powi(2);
+    assert_eq!(e.flip_cost(SignFlip::NONE, sigma), 0.0);
+    assert!((e.flip_cost(SignFlip { upper_arm: true, forearm: false }, sigma) - 2.0 * 0.2 * 0.3 / s2).abs() < 1e-12);
+    assert_eq!(e.flip_cost(SignFlip { upper_arm: false, forearm: true }, sigma), 0.0);
 }
 
 /// Reverses an arm's world depth differences (both limbs) and cuts them to a tenth: weak,
@@ -841,7 +847,7 @@ fn shorten_world_arm(pose: &mut PoseLandmarks, arm: Arm, k: f32) {
 /// bilateral lift's and every other angle the own lift's (without the option, pitch too).
 #[test]
 fn pitch_takes_the_bilateral_lift_and_the_other_angles_the_own_one() {
-    let split = Ingredients::default();
+    let split = Ingredients { straight_arm_depth: StraightArmDepth::Off, ..Ingredients::default() };
     let own = Ingredients { pitch_bilateral_lift: false, ..split };
     let mut rng = Lcg(5);
     let mut pitch_differs = false;
@@ -862,7 +868,11 @@ fn pitch_takes_the_bilateral_lift_and_the_other_angles_the_own_one() {
                     reconstruct_with(&pose, Some(&hands), &opts, &own),
                 );
                 // Pitch from the bilateral lift's points directly.
-                let lifted = lift::lift_pose(&pose, lift::LimbLengths::Bilateral).unwrap();
+                let lifted = lift::lift_pose(
+                    &pose,
+                    lift::Lift { lengths: lift::LimbLengths::Bilateral, evidence: Evidence::default() },
+                )
+                .unwrap();
                 let body = prepare::prepare(&lifted, None, &opts).unwrap();
                 for arm in Arm::BOTH {
                     for j in JOINTS {
@@ -942,7 +952,7 @@ fn own_world_lengths_keep_one_arms_length_error_out_of_the_other_arm() {
         JOINTS.iter().copied().filter(|j| *j != ArmJoint::ShoulderPitch && moved(Arm::Right, *j)).collect();
     assert!(right_moved.is_empty(), "right arm's {right_moved:?}");
     let elbow_dz = |p: &PoseLandmarks, lengths| {
-        let l = lift::lift_pose(p, lengths).unwrap();
+        let l = lift::lift_pose(p, lift::Lift { lengths, evidence: Evidence::default() }).unwrap();
         l.landmarks[14].z - l.landmarks[12].z
     };
     let bilateral = lift::LimbLengths::Bilateral;
@@ -1102,4 +1112,34 @@ fn stream_calibrates_on_the_t_pose_and_forgets_an_absent_person() {
     };
     assert_eq!(stream.reconstruct_with_events(&absent, None, &opts).1, Some(CalibrationEvent::Forgotten));
     assert!(stream.calibration().is_none());
+}
+
+/// A straight arm pointing 45 degrees forward whose world landmarks put the upper arm into the
+/// image plane (the forearm keeps its true direction), as MediaPipe's do: with the straight-arm
+/// depth both limbs take the forearm's angle and the round trip is exact; without it the arm is
+/// read far toward the frontal plane. A bent arm (the goal post) is not touched.
+#[test]
+fn straight_arm_depth_repairs_a_flattened_upper_arm() {
+    let t = ArmTarget::table_row(7).unwrap();
+    let (mut pose, hands) = frame(&t, 0.0, false);
+    for raw in Arm::BOTH {
+        let idx = prepare::ArmIndices::of(raw);
+        let wl = &mut pose.world_landmarks_m;
+        let dz = wl[idx.elbow].z - wl[idx.shoulder].z;
+        for i in [idx.elbow, idx.wrist, idx.pinky, idx.index, idx.index + 2] {
+            wl[i].z -= dz;
+        }
+    }
+    let opts = ReconstructOptions::default();
+    let straight = Ingredients { straight_arm_depth: StraightArmDepth::UpperArm, ..exact() };
+    let on = errors(&reconstruct_with(&pose, Some(&hands), &opts, &straight), &t);
+    assert!(on.iter().all(|e| *e < 0.1), "{on:?}");
+    let off = errors(&reconstruct_with(&pose, Some(&hands), &opts, &exact()), &t);
+    assert!(off[1] > 20.0 && off[6] > 20.0, "the flattened upper arms should pull roll toward 180: {off:?}");
+    let goal_post = ArmTarget::table_row(3).unwrap();
+    let (pose, hands) = frame(&goal_post, 30.0, false);
+    assert_eq!(
+        reconstruct_with(&pose, Some(&hands), &opts, &straight),
+        reconstruct_with(&pose, Some(&hands), &opts, &exact())
+    );
 }
