@@ -3,7 +3,7 @@
 //! is scored with the choice. The held-out figures are what to expect on a person the method has
 //! never seen; the choice on every body is what ships.
 
-use mimic_reconstruct::improved::{Evidence, Ingredients, StraightArmDepth};
+use mimic_reconstruct::improved::{Evidence, Ingredients, StraightArmDepth, STRAIGHT_BLEND_DEG};
 use std::collections::BTreeSet;
 use std::fmt::Write;
 use std::str::FromStr;
@@ -79,6 +79,10 @@ pub fn candidates() -> Vec<(String, Ingredients)> {
         "improved, straight-arm depth off".to_string(),
         Ingredients { straight_arm_depth: StraightArmDepth::Off, ..all },
     ));
+    v.push((
+        "improved, straight-arm depth below 10 degrees of image bend".to_string(),
+        Ingredients { straight_arm_max_image_bend_deg: STRAIGHT_BLEND_DEG.0, ..all },
+    ));
     // The lift's two uncertainties, each a step either way.
     let e = all.evidence;
     for (name, evidence) in [
@@ -123,14 +127,19 @@ fn mae(outcomes: &[&ArmOutcome]) -> MaeAccumulator {
     m
 }
 
-/// The index of the candidate with the lowest mean over `keep`'s arms (the earlier on a tie within
-/// 1e-9 degree), and that mean.
+/// The index of the candidate with the lowest mean over `keep`'s arms among those with no joint
+/// worse than candidate 0's (the shipped method; the rule that no joint gets worse), the
+/// earlier on a tie within 1e-9 degree, and that mean.
 fn choose(outcomes: &[Vec<ArmOutcome>], keep: impl Fn(&ArmOutcome) -> bool) -> (usize, f64) {
-    let mut best = (0, f64::INFINITY);
-    for (k, o) in outcomes.iter().enumerate() {
-        let m = mae(&o.iter().filter(|a| keep(a)).collect::<Vec<_>>()).mean_of_joints_deg().unwrap_or(f64::INFINITY);
-        if m < best.1 - 1e-9 {
-            best = (k, m);
+    let maes: Vec<MaeAccumulator> =
+        outcomes.iter().map(|o| mae(&o.iter().filter(|a| keep(a)).collect::<Vec<_>>())).collect();
+    let joint = |m: &MaeAccumulator, k: usize| m.mae_deg(k).unwrap_or(f64::INFINITY);
+    let mut best = (0, maes[0].mean_of_joints_deg().unwrap_or(f64::INFINITY));
+    for (k, m) in maes.iter().enumerate().skip(1) {
+        let admissible = (0..JOINTS.len()).all(|j| joint(m, j) <= joint(&maes[0], j) + 1e-9);
+        let mean = m.mean_of_joints_deg().unwrap_or(f64::INFINITY);
+        if admissible && mean < best.1 - 1e-9 {
+            best = (k, mean);
         }
     }
     best
@@ -282,6 +291,11 @@ mod tests {
 
     /// One arm of `body` whose five errors are all `error_deg` (truth 0, prediction the error).
     fn arm(body: &str, error_deg: f64) -> ArmOutcome {
+        arm_joints(body, [error_deg; 5])
+    }
+
+    /// One arm of `body` with these five errors.
+    fn arm_joints(body: &str, errors_deg: [f64; 5]) -> ArmOutcome {
         ArmOutcome {
             image: format!("{body}.jpg"),
             body: body.into(),
@@ -290,8 +304,8 @@ mod tests {
             arm: Arm::Left,
             miss_reason: None,
             hand_used: true,
-            predicted_deg: [Some(error_deg); 5],
-            pose_only_deg: [Some(error_deg); 5],
+            predicted_deg: errors_deg.map(Some),
+            pose_only_deg: errors_deg.map(Some),
             truth_deg: [Some(0.0); 5],
             table_deg: None,
         }
@@ -323,6 +337,12 @@ mod tests {
             vec![same.clone(), same],
             CrossValidateBy::Body,
         );
+        assert!(cv.folds.iter().all(|f| f.chosen == 0) && cv.chosen_on_all == 0);
+        // A candidate with a lower mean that makes one joint worse is never chosen.
+        let shipped = vec![arm_joints("x", [5.0; 5]), arm_joints("y", [5.0; 5])];
+        let trade = vec![arm_joints("x", [1.0, 1.0, 1.0, 1.0, 6.0]), arm_joints("y", [1.0, 1.0, 1.0, 1.0, 6.0])];
+        let cv =
+            CrossValidation::from_outcomes(vec!["a".into(), "b".into()], vec![shipped, trade], CrossValidateBy::Body);
         assert!(cv.folds.iter().all(|f| f.chosen == 0) && cv.chosen_on_all == 0);
     }
 }

@@ -211,7 +211,7 @@ pub enum StraightArmDepth {
 
 /// The pose with each straight-looking arm's world depth made straight: an arm whose image
 /// shows its elbow bent by at most `max_image_bend_deg` is, by the generic viewpoint (see
-/// [`generic_view_cost`]), almost surely straight in 3D, so its two limbs share one angle out of
+/// [`generic_view_cost`]), most likely straight in 3D, so its two limbs share one angle out of
 /// the image plane. MediaPipe's world landmarks often put one limb of such an arm into the image
 /// plane while the other keeps its depth (straight arms pointing forward: the upper arm's world
 /// sine ~0 against a true 0.6, the forearm's 0.45 against 0.5; eval/RESULTS.md), so the flattened

@@ -179,10 +179,12 @@ pub struct Ingredients {
     /// landmarks' signs. Needs `lift_depth`.
     pub anatomical_signs: bool,
     /// Straight-looking arms straight in depth ([`anatomy::straighten_world_arms`]): an arm whose
-    /// image elbow is bent by less than the lower bound of [`STRAIGHT_BLEND_DEG`] (within the
-    /// elbow's typical error) gives its flattened limb the other's out-of-plane angle. Needs
-    /// `lift_depth`.
+    /// image elbow is bent by at most `straight_arm_max_image_bend_deg` gives its flattened limb
+    /// the other's out-of-plane angle. Needs `lift_depth`.
     pub straight_arm_depth: StraightArmDepth,
+    /// The largest image bend of a straight-looking arm (degrees): the upper bound of
+    /// [`STRAIGHT_BLEND_DEG`], beyond which a bend is clearly one.
+    pub straight_arm_max_image_bend_deg: f64,
     /// The anatomical sign choice also weighs the generic viewpoint ([`anatomy::generic_view_cost`]).
     /// Needs `anatomical_signs`.
     pub generic_view_signs: bool,
@@ -224,6 +226,7 @@ impl Default for Ingredients {
             anatomical_signs: true,
             generic_view_signs: true,
             straight_arm_depth: StraightArmDepth::UpperArm,
+            straight_arm_max_image_bend_deg: STRAIGHT_BLEND_DEG.1,
             temporal_signs: true,
             hold_unobserved_palm: true,
             calibration: None,
@@ -466,7 +469,8 @@ fn reconstruct_with_prior(
     };
     let straightened;
     let pose = if ing.straight_arm_depth != StraightArmDepth::Off && ing.lift_depth {
-        straightened = anatomy::straighten_world_arms(pose, STRAIGHT_BLEND_DEG.0, ing.straight_arm_depth);
+        straightened =
+            anatomy::straighten_world_arms(pose, ing.straight_arm_max_image_bend_deg, ing.straight_arm_depth);
         &straightened
     } else {
         pose
