@@ -78,8 +78,9 @@ pub struct AblationSetup {
     pub track_signs_fps: Option<f64>,
 }
 
-/// Runs every variant under `setup`, and the full method also without the calibration and without
-/// the focal length where the setup has them; returns (name, summary) in order.
+/// Runs every variant under `setup` (the ingredient-free one, the paper's method, uncalibrated), and
+/// the full method also without the calibration and without the focal length where the setup has
+/// them; returns (name, summary) in order.
 /// `observations[i]` is `manifest[i]`'s.
 pub fn run(
     manifest: &[ManifestRecord],
@@ -93,8 +94,11 @@ pub fn run(
         calibration_by_body: if cal { setup.calibration_by_body.clone() } else { HashMap::new() },
         manifest_focal,
     };
-    let mut jobs: Vec<(String, ImprovedVariant)> =
-        variants.iter().map(|(n, i)| (n.clone(), variant(*i, true, setup.manifest_focal))).collect();
+    // The ingredient-free row is the paper's method exactly: no calibration either.
+    let mut jobs: Vec<(String, ImprovedVariant)> = variants
+        .iter()
+        .map(|(n, i)| (n.clone(), variant(*i, *i != Ingredients::none(), setup.manifest_focal)))
+        .collect();
     let all = Ingredients::default();
     if !setup.calibration_by_body.is_empty() {
         jobs.push(("improved (all) without the T-pose calibration".into(), variant(all, false, setup.manifest_focal)));
