@@ -4,9 +4,9 @@
 //! and the same length), and MediaPipe's world landmarks, which pick the sign, are often wrong
 //! where it matters. An arm has four sign combinations (upper arm, forearm). Each is scored by
 //! the evidence against it (the world landmarks' out-of-plane sine under the lift's own
-//! uncertainty model, [`SignEvidence::flip_cost`]) plus a penalty for each joint it puts outside
-//! its anatomical range ([`penalty`]) plus the generic viewpoint's cost of a 3D bend the image
-//! does not show ([`generic_view_cost`]); the cheapest wins, the world's signs on a tie.
+//! uncertainty model, `SignEvidence::flip_cost`) plus a penalty for each joint it puts outside
+//! its anatomical range (`penalty`) plus the generic viewpoint's cost of a 3D bend the image
+//! does not show (`generic_view_cost`); the cheapest wins, the world's signs on a tie.
 //!
 //! Ranges of motion (degrees) from the American Academy of Orthopaedic Surgeons' "Joint Motion:
 //! Method of Measuring and Recording" (1965), the values Norkin & White ("Measurement of Joint
@@ -196,7 +196,7 @@ pub(crate) fn generic_view_cost(bend3_deg: f64, bend2_deg: f64, sigma_deg: f64) 
     (bend3_deg.max(sigma_deg) / bend2_deg.max(sigma_deg)).ln().clamp(0.0, RANGE_COST_CAP)
 }
 
-/// How [`straighten_world_arms`] makes a straight-looking arm straight in depth.
+/// How `straighten_world_arms` makes a straight-looking arm straight in depth.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StraightArmDepth {
     /// Not at all: each limb keeps its own world angle.
@@ -211,7 +211,7 @@ pub enum StraightArmDepth {
 
 /// The pose with each straight-looking arm's world depth made straight: an arm whose image
 /// shows its elbow bent by at most `max_image_bend_deg` is, by the generic viewpoint (see
-/// [`generic_view_cost`]), most likely straight in 3D, so its two limbs share one angle out of
+/// `generic_view_cost`), most likely straight in 3D, so its two limbs share one angle out of
 /// the image plane. MediaPipe's world landmarks often put one limb of such an arm into the image
 /// plane while the other keeps its depth (straight arms pointing forward: the upper arm's world
 /// sine ~0 against a true 0.6, the forearm's 0.45 against 0.5; eval/RESULTS.md), so the flattened
@@ -320,7 +320,7 @@ impl TemporalPrior {
 }
 
 /// The improved method over a video: each frame's sign choice weighs the previous frame's limb
-/// directions ([`TemporalPrior`]). Frames must be consecutive in time; a missing person or a gap
+/// directions (`TemporalPrior`). Frames must be consecutive in time; a missing person or a gap
 /// longer than [`TEMPORAL_PRIOR_MAX_GAP_S`] starts afresh.
 #[derive(Debug, Clone, Default)]
 pub struct SignTracker {

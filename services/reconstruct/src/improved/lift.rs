@@ -125,8 +125,8 @@ impl BodyCalibration {
     }
 
     /// Whether the frame shows a T-pose facing the camera, the frame [`BodyCalibration::from_t_pose`]
-    /// needs: both arms straight ([`T_POSE_MIN_ELBOW_DEG`]) and out sideways, away from the body and
-    /// perpendicular to the torso ([`T_POSE_MAX_TILT_DEG`]), in the image; the world landmarks'
+    /// needs: both arms straight (`T_POSE_MIN_ELBOW_DEG`) and out sideways, away from the body and
+    /// perpendicular to the torso (`T_POSE_MAX_TILT_DEG`), in the image; the world landmarks'
     /// shoulder line facing the camera ([`T_POSE_MAX_WORLD_YAW_DEG`]); the arms clearly visible.
     /// (The image alone cannot tell a T-pose from straight arms 45 degrees forward at a short
     /// camera distance, whose hands perspective spreads as far: those calibrate slightly worse.)

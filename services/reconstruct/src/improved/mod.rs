@@ -4,11 +4,11 @@
 //!
 //! Ingredients (each can be switched off for the ablation, [`Ingredients`]; eval/RESULTS.md
 //! has each one's row):
-//! 1. **Lifted depth** ([`lift`]): MediaPipe's 2D landmarks are accurate, its depth is not. A
+//! 1. **Lifted depth** (`lift`): MediaPipe's 2D landmarks are accurate, its depth is not. A
 //!    limb's depth difference is the elevation of largest joint likelihood of its length L
 //!    (each limb's own world length, MediaPipe's world landmarks scaled to pixels by the torso)
 //!    given its image length d, and of the world landmarks' angle out of the image plane
-//!    ([`lift::fused_depth`]); MediaPipe's depth gives only the sign.
+//!    (`lift::fused_depth`); MediaPipe's depth gives only the sign.
 //!    **Shoulder pitch from its own lift** ([`Ingredients::pitch_bilateral_lift`]): pitch depends
 //!    on the upper arm's depth magnitude alone (neither its sign nor the torso's yaw), and
 //!    MediaPipe's world upper arms are short relative to its image arms (too shallow for pitch),
@@ -36,15 +36,15 @@
 //!    replaces the paper's switch to (0, 1, 0) when the straight arm nears the shoulder line.
 //! 5. **Elbow-uncertainty band**: the straight-to-bent blend widens per arm to [1, 3] standard
 //!    deviations of the elbow angle, propagated from the lift's depth uncertainty and MediaPipe's
-//!    2D error ([`elbow_sigma_deg`]): a bend smaller than the evidence can resolve does not pick
+//!    2D error (`elbow_sigma_deg`): a bend smaller than the evidence can resolve does not pick
 //!    the bent-arm reference.
-//! 6. **Hand chirality check** ([`lift::palmar_offset`]): a palm seen edge-on has two depth
+//! 6. **Hand chirality check** (`lift::palmar_offset`): a palm seen edge-on has two depth
 //!    solutions with the same 2D (mirrored about the wrist's depth), and the hand model sometimes
 //!    returns the mirrored one, which has the anatomy of the other hand. A matched hand whose
 //!    four fingertips and thumb tip both lie on the dorsal side for the arm it is attached to
-//!    (each by more than [`lift::PALMAR_OFFSET_MIN`] of the palm's length: two independent cues
+//!    (each by more than `lift::PALMAR_OFFSET_MIN` of the palm's length: two independent cues
 //!    must agree, a flat hand or one whose cues disagree abstains) is mirrored back.
-//! 7. **Elbow noise-bias correction** ([`debias_elbow`]): the deviation from a straight arm is
+//! 7. **Elbow noise-bias correction** (`debias_elbow`): the deviation from a straight arm is
 //!    the length of a 2D direction error, so noise alone makes every straight arm read as bent
 //!    (Rice's bias: E[d^2] = d_true^2 + sigma^2). The reported deviation is
 //!    sqrt(max(0, d^2 - sigma^2)) with sigma the elbow's uncertainty of ingredient 5, whose 2D
@@ -64,13 +64,19 @@
 //!    bent more in 3D than the image shows also costs ln(bend_3d / bend_2d) (a bend looks
 //!    straight only from the few view directions near its plane), so a straight-looking arm whose
 //!    upper arm's world depth is near zero takes the forearm's side instead of a 3D bend.
-//! 10. **Temporal depth-sign consistency** (video only, [`anatomy::SignTracker`]): the same choice
+//! 10. **Straight-arm depth** ([`Ingredients::straight_arm_depth`],
+//!     `anatomy::straighten_world_arms`): an arm whose image elbow is bent by at most 30
+//!     degrees is, by the generic viewpoint, most likely straight in 3D; MediaPipe's world
+//!     landmarks often put the upper arm of such an arm into the image plane while the forearm
+//!     keeps its depth (straight arms pointing forward), so the upper arm takes the forearm's
+//!     out-of-plane angle where the forearm leaves the image plane more.
+//! 11. **Temporal depth-sign consistency** (video only, [`anatomy::SignTracker`]): the same choice
 //!     also weighs each limb's direction change since the previous frame, and an arm whose hand is
 //!     lost for a moment keeps the palm last measured with it, fading into the frame's own values.
 //!
 //! The person and the camera, where known: the T-pose calibration ([`BodyCalibration`]: the
 //! shoulder landmarks moved onto the joint centres) and the camera's focal length (shoulder pitch
-//! of a calibrated person lifted under perspective, [`lift::lift_pose_perspective`]).
+//! of a calibrated person lifted under perspective, `lift::lift_pose_perspective`).
 
 pub mod anatomy;
 mod lift;
@@ -148,7 +154,7 @@ pub const UNOBSERVED_WRIST_BEND_RAD: f64 = PI;
 /// paper's method), and what is known of the person and the camera.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ingredients {
-    /// Depth lifted from the limb lengths and the world landmarks' angles ([`lift::lift_pose`]);
+    /// Depth lifted from the limb lengths and the world landmarks' angles (`lift::lift_pose`);
     /// off: MediaPipe's image depth.
     pub lift_depth: bool,
     /// Shoulder pitch from its own lift with bilateral lengths (see the module documentation);
@@ -157,7 +163,7 @@ pub struct Ingredients {
     /// The palm's depth from the hand model's world landmarks at the body's scale.
     pub hand_world_depth: bool,
     /// Mirror a matched hand's 3D in depth when its chirality contradicts the arm it is attached
-    /// to ([`lift::palmar_offset`]).
+    /// to (`lift::palmar_offset`).
     pub hand_chirality: bool,
     /// The frontal band ([`FRONTAL_BAND_SIN`]); off: the paper's behind-the-body test (0.1 degree).
     pub frontal_band: bool,
@@ -166,10 +172,10 @@ pub struct Ingredients {
     pub continuous_reference: bool,
     /// Widen the straight-arm blend per arm to [1, 3] standard deviations of the elbow angle
     /// propagated from the lift's depth uncertainty and MediaPipe's 2D error
-    /// ([`elbow_sigma_deg`]); never narrower than [`STRAIGHT_BLEND_DEG`]. Needs
+    /// (`elbow_sigma_deg`); never narrower than [`STRAIGHT_BLEND_DEG`]. Needs
     /// `continuous_reference`.
     pub elbow_uncertainty_band: bool,
-    /// Elbow bend corrected for the noise bias of a magnitude near zero ([`debias_elbow`]).
+    /// Elbow bend corrected for the noise bias of a magnitude near zero (`debias_elbow`).
     pub elbow_noise_debias: bool,
     /// Arms without a matched hand report the neutral wrist bend ([`UNOBSERVED_WRIST_BEND_RAD`])
     /// instead of the pose-only palm's guess; their `PoseOnly` source flags it as not observed.
@@ -178,14 +184,14 @@ pub struct Ingredients {
     /// evidence plus a penalty for leaving the anatomical ranges ([`anatomy`]); off: the world
     /// landmarks' signs. Needs `lift_depth`.
     pub anatomical_signs: bool,
-    /// Straight-looking arms straight in depth ([`anatomy::straighten_world_arms`]): an arm whose
+    /// Straight-looking arms straight in depth (`anatomy::straighten_world_arms`): an arm whose
     /// image elbow is bent by at most `straight_arm_max_image_bend_deg` gives its flattened limb
     /// the other's out-of-plane angle. Needs `lift_depth`.
     pub straight_arm_depth: StraightArmDepth,
     /// The largest image bend of a straight-looking arm (degrees): the upper bound of
     /// [`STRAIGHT_BLEND_DEG`], beyond which a bend is clearly one.
     pub straight_arm_max_image_bend_deg: f64,
-    /// The anatomical sign choice also weighs the generic viewpoint ([`anatomy::generic_view_cost`]).
+    /// The anatomical sign choice also weighs the generic viewpoint (`anatomy::generic_view_cost`).
     /// Needs `anatomical_signs`.
     pub generic_view_signs: bool,
     /// In video ([`anatomy::SignTracker`]): the anatomical sign choice also weighs each
@@ -202,7 +208,7 @@ pub struct Ingredients {
     /// landmarks' evidence in the anatomical sign choice.
     pub evidence: Evidence,
     /// Camera focal length in pixels (its intrinsics). With a `calibration`, shoulder pitch's own
-    /// lift is perspective ([`lift::lift_pose_perspective`]); uncalibrated it is not, because
+    /// lift is perspective (`lift::lift_pose_perspective`); uncalibrated it is not, because
     /// perspective is exact for joint centres and the uncalibrated shoulder landmark is not one.
     /// `None`: scaled orthographic.
     pub focal_px: Option<f64>,
@@ -493,7 +499,7 @@ fn reconstruct_with_prior(
 /// (a rotation about the vertical), nor the mirroring of the right arm, so under scaled
 /// orthography it comes straight from the lifted shoulder and elbow (the paper's formula in the
 /// image frame, y down); for a calibrated person with the camera's focal length, from the
-/// perspective lift ([`lift::lift_pose_perspective`]) in the prepared frame.
+/// perspective lift (`lift::lift_pose_perspective`) in the prepared frame.
 fn pitch_from_bilateral_lift(pose: &PoseLandmarks, opts: &ReconstructOptions, ing: &Ingredients) -> [Option<f64>; 2] {
     if let (Some(f), Some(_)) = (ing.focal_px, ing.calibration) {
         let Some(lifted) = lift::lift_pose_perspective(pose, ing.pitch_lift(), f) else { return [None, None] };
