@@ -28,6 +28,10 @@ pub fn variants(video: bool) -> Vec<(String, Ingredients)> {
             Ingredients { pitch_bilateral_lift: true, ..lifted },
         ),
         ("+ hand depth from hand 3D only".into(), Ingredients { hand_world_depth: true, ..none }),
+        (
+            "+ pose hand points' world depth (with lifted depth)".into(),
+            Ingredients { pose_hand_world_depth: true, ..lifted },
+        ),
         ("+ frontal band only".into(), Ingredients { frontal_band: true, ..none }),
         ("+ continuous forearm reference only".into(), Ingredients { continuous_reference: true, ..none }),
         (
@@ -46,6 +50,7 @@ pub fn variants(video: bool) -> Vec<(String, Ingredients)> {
         ("improved - lifted depth".into(), Ingredients { lift_depth: false, ..all }),
         ("improved - shoulder pitch's own lift".into(), Ingredients { pitch_bilateral_lift: false, ..all }),
         ("improved - hand depth from hand 3D".into(), Ingredients { hand_world_depth: false, ..all }),
+        ("improved - pose hand points' world depth".into(), Ingredients { pose_hand_world_depth: false, ..all }),
         ("improved - hand chirality check".into(), Ingredients { hand_chirality: false, ..all }),
         ("improved - frontal band".into(), Ingredients { frontal_band: false, ..all }),
         ("improved - continuous forearm reference".into(), Ingredients { continuous_reference: false, ..all }),

@@ -53,10 +53,11 @@ pub fn candidates() -> Vec<(String, Ingredients)> {
     let all = Ingredients::default();
     let mut v = vec![("improved (shipped)".to_string(), all)];
     type Switch = fn(&mut Ingredients) -> &mut bool;
-    let toggles: [(&str, Switch); 11] = [
+    let toggles: [(&str, Switch); 12] = [
         ("lifted depth", |i| &mut i.lift_depth),
         ("shoulder pitch's own lift", |i| &mut i.pitch_bilateral_lift),
         ("hand depth from hand 3D", |i| &mut i.hand_world_depth),
+        ("pose hand points' world depth", |i| &mut i.pose_hand_world_depth),
         ("hand chirality check", |i| &mut i.hand_chirality),
         ("frontal band", |i| &mut i.frontal_band),
         ("continuous forearm reference", |i| &mut i.continuous_reference),

@@ -18,6 +18,12 @@
 //!    each limb's own world length.
 //! 2. **Hand depth from the hand model's 3D**: the palm's knuckles get their depth from the hand
 //!    landmark model's world landmarks (metric 3D of the hand) instead of its image z.
+//!    **The pose's hand points in depth from its world landmarks**
+//!    ([`Ingredients::pose_hand_world_depth`]): an arm without a matched hand has the pose model's
+//!    pinky, index and thumb points a few centimetres from the wrist, an image length of a few
+//!    times a landmark's 2D error (10-14 px), so a depth lifted from their image and world lengths
+//!    is mostly noise; they keep the world landmarks' depth relative to the wrist (at the body's
+//!    scale) instead.
 //! 3. **Frontal band**: the paper switches shoulder roll to 360 - roll, and flips the
 //!    straight-arm forearm reference, when the upper arm points even slightly behind the frontal
 //!    plane. Near that plane the sign of the depth is the least certain quantity we have (a limb
@@ -162,6 +168,10 @@ pub struct Ingredients {
     pub pitch_bilateral_lift: bool,
     /// The palm's depth from the hand model's world landmarks at the body's scale.
     pub hand_world_depth: bool,
+    /// The pose's own hand points (an arm without a matched hand) placed in depth by the world
+    /// landmarks relative to the wrist instead of the lift (`pose_hand_depth_from_world`). Needs
+    /// `lift_depth`.
+    pub pose_hand_world_depth: bool,
     /// Mirror a matched hand's 3D in depth when its chirality contradicts the arm it is attached
     /// to (`lift::palmar_offset`).
     pub hand_chirality: bool,
@@ -223,6 +233,7 @@ impl Default for Ingredients {
             lift_depth: true,
             pitch_bilateral_lift: true,
             hand_world_depth: true,
+            pose_hand_world_depth: true,
             hand_chirality: true,
             frontal_band: true,
             continuous_reference: true,
@@ -251,6 +262,7 @@ impl Ingredients {
             lift_depth: false,
             pitch_bilateral_lift: false,
             hand_world_depth: false,
+            pose_hand_world_depth: false,
             hand_chirality: false,
             frontal_band: false,
             continuous_reference: false,
@@ -396,6 +408,24 @@ fn arm_angles(points: &ArmPoints, ing: &Ingredients, elbow_band_deg: Option<(f64
     PaperArmAngles { shoulder_pitch, shoulder_roll, shoulder_yaw: Some(0.0), elbow_bend, forearm_rotation, wrist_bend }
 }
 
+/// The pose's own hand points of both arms (pinky, index, thumb: 17/19/21, 18/20/22) placed in
+/// depth by the world landmarks relative to their wrist, at the body's scale
+/// ([`Ingredients::pose_hand_world_depth`]); `lifted` keeps its lift where the torso's scale is
+/// unknown.
+fn pose_hand_depth_from_world(pose: &PoseLandmarks, lifted: &mut PoseLandmarks) {
+    let Some(px_per_m) = lift::torso_scale(pose) else { return };
+    let (w, wl) = (pose.image_width as f64, &pose.world_landmarks_m);
+    for raw_arm in Arm::BOTH {
+        let idx = prepare::ArmIndices::of(raw_arm);
+        for i in [idx.pinky, idx.index, idx.index + 2] {
+            let dz_px = (wl[i].z - wl[idx.wrist].z) as f64 * px_per_m;
+            if dz_px.is_finite() {
+                lifted.landmarks[i].z = (lifted.landmarks[idx.wrist].z as f64 + dz_px / w) as f32;
+            }
+        }
+    }
+}
+
 /// The landmarks the geometry sees under `ing`: lifted pose depth, matched hands' chirality
 /// checked, hand depth from the hand model's 3D. Returns the options to prepare them with
 /// (lifting works in the image frame) and each pose landmark's lifted depth uncertainty (pixels,
@@ -414,6 +444,9 @@ fn refine_landmarks(
             sigma_px = sig;
             pose_out = lifted;
             opts.landmark_source = LandmarkSource::Image;
+            if ing.pose_hand_world_depth {
+                pose_hand_depth_from_world(pose, &mut pose_out);
+            }
         }
     }
     let hands_out = hands.map(|h| {

@@ -144,6 +144,41 @@ fn pose_only_round_trip_uses_the_pose_knuckles() {
     assert!(errors(&a, &t).iter().all(|e| *e < 0.1));
 }
 
+/// An arm without a hand: the pose's hand points a few pixels from the wrist get their depth from
+/// the world landmarks, not from lifting their image length (2D noise of a few pixels on a short
+/// segment makes that depth noise): exact on noise-free landmarks with or without it, and its
+/// forearm rotation nearer the truth under 2D noise on those points.
+#[test]
+fn pose_hand_points_take_the_world_depth() {
+    let with = Ingredients { neutral_unobserved_wrist: false, ..exact() };
+    let without = Ingredients { pose_hand_world_depth: false, ..with };
+    let mut rng = Lcg(11);
+    let (mut err_with, mut err_without) = (0.0, 0.0);
+    for t in targets() {
+        for yaw in [0.0, 30.0, 45.0] {
+            let (mut pose, _) = frame(&t, yaw, false);
+            scramble_image_depth(&mut pose);
+            for ing in [with, without] {
+                let a = reconstruct_with(&pose, None, &ReconstructOptions::default(), &ing);
+                assert!(errors(&a, &t).iter().all(|e| *e < 0.1), "{t:?} yaw {yaw}: {:?}", errors(&a, &t));
+            }
+            let (w, h) = (pose.image_width as f64, pose.image_height as f64);
+            for i in 17..=22 {
+                pose.landmarks[i].x += (4.0 * rng.next() / w) as f32;
+                pose.landmarks[i].y += (4.0 * rng.next() / h) as f32;
+            }
+            for (ing, sum) in [(with, &mut err_with), (without, &mut err_without)] {
+                let a = reconstruct_with(&pose, None, &ReconstructOptions::default(), &ing);
+                for arm in Arm::BOTH {
+                    let got = a.arm(arm).get_deg(ArmJoint::ForearmRotation).unwrap();
+                    *sum += circ(ArmJoint::ForearmRotation, got, t.evaluated_deg()[3]);
+                }
+            }
+        }
+    }
+    assert!(err_with < err_without, "forearm error with the world depth {err_with}, lifted {err_without}");
+}
+
 /// Without a hand the wrist bend is the neutral 180 (a flexed wrist is not seen) and flagged by
 /// the arm's PoseOnly source; forearm rotation keeps the pose palm's estimate; with the hand the
 /// flexion is measured exactly.
