@@ -27,6 +27,10 @@ pub fn variants(video: bool) -> Vec<(String, Ingredients)> {
             "+ shoulder pitch's own lift (with lifted depth)".into(),
             Ingredients { pitch_bilateral_lift: true, ..lifted },
         ),
+        (
+            "+ torso yaw from the world landmarks (with lifted depth)".into(),
+            Ingredients { world_torso_yaw: true, ..lifted },
+        ),
         ("+ hand depth from hand 3D only".into(), Ingredients { hand_world_depth: true, ..none }),
         (
             "+ pose hand points' world depth (with lifted depth)".into(),
@@ -49,6 +53,7 @@ pub fn variants(video: bool) -> Vec<(String, Ingredients)> {
         ("improved (all)".into(), all),
         ("improved - lifted depth".into(), Ingredients { lift_depth: false, ..all }),
         ("improved - shoulder pitch's own lift".into(), Ingredients { pitch_bilateral_lift: false, ..all }),
+        ("improved - torso yaw from the world landmarks".into(), Ingredients { world_torso_yaw: false, ..all }),
         ("improved - hand depth from hand 3D".into(), Ingredients { hand_world_depth: false, ..all }),
         ("improved - pose hand points' world depth".into(), Ingredients { pose_hand_world_depth: false, ..all }),
         ("improved - hand chirality check".into(), Ingredients { hand_chirality: false, ..all }),

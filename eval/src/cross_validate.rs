@@ -53,9 +53,10 @@ pub fn candidates() -> Vec<(String, Ingredients)> {
     let all = Ingredients::default();
     let mut v = vec![("improved (shipped)".to_string(), all)];
     type Switch = fn(&mut Ingredients) -> &mut bool;
-    let toggles: [(&str, Switch); 12] = [
+    let toggles: [(&str, Switch); 13] = [
         ("lifted depth", |i| &mut i.lift_depth),
         ("shoulder pitch's own lift", |i| &mut i.pitch_bilateral_lift),
+        ("torso yaw from the world landmarks", |i| &mut i.world_torso_yaw),
         ("hand depth from hand 3D", |i| &mut i.hand_world_depth),
         ("pose hand points' world depth", |i| &mut i.pose_hand_world_depth),
         ("hand chirality check", |i| &mut i.hand_chirality),

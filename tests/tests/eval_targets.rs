@@ -18,14 +18,14 @@ const PAPER_MAE_DEG: [f64; 5] = [6.6, 44.7, 39.9, 59.9, 30.6];
 /// Issue 6's targets on the development set (pitch, roll, elbow, forearm rotation, wrist), for
 /// the uncalibrated method.
 const TARGET_MAE_DEG: [f64; 5] = [5.0, 20.0, 15.0, 30.0, 15.0];
-/// The development set with the shipped configuration: what the method reaches (4.22 / 15.16 /
-/// 4.79 / 25.96 / 14.73, mean 12.98, eval/RESULTS.md), a few tenths above as the ceiling.
-const DEV_MAE_DEG: [f64; 5] = [4.5, 15.5, 5.5, 26.5, 15.0];
-const DEV_MEAN_DEG: f64 = 13.5;
-/// Held out by body over dev + dev2: 4.83 / 16.34 / 6.17 / 29.69 / 15.86, mean 14.58; the elbow's
+/// The development set with the shipped configuration: what the method reaches (4.22 / 14.99 /
+/// 4.79 / 25.67 / 14.73, mean 12.88, eval/RESULTS.md), a few tenths above as the ceiling.
+const DEV_MAE_DEG: [f64; 5] = [4.5, 15.3, 5.5, 26.0, 15.0];
+const DEV_MEAN_DEG: f64 = 13.2;
+/// Held out by body over dev + dev2: 4.83 / 16.24 / 6.17 / 29.41 / 15.86, mean 14.50; the elbow's
 /// ceiling is issue 26's target.
-const HELD_OUT_MAE_DEG: [f64; 5] = [5.0, 16.7, 6.5, 30.2, 16.2];
-const HELD_OUT_MEAN_DEG: f64 = 15.0;
+const HELD_OUT_MAE_DEG: [f64; 5] = [5.0, 16.6, 6.5, 29.8, 16.2];
+const HELD_OUT_MEAN_DEG: f64 = 14.8;
 
 fn manifest(set: &str) -> String {
     mimic_common::config::shared_dir().join(set).join("manifest.jsonl").to_str().unwrap().to_string()

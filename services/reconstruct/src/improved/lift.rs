@@ -288,6 +288,10 @@ impl Default for Evidence {
 pub(crate) struct Lift {
     pub lengths: LimbLengths,
     pub evidence: Evidence,
+    /// The shoulder line's depth difference (the torso's yaw) straight from the world landmarks,
+    /// at the body's scale, instead of lifted from its length
+    /// ([`super::Ingredients::world_torso_yaw`]).
+    pub world_shoulder_line: bool,
 }
 
 /// Known limb lengths per torso image height ([`LimbLengths::Known`]).
@@ -562,6 +566,8 @@ fn lift_chain(pose: &PoseLandmarks, lift: Lift, chain: &[(usize, usize)]) -> Opt
                 fused_depth(length_px, d, elevation, lift.evidence)
             }
         };
+        // The world landmarks' own torso yaw: their arms' depths are drawn in that frame.
+        let m = if lift.world_shoulder_line && (parent, child) == (11, 12) { (qb[2] - qa[2]).abs() * s } else { m };
         z_px[child] = z_px[parent] + dz_sign * m;
     }
     for (i, z) in z_px.iter().enumerate() {

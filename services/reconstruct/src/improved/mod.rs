@@ -16,6 +16,15 @@
 //!    partner's image length. The other angles are measured against the torso frame, and a far
 //!    arm lifted by the nearer arm's perspective-enlarged image would misplace them, so they keep
 //!    each limb's own world length.
+//!    **The torso's yaw from the world landmarks** ([`Ingredients::world_torso_yaw`]): the
+//!    shoulder line is lifted like a limb only for shoulder pitch (which does not depend on the
+//!    yaw); for the other angles its depth difference is the world landmarks' own, at the body's
+//!    scale. MediaPipe's world landmarks turn the torso less than the body turns (their shoulder
+//!    line's yaw: median 2 degrees facing the camera, 14 at a true 30, 30 at 45; six bodies) and
+//!    draw the arms in that frame, while the angles are measured against the torso: a yaw lifted
+//!    from the shoulder width (nearer the true one at 30 and 45, but up to 20 facing the camera,
+//!    where the world shoulder line is longer than the image's) puts the world's arms into a
+//!    frame other than the one they were drawn in.
 //! 2. **Hand depth from the hand model's 3D**: the palm's knuckles get their depth from the hand
 //!    landmark model's world landmarks (metric 3D of the hand) instead of its image z.
 //!    **The pose's hand points in depth from its world landmarks**
@@ -166,6 +175,10 @@ pub struct Ingredients {
     /// Shoulder pitch from its own lift with bilateral lengths (see the module documentation);
     /// off: from the same lift as the other angles. Needs `lift_depth`.
     pub pitch_bilateral_lift: bool,
+    /// The torso's yaw (the shoulder line's depth) from the world landmarks at the body's scale
+    /// instead of lifted from the shoulder width (see the module documentation). Needs
+    /// `lift_depth`.
+    pub world_torso_yaw: bool,
     /// The palm's depth from the hand model's world landmarks at the body's scale.
     pub hand_world_depth: bool,
     /// The pose's own hand points (an arm without a matched hand) placed in depth by the world
@@ -232,6 +245,7 @@ impl Default for Ingredients {
         Self {
             lift_depth: true,
             pitch_bilateral_lift: true,
+            world_torso_yaw: true,
             hand_world_depth: true,
             pose_hand_world_depth: true,
             hand_chirality: true,
@@ -261,6 +275,7 @@ impl Ingredients {
         Self {
             lift_depth: false,
             pitch_bilateral_lift: false,
+            world_torso_yaw: false,
             hand_world_depth: false,
             pose_hand_world_depth: false,
             hand_chirality: false,
@@ -288,10 +303,10 @@ impl Ingredients {
 
     /// The lift behind every angle but (with `pitch_bilateral_lift`) pitch.
     fn lift(&self) -> Lift {
-        self.lift_with(LimbLengths::OwnWorld)
+        Lift { world_shoulder_line: self.world_torso_yaw, ..self.lift_with(LimbLengths::OwnWorld) }
     }
 
-    /// Shoulder pitch's own lift.
+    /// Shoulder pitch's own lift (pitch does not depend on the torso's yaw).
     fn pitch_lift(&self) -> Lift {
         self.lift_with(LimbLengths::Bilateral)
     }
@@ -299,9 +314,9 @@ impl Ingredients {
     fn lift_with(&self, lengths: LimbLengths) -> Lift {
         #[cfg(test)]
         if let Some(k) = self.known_lengths {
-            return Lift { lengths: LimbLengths::Known(k), evidence: self.evidence };
+            return Lift { lengths: LimbLengths::Known(k), evidence: self.evidence, world_shoulder_line: false };
         }
-        Lift { lengths, evidence: self.evidence }
+        Lift { lengths, evidence: self.evidence, world_shoulder_line: false }
     }
 }
 

@@ -144,6 +144,49 @@ fn pose_only_round_trip_uses_the_pose_knuckles() {
     assert!(errors(&a, &t).iter().all(|e| *e < 0.1));
 }
 
+/// The torso's yaw from the world landmarks: the lifted shoulder line's depth difference is the
+/// world's at the body's scale. A frontal T-pose whose world shoulder line is 30% wider than the
+/// image's (MediaPipe's wide world shoulders) and turned by 2 degrees keeps its arms out sideways
+/// (roll 180) within about that yaw; lifted from the shoulder width, the frame turns further and
+/// the arms' roll follows it.
+#[test]
+fn torso_yaw_from_the_world_landmarks_ignores_a_wrong_shoulder_width() {
+    let t = ArmTarget::table_row(1).unwrap();
+    let (mut pose, hands) = frame(&t, 0.0, false);
+    let wl = &mut pose.world_landmarks_m;
+    let mid_x = (wl[11].x + wl[12].x) / 2.0;
+    for i in [11, 13, 15, 17, 19, 21, 12, 14, 16, 18, 20, 22] {
+        // The arms move out with their shoulder: only the shoulder line is wider.
+        let shoulder = if i % 2 == 1 { 11 } else { 12 };
+        wl[i].x += 0.3 * (wl[shoulder].x - mid_x);
+    }
+    let width = (wl[11].x - wl[12].x).abs();
+    for i in [12, 14, 16, 18, 20, 22] {
+        wl[i].z += width * 2f32.to_radians().tan();
+    }
+    let with = exact();
+    let without = Ingredients { world_torso_yaw: false, ..with };
+    let w = pose.image_width as f64;
+    let s = lift::torso_scale(&pose).unwrap();
+    let dz_px = |ing: &Ingredients| {
+        let l = lift::lift_pose(&pose, ing.lift()).unwrap();
+        (l.landmarks[12].z - l.landmarks[11].z) as f64 * w
+    };
+    let world_dz_px = (pose.world_landmarks_m[12].z - pose.world_landmarks_m[11].z) as f64 * s;
+    assert!((dz_px(&with) - world_dz_px).abs() < 1e-3 * world_dz_px.abs(), "{} vs {world_dz_px}", dz_px(&with));
+    assert!(dz_px(&without) > 1.5 * world_dz_px, "lifted {} vs world {world_dz_px}", dz_px(&without));
+    let roll_error = |ing: &Ingredients| {
+        let a = reconstruct_with(&pose, Some(&hands), &ReconstructOptions::default(), ing);
+        Arm::BOTH
+            .iter()
+            .map(|&arm| circ(ArmJoint::ShoulderRoll, a.arm(arm).get_deg(ArmJoint::ShoulderRoll).unwrap(), 180.0))
+            .fold(0.0, f64::max)
+    };
+    let (e_with, e_without) = (roll_error(&with), roll_error(&without));
+    assert!(e_with < 3.0, "roll off by {e_with} with the world's yaw");
+    assert!(e_without > 4.0, "roll off by only {e_without} with the lifted yaw");
+}
+
 /// An arm without a hand: the pose's hand points a few pixels from the wrist get their depth from
 /// the world landmarks, not from lifting their image length (2D noise of a few pixels on a short
 /// segment makes that depth noise): exact on noise-free landmarks with or without it, and its
@@ -905,7 +948,11 @@ fn pitch_takes_the_bilateral_lift_and_the_other_angles_the_own_one() {
                 // Pitch from the bilateral lift's points directly.
                 let lifted = lift::lift_pose(
                     &pose,
-                    lift::Lift { lengths: lift::LimbLengths::Bilateral, evidence: Evidence::default() },
+                    lift::Lift {
+                        lengths: lift::LimbLengths::Bilateral,
+                        evidence: Evidence::default(),
+                        world_shoulder_line: false,
+                    },
                 )
                 .unwrap();
                 let body = prepare::prepare(&lifted, None, &opts).unwrap();
@@ -987,7 +1034,8 @@ fn own_world_lengths_keep_one_arms_length_error_out_of_the_other_arm() {
         JOINTS.iter().copied().filter(|j| *j != ArmJoint::ShoulderPitch && moved(Arm::Right, *j)).collect();
     assert!(right_moved.is_empty(), "right arm's {right_moved:?}");
     let elbow_dz = |p: &PoseLandmarks, lengths| {
-        let l = lift::lift_pose(p, lift::Lift { lengths, evidence: Evidence::default() }).unwrap();
+        let l = lift::lift_pose(p, lift::Lift { lengths, evidence: Evidence::default(), world_shoulder_line: false })
+            .unwrap();
         l.landmarks[14].z - l.landmarks[12].z
     };
     let bilateral = lift::LimbLengths::Bilateral;
