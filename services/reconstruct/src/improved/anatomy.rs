@@ -325,13 +325,13 @@ impl TemporalPrior {
 #[derive(Debug, Clone, Default)]
 pub struct SignTracker {
     last: Option<(u64, [ArmDirections; 2])>,
-    /// Per arm: the last frame with a matched hand (time, forearm rotation, wrist bend; radians).
-    held_palm: [Option<(u64, f64, f64)>; 2],
+    /// Per arm: the last frame with a matched hand (time, forearm rotation in radians).
+    held_palm: [Option<(u64, f64)>; 2],
 }
 
-/// Time constant (seconds) over which a palm last measured with a hand fades, once the hand is
-/// lost, into what the frame alone reports (the pose palm's forearm rotation, the neutral wrist):
-/// the temporal prior's own reach, [`TEMPORAL_PRIOR_MAX_GAP_S`].
+/// Time constant (seconds) over which a forearm rotation last measured with a hand fades, once the
+/// hand is lost, into what the frame alone reports (the pose palm's): the temporal prior's own
+/// reach, [`TEMPORAL_PRIOR_MAX_GAP_S`].
 pub const HELD_PALM_DECAY_S: f64 = TEMPORAL_PRIOR_MAX_GAP_S;
 
 /// `held` blended into `now` with weight `w` on `held`, along the shorter arc (radians).
@@ -366,26 +366,27 @@ impl SignTracker {
         angles
     }
 
-    /// Arms with a hand refresh their held palm; arms without one (a hand lost for a moment)
-    /// report the held forearm rotation and wrist bend fading with [`HELD_PALM_DECAY_S`] into the
-    /// frame's own values.
+    /// Arms with a hand refresh their held forearm rotation; arms without one (a hand lost for a
+    /// moment) report it fading with [`HELD_PALM_DECAY_S`] into the frame's own value. Their wrist
+    /// bend stays the frame's own (the neutral wrist of an arm without a hand, whose `PoseOnly`
+    /// source flags it as not observed): a wrist held from the last hand costs the dev sequence,
+    /// whose wrists are all neutral, 1.7 degrees (eval/RESULTS.md).
     fn hold_palm(&mut self, angles: &mut mimic_common::samples::ArmAngles, t_ns: u64) {
         use mimic_common::ArmJoint;
         for arm in Arm::BOTH {
             let set = angles.arm_mut(arm);
-            let (fr, wb) = (set.get_rad(ArmJoint::ForearmRotation), set.get_rad(ArmJoint::WristBend));
+            let fr = set.get_rad(ArmJoint::ForearmRotation);
             let slot = &mut self.held_palm[arm.index()];
-            match (set.source(), fr, wb) {
-                (AngleSource::HandSubstituted, Some(fr), Some(wb)) => *slot = Some((t_ns, fr as f64, wb as f64)),
-                (AngleSource::PoseOnly, Some(fr), Some(wb)) => {
-                    let Some((t0, hf, hw)) = *slot else { continue };
+            match (set.source(), fr) {
+                (AngleSource::HandSubstituted, Some(fr)) => *slot = Some((t_ns, fr as f64)),
+                (AngleSource::PoseOnly, Some(fr)) => {
+                    let Some((t0, hf)) = *slot else { continue };
                     if t_ns < t0 {
                         *slot = None;
                         continue;
                     }
                     let w = (-((t_ns - t0) as f64 * 1e-9) / HELD_PALM_DECAY_S).exp();
                     set.set_rad(ArmJoint::ForearmRotation, Some(blend_circular(hf, fr as f64, w)));
-                    set.set_rad(ArmJoint::WristBend, Some(w * hw + (1.0 - w) * wb as f64));
                 }
                 _ => {}
             }

@@ -87,7 +87,8 @@
 //!     out-of-plane angle where the forearm leaves the image plane more.
 //! 11. **Temporal depth-sign consistency** (video only, [`anatomy::SignTracker`]): the same choice
 //!     also weighs each limb's direction change since the previous frame, and an arm whose hand is
-//!     lost for a moment keeps the palm last measured with it, fading into the frame's own values.
+//!     lost for a moment keeps the forearm rotation last measured with it, fading into the frame's
+//!     own (its wrist bend is the neutral one, as without a hand in a single frame).
 //!
 //! The person and the camera, where known: the T-pose calibration ([`BodyCalibration`]: the
 //! shoulder landmarks moved onto the joint centres) and the camera's focal length (shoulder pitch
@@ -221,8 +222,8 @@ pub struct Ingredients {
     /// combination's change of limb direction since the previous frame. Needs `anatomical_signs`.
     pub temporal_signs: bool,
     /// In video ([`anatomy::SignTracker`]): an arm whose hand is lost reports its last
-    /// hand-measured forearm rotation and wrist bend, fading into the frame's own values over
-    /// [`anatomy::HELD_PALM_DECAY_S`].
+    /// hand-measured forearm rotation, fading into the frame's own over
+    /// [`anatomy::HELD_PALM_DECAY_S`] (its wrist bend stays the neutral one).
     pub hold_unobserved_palm: bool,
     /// The person's T-pose calibration ([`BodyCalibration`]): the shoulder landmarks moved onto
     /// the shoulder joint centres ([`BodyCalibration::place_shoulders`]); `None`: uncalibrated.

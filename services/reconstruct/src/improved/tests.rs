@@ -870,15 +870,21 @@ fn stream_reconstructor_on_consecutive_noise_free_frames_is_exact() {
     }
 }
 
-/// In video, a hand lost for a frame: the wrist bend last measured with the hand fades into the
-/// neutral with [`anatomy::HELD_PALM_DECAY_S`]; after a long gap only the neutral is left; off,
-/// the frame alone.
+/// In video, a hand lost for a frame: the forearm rotation last measured with the hand fades into
+/// the pose palm's with [`anatomy::HELD_PALM_DECAY_S`]; after a long gap only the pose palm's is
+/// left; off, the frame alone. The wrist bend is the neutral one throughout.
 #[test]
 fn sign_tracker_holds_a_lost_hands_palm_and_fades_it() {
     let t = ArmTarget::new(90.0, 180.0, 90.0, 90.0, 210.0);
     let (pose, hands) = frame(&t, 0.0, false);
+    // Without the hand the pose's own palm reads another forearm rotation: its index point
+    // 3 cm nearer the camera in the world landmarks.
+    let mut lost_pose = pose;
+    lost_pose.world_landmarks_m[19].z -= 0.03;
     let opts = ReconstructOptions::default();
-    let wrist = |a: &ArmAngles| a.arm(Arm::Left).get_deg(ArmJoint::WristBend).unwrap();
+    let angle = |a: &ArmAngles, j: ArmJoint| a.arm(Arm::Left).get_deg(j).unwrap();
+    let own = angle(&reconstruct_with(&lost_pose, None, &opts, &exact()), ArmJoint::ForearmRotation);
+    assert!(circ(ArmJoint::ForearmRotation, own, 90.0) > 10.0, "the pose palm reads {own}");
     for (dt_ns, ing) in [
         (33_333_333u64, exact()),
         (5_000_000_000, exact()),
@@ -886,14 +892,17 @@ fn sign_tracker_holds_a_lost_hands_palm_and_fades_it() {
     ] {
         let mut tracker = anatomy::SignTracker::new();
         let seen = tracker.reconstruct(&pose, Some(&hands), &opts, &ing, 0);
-        assert!((wrist(&seen) - 210.0).abs() < 0.1);
-        let lost = tracker.reconstruct(&pose, None, &opts, &ing, dt_ns);
+        assert!((angle(&seen, ArmJoint::WristBend) - 210.0).abs() < 0.1);
+        let lost = tracker.reconstruct(&lost_pose, None, &opts, &ing, dt_ns);
         let w =
             if ing.hold_unobserved_palm { (-(dt_ns as f64 * 1e-9) / anatomy::HELD_PALM_DECAY_S).exp() } else { 0.0 };
-        assert!((wrist(&lost) - (180.0 + 30.0 * w)).abs() < 0.1, "dt {dt_ns}: {}", wrist(&lost));
-        // The pose's own palm gives the same forearm rotation here (noise-free): held or not, exact.
-        let fr = lost.arm(Arm::Left).get_deg(ArmJoint::ForearmRotation).unwrap();
-        assert!(circ(ArmJoint::ForearmRotation, fr, 90.0) < 0.1, "{fr}");
+        // The held forearm rotation along the shorter arc from the pose palm's.
+        let d = (90.0 - own + 180.0f64).rem_euclid(360.0) - 180.0;
+        let want = (own + w * d).rem_euclid(360.0);
+        let fr = angle(&lost, ArmJoint::ForearmRotation);
+        assert!(circ(ArmJoint::ForearmRotation, fr, want) < 0.1, "dt {dt_ns}: {fr} vs {want}");
+        // The wrist is not held: the neutral one of an arm without a hand.
+        assert!((angle(&lost, ArmJoint::WristBend) - 180.0).abs() < 1e-3, "dt {dt_ns}");
         assert_eq!(lost.arm(Arm::Left).source(), mimic_common::AngleSource::PoseOnly);
     }
 }
