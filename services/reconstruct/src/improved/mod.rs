@@ -22,17 +22,17 @@
 //!    scale. MediaPipe's world landmarks turn the torso less than the body turns (their shoulder
 //!    line's yaw: median 2 degrees facing the camera, 14 at a true 30, 30 at 45; six bodies) and
 //!    draw the arms in that frame, while the angles are measured against the torso: a yaw lifted
-//!    from the shoulder width (nearer the true one at 30 and 45, but up to 20 facing the camera,
+//!    from the shoulder width (nearer the true one at 30 and 45, but up to 22 facing the camera,
 //!    where the world shoulder line is longer than the image's) puts the world's arms into a
 //!    frame other than the one they were drawn in.
 //! 2. **Hand depth from the hand model's 3D**: the palm's knuckles get their depth from the hand
 //!    landmark model's world landmarks (metric 3D of the hand) instead of its image z.
 //!    **The pose's hand points in depth from its world landmarks**
 //!    ([`Ingredients::pose_hand_world_depth`]): an arm without a matched hand has the pose model's
-//!    pinky, index and thumb points a few centimetres from the wrist, an image length of a few
-//!    times a landmark's 2D error (10-14 px), so a depth lifted from their image and world lengths
-//!    is mostly noise; they keep the world landmarks' depth relative to the wrist (at the body's
-//!    scale) instead.
+//!    pinky, index and thumb points about 5 cm from the wrist (median world length; 34 px in the
+//!    dev images), two to three times a landmark's 2D error (10-14 px), so a depth lifted from
+//!    their image and world lengths is mostly noise; they keep the world landmarks' depth
+//!    relative to the wrist (at the body's scale) instead.
 //! 3. **Frontal band**: the paper switches shoulder roll to 360 - roll, and flips the
 //!    straight-arm forearm reference, when the upper arm points even slightly behind the frontal
 //!    plane. Near that plane the sign of the depth is the least certain quantity we have (a limb
