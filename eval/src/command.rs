@@ -59,6 +59,9 @@ pub struct EvalCommand {
     /// The records of one manifest are consecutive video frames: the improved method's temporal
     /// depth-sign consistency ([`SignTrackedMethod`]).
     pub track_signs: bool,
+    /// Hands measured on every n-th frame of the sequence only, carried between, as the live
+    /// hands stage does when the CPU is short ([`crate::strided::StridedHandsMethod`]).
+    pub hands_every: Option<u32>,
     /// Also the ingredient ablation (ablation.md, ablation.json).
     pub ablation: bool,
     /// Leave-one-out cross-validation of the improved method's data-chosen settings instead of
@@ -103,6 +106,12 @@ impl EvalCommand {
         }
         if (self.track_signs || self.filter.is_some()) && self.manifests.len() > 1 {
             return Err(usage("--track-signs and --filter take the records of one manifest as a sequence"));
+        }
+        if self.hands_every.is_some_and(|n| !(1..=8).contains(&n)) {
+            return Err(usage("--hands-every takes 1 to 8 (the hands stage's max_frame_stride range)"));
+        }
+        if self.hands_every.is_some() && self.manifests.len() > 1 {
+            return Err(usage("--hands-every takes the records of one manifest as a sequence"));
         }
         if self.cross_validate.is_some() && (self.filter.is_some() || self.track_signs) {
             return Err(usage("--cross-validate evaluates single images (no --filter, --track-signs)"));
@@ -226,12 +235,23 @@ pub fn run(cmd: &EvalCommand, observe: impl FnMut(&ManifestRecord, &Path) -> Obs
         filter_config.beta = o.beta.unwrap_or(filter_config.beta);
         filter_config.validate().map_err(|e| usage(format!("filter: {}: {}", e.field, e.reason)))?;
     }
+    let join = mimic_reconstruct::ReconstructConfig::load_default()?.join;
+    let strided = cmd
+        .hands_every
+        .map(|n| crate::strided::StridedHandsMethod::new(reconstructor, n, cmd.fps, join.max_carried_hands_age_ms));
+    let reconstructor: &dyn Reconstructor = match &strided {
+        Some(s) => s,
+        None => reconstructor,
+    };
     let filtered = FilteredMethod::new(reconstructor, filter_config, cmd.fps);
     let reconstructor: &dyn Reconstructor = if cmd.filter.is_some() { &filtered } else { reconstructor };
 
     let mut method_name = cmd.method.name().to_string();
     if cmd.track_signs {
         let _ = write!(method_name, " (depth signs tracked over frames at {} fps)", cmd.fps);
+    }
+    if let Some(n) = cmd.hands_every {
+        let _ = write!(method_name, " (hands measured on one frame in {n}, carried with the pose between)");
     }
     if cmd.filter.is_some() {
         let _ = write!(

@@ -14,6 +14,7 @@ pub mod manifest;
 pub mod metrics;
 pub mod plots;
 pub mod report;
+pub mod strided;
 pub mod summary;
 pub mod variant;
 

@@ -185,6 +185,7 @@ fn cross_validation_over_the_two_sets_holds_out_each_of_the_six_bodies() {
         filter: None,
         fps: 30.0,
         track_signs: false,
+        hands_every: None,
         ablation: false,
         cross_validate: Some(mimic_eval::cross_validate::CrossValidateBy::Body),
         show_progress: false,

@@ -72,6 +72,11 @@ pub struct Args {
     /// directions (temporal depth-sign consistency).
     #[arg(long)]
     pub track_signs: bool,
+    /// Over a sequence: hands measured on every N-th frame only, the frames between taking the
+    /// last ones carried with the pose's wrists, as the live hands stage does when the CPU is
+    /// short (hands.toml max_frame_stride); what that costs against every frame measured.
+    #[arg(long, value_name = "N")]
+    pub hands_every: Option<u32>,
     /// Also run the improved method's ingredient ablation (writes ablation.md / ablation.json).
     #[arg(long)]
     pub ablation: bool,
@@ -110,6 +115,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .then_some(FilterOverrides { min_cutoff_hz: args.filter_min_cutoff_hz, beta: args.filter_beta }),
         fps: args.fps,
         track_signs: args.track_signs,
+        hands_every: args.hands_every,
         ablation: args.ablation,
         cross_validate: args.cross_validate,
         show_progress: !args.quiet,

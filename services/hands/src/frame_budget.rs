@@ -1,6 +1,6 @@
 //! How the hands stage sheds work when the CPU is short: the landmark models run on every
 //! `stride`-th frame, the stride chosen from the stage's measured time per frame against the
-//! camera's frame period. The first step of the pipeline's degradation order (README, "When the
+//! camera's frame period. The first step of the pipeline's degradation order (docs/speed.md, "When the
 //! CPU is short"): the pose still runs on every frame it can, and reconstruct carries the last
 //! hands forward with the pose's wrist on the frames between (their goals say `tracked`).
 //!
