@@ -12,7 +12,10 @@
 pub mod clock;
 pub mod config;
 pub mod cpu;
+pub mod inputs;
 pub mod joints;
+#[cfg(feature = "jpeg")]
+pub mod jpeg;
 pub mod landmarks_jsonl;
 pub mod port;
 pub mod precision;

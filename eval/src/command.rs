@@ -154,10 +154,63 @@ pub fn load(
     Ok((records, observations))
 }
 
+/// An evaluation needs at least one observed person: otherwise it did none of its work, and the
+/// error says why the records were missed (the reasons, most common first, with a record each)
+/// instead of a table of dashes.
+fn check_observed(
+    cmd: &EvalCommand,
+    manifest: &[ManifestRecord],
+    observations: &[Observation],
+) -> Result<(), EvalError> {
+    let manifests = cmd.manifests.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
+    if manifest.is_empty() {
+        return Err(EvalError::NothingObserved(format!("{manifests}: no record to evaluate")));
+    }
+    if observations.iter().any(|o| matches!(o, Observation::Detected { .. })) {
+        return Ok(());
+    }
+    // Grouped by the reason's kind (the text before a file-specific detail).
+    let mut reasons: Vec<(String, usize, String)> = Vec::new();
+    for (rec, obs) in manifest.iter().zip(observations) {
+        let reason = match obs {
+            Observation::Miss { reason } => reason.clone(),
+            _ => "not observed".to_string(),
+        };
+        let kind = reason.split(": ").next().unwrap_or(&reason).to_string();
+        match reasons.iter_mut().find(|(k, _, _)| *k == kind) {
+            Some((_, n, _)) => *n += 1,
+            None => reasons.push((kind, 1, format!("{}: {reason}", rec.image))),
+        }
+    }
+    reasons.sort_by_key(|r| std::cmp::Reverse(r.1));
+    let listed: Vec<String> =
+        reasons.iter().map(|(kind, n, example)| format!("{n} x {kind} (e.g. {example})")).collect();
+    let fix = if cmd.landmarks.is_empty() {
+        let dirs: Vec<String> = cmd
+            .manifests
+            .iter()
+            .map(|p| p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new(".")).display().to_string())
+            .collect();
+        format!(
+            "the manifest's `image` paths are read relative to its folder, {}; check that they exist there",
+            dirs.join(", ")
+        )
+    } else {
+        let files = cmd.landmarks.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
+        format!("each record's `image` must match a `source` of {files} (or name the same file)")
+    };
+    Err(EvalError::NothingObserved(format!(
+        "no person was observed in any of the {} records of {manifests}, so there is nothing to evaluate: {}; {fix}",
+        manifest.len(),
+        listed.join("; ")
+    )))
+}
+
 /// Runs the command; returns what it has to say (the table, what it wrote).
 pub fn run(cmd: &EvalCommand, observe: impl FnMut(&ManifestRecord, &Path) -> Observation) -> Result<String, EvalError> {
     cmd.check()?;
     let (manifest, observations) = load(cmd, observe)?;
+    check_observed(cmd, &manifest, &observations)?;
     let mut text = String::new();
     let improved = cmd.method == Method::Improved;
     let calibrations = match &cmd.calibration {

@@ -42,6 +42,9 @@ pub enum EvalError {
     /// Options that do not go together, or do not fit the data.
     #[error("{0}")]
     Usage(String),
+    /// No person was observed in any record: nothing to evaluate (why, and what to check).
+    #[error("{0}")]
+    NothingObserved(String),
     #[error(transparent)]
     Config(#[from] mimic_common::config::ConfigError),
 }

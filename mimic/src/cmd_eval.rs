@@ -2,6 +2,7 @@
 //! parses the arguments and supplies our perception).
 
 use anyhow::Context;
+use mimic_common::inputs::{InputError, InputPolicy, InputTally};
 use mimic_eval::command::{CalibrationSource, EvalCommand, FilterOverrides};
 use mimic_eval::cross_validate::CrossValidateBy;
 use mimic_eval::Observation;
@@ -32,8 +33,8 @@ pub struct Args {
     #[arg(long)]
     pub no_hands_from_pose: bool,
     /// Output folder (results.json, report.md, PNG figures).
-    #[arg(long)]
-    pub out: PathBuf,
+    #[arg(long, alias = "out")]
+    pub out_dir: PathBuf,
     /// TrueType font for the figures' text.
     #[arg(long, default_value = mimic_eval::plots::DEFAULT_FONT)]
     pub font: PathBuf,
@@ -88,6 +89,10 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Our inference: stop at the first image that cannot be read instead of skipping it (as a
+    /// missed detection) with a warning.
+    #[arg(long)]
+    pub strict: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -101,7 +106,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         method: args.method.parse()?,
         landmark_source: args.landmark_source.parse()?,
         use_hands: !args.no_hands,
-        out_dir: args.out,
+        out_dir: args.out_dir,
         font: args.font,
         focal_px: args.focal_px,
         manifest_focal: !args.no_manifest_focal,
@@ -125,12 +130,36 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         None
     };
-    let text = mimic_eval::command::run(&cmd, |_, image| match inference.as_mut() {
-        Some(inf) => inf.observe(image),
+    // The input policy for our inference's images: skipped with a warning (a missed detection),
+    // or under --strict the first stops the run.
+    let mut tally = InputTally::new(InputPolicy { strict: args.strict });
+    let mut stopped: Option<InputError> = None;
+    let result = mimic_eval::command::run(&cmd, |_, image| match inference.as_mut() {
+        _ if stopped.is_some() => Observation::Miss { reason: "not observed (stopped by --strict)".into() },
+        Some(inf) => match inf.observe(image) {
+            Ok(observation) => {
+                tally.read_one();
+                observation
+            }
+            Err(reason) => {
+                if let Err(e) = tally.skip(image.display(), &reason) {
+                    stopped = Some(e);
+                }
+                Observation::Miss { reason: format!("cannot read image: {reason}") }
+            }
+        },
         None => Observation::Miss { reason: "no landmark source".into() },
-    })
-    .context("mimic eval")?;
-    print!("{text}");
+    });
+    if let Some(e) = stopped {
+        return Err(e.into());
+    }
+    let text = result.context("mimic eval")?;
+    if tally.read() > 0 {
+        // The count of skipped images, if any (a run that read none failed above, as nothing
+        // was observed).
+        tally.finish()?;
+    }
+    crate::terminal::print_stdout(&text)?;
     Ok(())
 }
 
@@ -160,22 +189,23 @@ impl Inference {
         })
     }
 
-    /// An image that cannot be read or processed is a miss with its reason (never dropped).
-    fn observe(&mut self, image: &Path) -> Observation {
+    /// The image's observation; one that cannot be processed is a miss with its reason (never
+    /// dropped); `Err`: the image cannot be read (why), for the input policy.
+    fn observe(&mut self, image: &Path) -> Result<Observation, String> {
         self.timestamp_ns += 33_333_000;
         let img = match mimic_vision::image_ops::decode_image_file(image) {
             Ok(img) => img,
-            Err(e) => return Observation::Miss { reason: format!("cannot read image: {e}") },
+            Err(e) => return Err(e.source.to_string()),
         };
         let pose = match self.pose.process(img.view(), self.timestamp_ns) {
             Ok(p) => p,
-            Err(e) => return Observation::Miss { reason: format!("pose inference failed: {e}") },
+            Err(e) => return Ok(Observation::Miss { reason: format!("pose inference failed: {e}") }),
         };
         // The palm path, then hands from the pose for arms it missed (when enabled).
         let hands = match self.hands.process_with_pose(img.view(), &pose) {
             Ok(h) => h,
-            Err(e) => return Observation::Miss { reason: format!("hand inference failed: {e}") },
+            Err(e) => return Ok(Observation::Miss { reason: format!("hand inference failed: {e}") }),
         };
-        Observation::from_samples(pose, hands)
+        Ok(Observation::from_samples(pose, hands))
     }
 }

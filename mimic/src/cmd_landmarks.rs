@@ -19,26 +19,33 @@ pub enum Mode {
 #[derive(clap::Args)]
 pub struct Args {
     /// Image files (JPEG, PNG) and/or video files (via ffmpeg), processed in order as one stream.
+    /// An input that cannot be read is skipped with a warning (its record says `"error": "cannot
+    /// read"`); the command fails when none can be read.
     #[arg(required = true)]
     inputs: Vec<PathBuf>,
+    /// How frames relate: `static` detects in every image on its own, `video` tracks across the
+    /// inputs as consecutive frames.
     #[arg(long, value_enum, default_value = "static")]
     mode: Mode,
-    /// Output .jsonl (default: stdout).
-    #[arg(long)]
-    out: Option<PathBuf>,
-    /// Pose settings (models, thresholds, smoothing); default config/pose.toml.
+    /// The .jsonl file to write [default: stdout].
+    #[arg(long, short, alias = "out")]
+    output: Option<PathBuf>,
+    /// Pose settings (models, thresholds, smoothing) [default: config/pose.toml].
     #[arg(long)]
     pose_config: Option<PathBuf>,
-    /// Hands settings; default config/hands.toml.
+    /// Hands settings [default: config/hands.toml].
     #[arg(long)]
     hands_config: Option<PathBuf>,
+    /// No pose model: records carry hands only.
     #[arg(long)]
     no_pose: bool,
+    /// No hand models: records carry the pose only.
     #[arg(long)]
     no_hands: bool,
     /// Pose smooth_landmarks=False (video mode).
     #[arg(long)]
     no_smooth: bool,
+    /// Most hands per frame, at least 1 [default: max_num_hands of config/hands.toml].
     #[arg(long)]
     max_num_hands: Option<usize>,
     /// Add "label_unmirrored" (Left <-> Right) to each hand.
@@ -51,6 +58,9 @@ pub struct Args {
     /// Print per-frame latency figures (median, p95) of each stage at the end.
     #[arg(long)]
     bench: bool,
+    /// Stop at the first input that cannot be read instead of skipping it with a warning.
+    #[arg(long)]
+    strict: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -81,8 +91,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         hands: (!args.no_hands).then_some(hands),
         flip_for_handedness: args.flip_for_handedness,
         hands_from_pose: args.hands_from_pose,
+        policy: mimic_common::inputs::InputPolicy { strict: args.strict },
     };
-    let summary = match &args.out {
+    let summary = match &args.output {
         Some(path) => {
             let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
             let mut w = std::io::BufWriter::new(file);
@@ -100,7 +111,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.bench {
         for (name, v) in [("decode", &summary.decode_ms), ("pose", &summary.pose_ms), ("hands", &summary.hands_ms)] {
             if let Some((median, p95)) = median_p95(v) {
-                println!("{name}: median {median:.2} ms, p95 {p95:.2} ms over {} frames", v.len());
+                crate::terminal::print_stdout(&format!(
+                    "{name}: median {median:.2} ms, p95 {p95:.2} ms over {} frames\n",
+                    v.len()
+                ))?;
             }
         }
     }

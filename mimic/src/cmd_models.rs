@@ -23,63 +23,81 @@ enum Cmd {
         script: Option<PathBuf>,
     },
     /// Convert a .tflite (or every model of a .task: OUT.<inner>.onnx) to ONNX.
-    Convert { input: PathBuf, output: PathBuf },
+    Convert {
+        /// The .tflite model or .task bundle to convert.
+        input: PathBuf,
+        /// The .onnx file to write (for a .task, the stem of one file per inner model).
+        output: PathBuf,
+    },
     /// Run a model (.tflite, .task, .onnx or a name from config/models.toml) on .npy inputs;
     /// writes each output as <tensor name>.npy (float32 little-endian).
     Run {
+        /// A model file (.tflite, .task, .onnx) or a model name from config/models.toml.
         model: String,
-        /// Input tensors in model input order (float32 .npy, NHWC).
+        /// Input tensors in model input order (float32 .npy, NHWC); repeat for each input.
         #[arg(long = "input", required = true)]
         inputs: Vec<PathBuf>,
-        #[arg(long)]
-        output_dir: PathBuf,
+        /// Folder for the output tensors (created if missing).
+        #[arg(long, alias = "output-dir")]
+        out_dir: PathBuf,
         /// Inner model of a .task bundle.
         #[arg(long)]
         inner: Option<String>,
+        /// ONNX Runtime's intra-op threads.
         #[arg(long, default_value_t = 1)]
         threads: usize,
         /// Only these outputs (indices in the model's output order), the graph pruned to what
-        /// computes them; default: every output.
+        /// computes them [default: every output].
         #[arg(long, value_delimiter = ',')]
         outputs: Option<Vec<usize>>,
     },
     /// Inputs, outputs, operators and their counts of MODEL (a file or a name from
     /// config/models.toml), then this CPU, its features and the precision each landmark model
     /// runs in here (config/pose.toml, hands.toml); without MODEL only the latter.
-    Info { model: Option<String> },
+    Info {
+        /// A model file (.tflite, .task, .onnx) or a model name from config/models.toml.
+        model: Option<String>,
+    },
     /// Activation ranges for int8 models (`landmark_precision = "int8"`): runs the pose and hands
     /// stages in float32 over sample images (static mode, then video mode), records the inputs
     /// they feed each model, and writes one calibration file per model into config/models.toml's
     /// `[runtime].calibration_dir`.
     Calibrate {
-        /// Images or videos, in order (default: the bundled sample, samples/gesture/*.jpg).
+        /// Images or videos, in order [default: the bundled sample, samples/gesture/*.jpg].
         inputs: Vec<PathBuf>,
         /// Most inputs kept per model.
         #[arg(long, default_value_t = 200)]
         max_inputs: usize,
-        /// Folder for the calibration files (default: config/models.toml's calibration_dir).
+        /// Folder for the calibration files [default: config/models.toml's calibration_dir].
         #[arg(long)]
         out_dir: Option<PathBuf>,
         /// Do nothing when every landmark model that config/pose.toml and hands.toml run in int8
         /// already has a valid calibration file (what scripts/setup.sh runs).
         #[arg(long)]
         if_missing: bool,
+        /// Stop at the first input that cannot be read instead of skipping it with a warning.
+        #[arg(long)]
+        strict: bool,
     },
     /// ort latency (median, p95) per model, graph (full / pipeline-pruned), intra-op threads, spinning and
     /// optimisation level, conversion time, and TFLite's latency alongside (when ai-edge-litert is installed).
     Bench {
-        /// Models (names from config/models.toml or files); default: all six MediaPipe models.
+        /// Models (names from config/models.toml or files) [default: all six MediaPipe models].
         models: Vec<String>,
+        /// Timed runs per model and setting (at least 1).
         #[arg(long, default_value_t = 50)]
         iterations: usize,
+        /// Untimed runs before the timed ones.
         #[arg(long, default_value_t = 5)]
         warmup: usize,
+        /// Intra-op thread counts to compare, a comma-separated list.
         #[arg(long, value_delimiter = ',', default_value = "1,2")]
         threads: Vec<usize>,
-        /// Optimisation levels to compare: disable, basic, extended, layout, all.
+        /// Optimisation levels to compare, a comma-separated list of disable, basic, extended, layout, all.
         #[arg(long, value_delimiter = ',', default_value = "basic,extended,all")]
         levels: Vec<Optimization>,
-        /// Pool-thread spinning settings to compare with more than one thread (off: the services').
+        /// Pool-thread spinning settings to compare with more than one thread, a comma-separated
+        /// list of on, off (off: the services').
         #[arg(long, value_delimiter = ',', default_value = "off,on", value_parser = parse_on_off)]
         spin: Vec<bool>,
         /// Only the full graphs (not also the pruned graphs the pipelines run).
@@ -100,7 +118,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Cmd::Run { model, inputs, output_dir, inner, threads, outputs } => {
+        Cmd::Run { model, inputs, out_dir: output_dir, inner, threads, outputs } => {
             let path = cli::resolve_model(&model)?;
             let opts = RuntimeOptions { intra_threads: threads, outputs, ..Default::default() };
             for p in cli::run_model(&path, inner.as_deref(), &inputs, &output_dir, &opts)
@@ -118,8 +136,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             print!("{}", precision_report()?);
             Ok(())
         }
-        Cmd::Calibrate { inputs, max_inputs, out_dir, if_missing } => {
-            calibrate(inputs, max_inputs, out_dir, if_missing)
+        Cmd::Calibrate { inputs, max_inputs, out_dir, if_missing, strict } => {
+            calibrate(inputs, max_inputs, out_dir, if_missing, mimic_common::inputs::InputPolicy { strict })
         }
         Cmd::Bench { models, iterations, warmup, threads, levels, spin, full_only, no_tflite } => {
             let defaults = cli::BenchOptions::defaults();
@@ -167,6 +185,7 @@ fn calibrate(
     max_inputs: usize,
     out_dir: Option<PathBuf>,
     if_missing: bool,
+    policy: mimic_common::inputs::InputPolicy,
 ) -> anyhow::Result<()> {
     use mimic_perception::landmarks::{self, RunOptions};
     use mimic_vision::calibrate as cal;
@@ -208,6 +227,7 @@ fn calibrate(
             hands: Some(hands.clone()),
             flip_for_handedness: false,
             hands_from_pose,
+            policy,
         };
         match landmarks::run(&opts, &mut std::io::sink()) {
             Ok(summary) => frames += summary.frames,

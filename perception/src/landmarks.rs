@@ -8,12 +8,19 @@
 //! ([`mimic_capture::VideoSource`]: an `ffmpeg` subprocess, 4:2:0 planes converted to RGB with the
 //! stream's own matrix and range), whose YUV -> RGB conversion may differ by a level from
 //! OpenCV's `VideoCapture`.
+//!
+//! Unreadable inputs follow `mimic_common::inputs`: an image that cannot be read (its record
+//! carries `"error": "cannot read"`, as MediaPipe's reference runner writes) or a video that
+//! does not open is skipped with a warning naming the file and the reason; a video that breaks
+//! off keeps the frames before the break; the run fails when nothing could be read, and
+//! `RunOptions::policy` strict stops it at the first.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use mimic_capture::{CaptureError, Source, VideoSource};
+use mimic_common::inputs::{InputError, InputPolicy, InputTally};
 use mimic_common::landmarks_jsonl::{write_record, HandRecord, HandednessRecord, LandmarkRecord, PoseRecord};
 use mimic_hands::{HandEstimator, HandsConfig, HandsError};
 use mimic_pose::{PoseConfig, PoseError, PoseEstimator};
@@ -38,6 +45,9 @@ pub enum RunError {
     Output(#[from] std::io::Error),
     #[error("options: {0}")]
     Options(String),
+    /// `--strict` met an unreadable input, or none could be read.
+    #[error(transparent)]
+    Input(#[from] InputError),
 }
 
 #[derive(Debug, Clone)]
@@ -54,12 +64,15 @@ pub struct RunOptions {
     /// missed, as `mimic eval` does; off by default, so the output stays MediaPipe's legacy
     /// Hands. Needs `hands.from_pose.enabled` (the re-crop model) and a pose.
     pub hands_from_pose: bool,
+    /// Skip unreadable inputs with a warning, or stop at the first (`--strict`).
+    pub policy: InputPolicy,
 }
 
 /// Per-frame stage times (ms) of a run, for latency figures.
 #[derive(Debug, Clone, Default)]
 pub struct RunSummary {
     pub frames: usize,
+    /// Inputs skipped as unreadable (images, videos that did not open or broke off).
     pub unreadable: usize,
     pub decode_ms: Vec<f64>,
     pub pose_ms: Vec<f64>,
@@ -128,26 +141,55 @@ pub fn run<W: Write>(opts: &RunOptions, out: &mut W) -> Result<RunSummary, RunEr
         hands: hands.as_mut(),
         summary: RunSummary::default(),
     };
+    let mut tally = InputTally::new(opts.policy);
     for input in &opts.inputs {
         if is_video(input) {
-            let mut video = VideoFrames::open(input)?;
+            let mut video = match VideoFrames::open(input) {
+                Ok(v) => v,
+                Err(e) => {
+                    tally.skip(input.display(), reason(&e))?;
+                    continue;
+                }
+            };
             let mut i = 0;
             loop {
                 let t0 = Instant::now();
-                let Some(frame) = video.next_frame()? else { break };
+                let frame = match video.next_frame() {
+                    Ok(Some(frame)) => frame,
+                    Ok(None) => break,
+                    Err(e) => {
+                        tally.skip(format!("{} from frame {i} on", input.display()), reason(&e))?;
+                        break;
+                    }
+                };
                 let decode_ms = t0.elapsed().as_secs_f64() * 1e3;
+                tally.read_one();
                 runner.frame(Ok(frame), &format!("{}#{i}", input.display()), decode_ms, out)?;
                 i += 1;
             }
         } else {
             let t0 = Instant::now();
-            let frame = decode_image_file(input).map_err(|e| e.to_string());
+            let frame = decode_image_file(input).map_err(|e| e.source.to_string());
             let decode_ms = t0.elapsed().as_secs_f64() * 1e3;
+            match &frame {
+                Ok(_) => tally.read_one(),
+                Err(reason) => tally.skip(input.display(), reason)?,
+            }
             runner.frame(frame, &input.display().to_string(), decode_ms, out)?;
         }
     }
     out.flush()?;
+    runner.summary.unreadable = tally.skipped().len();
+    tally.finish()?;
     Ok(runner.summary)
+}
+
+/// Why a video failed, without its path (the skip names it).
+fn reason(e: &RunError) -> String {
+    match e {
+        RunError::Video(e) => e.reason(),
+        other => other.to_string(),
+    }
 }
 
 struct FrameRunner<'a> {
@@ -188,9 +230,8 @@ impl FrameRunner<'_> {
         };
         let img = match frame {
             Ok(img) => img,
-            Err(e) => {
-                tracing::warn!("{source}: {e}");
-                self.summary.unreadable += 1;
+            Err(_) => {
+                // Warned and counted by the run's input tally.
                 rec.error = Some("cannot read".into());
                 write_record(out, &rec)?;
                 return Ok(());

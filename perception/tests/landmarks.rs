@@ -18,6 +18,7 @@ fn options(inputs: Vec<PathBuf>, mode: RunMode) -> RunOptions {
         hands: Some(HandsConfig::default()),
         flip_for_handedness: true,
         hands_from_pose: false,
+        policy: mimic_common::inputs::InputPolicy::SKIP,
     }
 }
 

@@ -51,6 +51,6 @@ fn calibrate_writes_ranges_for_both_landmark_models_and_skips_when_they_are_up_t
     let o = calibrate(&[repo_root().join("samples/README.md")], empty.path(), &[]);
     assert!(!o.status.success());
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(stderr.contains("no landmark model ran"), "{stderr}");
+    assert!(stderr.contains("none of the 1 inputs could be read") && stderr.contains("README.md"), "{stderr}");
     assert_eq!(std::fs::read_dir(empty.path()).unwrap().count(), 0);
 }

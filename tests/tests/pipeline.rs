@@ -8,7 +8,7 @@ use std::time::Duration;
 use mimic_common::config::PipelineConfig;
 use mimic_recorder::reader::Recording;
 use mimic_recorder::{sample_bytes, AnySample, TopicKind};
-use mimic_tests::{pipeline_config, repo_root, unique_domain, Proc};
+use mimic_tests::{pipeline_config, repo_root, unique_domain, write_session, Proc};
 use mimic_transport::{Stage, StageEventKind, Transport};
 
 const LANDMARKS: &str = "samples/gesture/mediapipe_reference_video.jsonl";
@@ -549,14 +549,18 @@ fn bad_inputs_fail_clearly_and_other_processes_live_on() {
     let mut bystander = Proc::spawn("mimic-reconstruct", &["--config", cfg_arg], &[]);
     bystander.wait_for_log("reconstruct ready", Duration::from_secs(30));
 
-    // Unreadable image.
+    // An unreadable image is skipped with a warning naming it; --strict stops at it.
     let images = dir.path().join("images");
     std::fs::create_dir(&images).unwrap();
     std::fs::copy(repo_root().join("samples/gesture/frame_000.jpg"), images.join("a.jpg")).unwrap();
     std::fs::write(images.join("b.jpg"), b"\xFF\xD8\xFF this is no jpeg").unwrap();
-    let (ok, log) = run_to_end("mimic-capture", &["--config", cfg_arg, "--source", images.to_str().unwrap()]);
-    assert!(!ok, "a broken image must fail: {log}");
-    assert!(log.contains("b.jpg") && log.contains("not a readable image"), "{log}");
+    let source = images.to_str().unwrap();
+    let (ok, log) = run_to_end("mimic-capture", &["--config", cfg_arg, "--source", source, "--rate-fps", "0"]);
+    assert!(ok, "one readable image is enough: {log}");
+    assert!(log.contains("skipped") && log.contains("b.jpg") && log.contains("not a readable image"), "{log}");
+    let (ok, log) = run_to_end("mimic-capture", &["--config", cfg_arg, "--source", source, "--strict"]);
+    assert!(!ok, "--strict must stop at a broken image: {log}");
+    assert!(log.contains("b.jpg") && log.contains("--strict"), "{log}");
 
     // A whole video plays; a truncated one fails with a clear error.
     let video = dir.path().join("clip.mkv");
@@ -602,13 +606,17 @@ fn bad_inputs_fail_clearly_and_other_processes_live_on() {
     let bytes = std::fs::read(&video).unwrap();
     let truncated = dir.path().join("truncated.mkv");
     std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
-    let (ok, log) =
-        run_to_end("mimic-capture", &["--config", cfg_arg, "--source", truncated.to_str().unwrap(), "--rate-fps", "0"]);
-    assert!(!ok, "a truncated video must fail: {log}");
+    // A truncated video plays up to the break, with a warning naming it; --strict fails there.
+    let cut = truncated.to_str().unwrap();
+    let (ok, log) = run_to_end("mimic-capture", &["--config", cfg_arg, "--source", cut, "--rate-fps", "0"]);
     assert!(
         log.contains("truncated.mkv") && (log.contains("truncated or corrupt") || log.contains("not a readable video")),
         "{log}"
     );
+    assert!(ok == log.contains("skipped the rest of the source"), "the frames before the break play: {log}");
+    let (ok, log) = run_to_end("mimic-capture", &["--config", cfg_arg, "--source", cut, "--rate-fps", "0", "--strict"]);
+    assert!(!ok, "--strict must stop at a truncated video: {log}");
+    assert!(log.contains("truncated.mkv"), "{log}");
 
     // Corrupt and truncated recordings.
     let session = dir.path().join("s.mcap");
@@ -677,33 +685,11 @@ fn replay_as_fast_as_possible_loses_nothing_for_a_slow_subscriber() {
     }
     assert!(replay.wait(Duration::from_secs(30)).success(), "{}", replay.log());
     assert_eq!(ids, (0..SAMPLES).collect::<Vec<_>>(), "replay log:\n{}", replay.log());
-    assert!(replay.log().contains("0 sample sends missed a subscriber"), "{}", replay.log());
+    assert!(replay.log().contains("every sample reached every subscriber"), "{}", replay.log());
 }
 
 fn write_small_session(path: &Path) {
     write_session(path, 3)
-}
-
-fn write_session(path: &Path, poses: u64) {
-    use mimic_recorder::writer::{SessionWriter, WriterOptions};
-    let opts = WriterOptions {
-        image_encoding: mimic_common::config::ImageEncoding::Raw,
-        jpeg_quality: 80,
-        chunk_size_bytes: 1024,
-    };
-    let mut w = SessionWriter::create(path, opts, BTreeMap::new()).unwrap();
-    for id in 0..poses {
-        let mut pose = mimic_common::PoseLandmarks { person_present: 1, ..Default::default() };
-        pose.meta = mimic_common::SampleMeta {
-            frame_id: id,
-            capture_ns: 1_000 + id,
-            received_ns: 2_000 + id,
-            published_ns: 3_000 + id,
-            media_ns: 4_000 + id,
-        };
-        w.write_sample(&AnySample::Pose(pose)).unwrap();
-    }
-    w.finish(BTreeMap::new()).unwrap();
 }
 
 /// The reconstruct service calibrates on the person's T-pose: a landmark stream that starts with

@@ -54,23 +54,27 @@ pub fn load_toml<T: DeserializeOwned + Validate>(path: &Path) -> Result<T, Confi
     parse_toml(&text, path)
 }
 
-/// The repository's `config/` folder: `$MIMIC_CONFIG_DIR` if set, else `./config` when it exists,
-/// else the one beside the workspace this binary was built from.
+/// Moves where the TOML files are read from (and only that: see [`repo_root`]).
+pub const CONFIG_DIR_ENV: &str = "MIMIC_CONFIG_DIR";
+
+/// The `config/` folder: `$MIMIC_CONFIG_DIR` if set, else `./config` when it exists, else the
+/// one of the workspace this binary was built from.
 pub fn config_dir() -> PathBuf {
-    if let Some(dir) = std::env::var_os("MIMIC_CONFIG_DIR") {
+    if let Some(dir) = std::env::var_os(CONFIG_DIR_ENV) {
         return PathBuf::from(dir);
     }
-    let local = PathBuf::from("config");
-    if local.is_dir() {
-        return local;
-    }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../config")
+    repo_root().join("config")
 }
 
-/// The repository root (parent of [`config_dir`]); models, recordings and samples hang off it.
+/// The repository root, against which the config files' relative paths resolve (models/,
+/// recordings/, samples/): the current folder when it holds `config/` (a checkout), else the
+/// workspace this binary was built from. `$MIMIC_CONFIG_DIR` does not move it, so a config
+/// folder of one's own still finds the models the set-up fetched.
 pub fn repo_root() -> PathBuf {
-    let cfg = config_dir();
-    cfg.parent().map(Path::to_path_buf).filter(|p| !p.as_os_str().is_empty()).unwrap_or_else(|| PathBuf::from("."))
+    if Path::new("config").is_dir() {
+        return PathBuf::from(".");
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
 /// Where `config/models.toml` keeps the int8 models' calibration files when its

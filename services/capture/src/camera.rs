@@ -46,18 +46,38 @@ pub fn list_cameras() -> Result<Vec<crate::CameraListing>> {
     Ok(out)
 }
 
+/// The cameras on this machine, as `camera:N (name)`, without opening them (the launcher's
+/// check before anything starts).
+pub fn names() -> Result<Vec<String>> {
+    let devices = nokhwa::query(nokhwa::utils::ApiBackend::Auto)
+        .map_err(|e| CaptureError::Camera(format!("listing cameras: {e}")))?;
+    Ok(devices.iter().map(|d| format!("{} ({})", index_name(d.index()), d.human_name())).collect())
+}
+
+fn index_name(index: &CameraIndex) -> String {
+    match index {
+        CameraIndex::Index(n) => format!("camera:{n}"),
+        CameraIndex::String(s) => s.clone(),
+    }
+}
+
 impl CameraSource {
     pub fn open(index: u32, settings: &CameraSettings) -> Result<Self> {
-        let devices = nokhwa::query(nokhwa::utils::ApiBackend::Auto)
-            .map_err(|e| CaptureError::Camera(format!("listing cameras: {e}")))?;
+        let devices = names()?;
         if devices.is_empty() {
-            return Err(CaptureError::Camera(format!("camera:{index}: no camera found on this machine")));
+            return Err(CaptureError::Camera(format!(
+                "camera:{index}: no camera found on this machine (none under /dev/video*; plug one in, or pass a \
+                 video file or an image folder as --source)"
+            )));
         }
         let wanted =
             CameraFormat::new(Resolution::new(settings.width, settings.height), FrameFormat::MJPEG, settings.fps);
         let format = RequestedFormat::new::<RgbFormat>(RequestedFormatType::Closest(wanted));
         let mut camera = Camera::new(CameraIndex::Index(index), format).map_err(|e| {
-            CaptureError::Camera(format!("camera:{index} cannot be opened ({} found): {e}", devices.len()))
+            CaptureError::Camera(format!(
+                "camera:{index} cannot be opened ({e}); the cameras on this machine: {}",
+                devices.join(", ")
+            ))
         })?;
         camera
             .open_stream()

@@ -10,6 +10,7 @@
 
 use std::path::{Path, PathBuf};
 
+use mimic_common::inputs::{InputError, InputPolicy, InputTally, SkippedInput};
 use mimic_common::landmarks_jsonl::{read_records, LandmarkRecord};
 use mimic_common::{HandLandmarks, PoseLandmarks};
 
@@ -44,6 +45,23 @@ pub enum CaptureError {
     Camera(String),
     #[error(transparent)]
     Landmarks(#[from] mimic_common::landmarks_jsonl::JsonlError),
+    /// The input policy: `--strict` met an unreadable image, or none could be read.
+    #[error("source {source_name:?}: {source}")]
+    Input { source_name: String, source: InputError },
+}
+
+impl CaptureError {
+    /// What is wrong, without the file name the variant's message starts with (for a report
+    /// that names the file itself).
+    pub fn reason(&self) -> String {
+        match self {
+            CaptureError::Image { reason, .. } | CaptureError::Video { reason, .. } => reason.clone(),
+            CaptureError::Invalid { reason, .. } => reason.clone(),
+            CaptureError::ImageIo { what, source, .. } => format!("{what}: {source}"),
+            CaptureError::ImageFormat { what, source, .. } => format!("{what}: {source}"),
+            other => other.to_string(),
+        }
+    }
 }
 
 pub type Result<T, E = CaptureError> = std::result::Result<T, E>;
@@ -106,6 +124,18 @@ fn sorted_images(dir: &Path, pattern: Option<&str>) -> Result<Vec<PathBuf>> {
         .collect();
     out.sort();
     Ok(out)
+}
+
+/// A source name as the user gave it, made findable from any working directory: `camera...`
+/// and paths that exist (or are absolute) as they are, other relative paths against the
+/// repository root (as the config's `capture.source`, e.g. `samples/gesture`).
+pub fn resolve_source_name(name: &str) -> String {
+    let path = Path::new(name);
+    if name.starts_with("camera") || path.is_absolute() || path.exists() {
+        name.to_string()
+    } else {
+        mimic_common::config::resolve_in_repo(path).display().to_string()
+    }
 }
 
 /// Parses a source name: `camera:N` (or `camera`), a landmark `.jsonl`, an image folder, a glob
@@ -210,15 +240,24 @@ pub trait Source {
     fn next_has_pixels(&mut self) -> bool {
         true
     }
+    /// Passes over the next frame after it could not be read (an unreadable file: the next
+    /// [`Self::peek_size`] is the following one). Sources that consume a frame as they read it
+    /// (video, camera) need nothing here.
+    fn skip_frame(&mut self) {}
     /// Starts the next play of a finite source from the beginning.
     fn rewind(&mut self) -> Result<()>;
 }
 
 /// Opens the source `spec` for `plays` plays of a finite source (0: for ever); camera settings
-/// come from the pipeline config.
-pub fn open_source(spec: &SourceSpec, camera: &CameraSettings, plays: u32) -> Result<Box<dyn Source>> {
+/// come from the pipeline config; unreadable image files are skipped or stop it by `policy`.
+pub fn open_source(
+    spec: &SourceSpec,
+    camera: &CameraSettings,
+    plays: u32,
+    policy: InputPolicy,
+) -> Result<Box<dyn Source>> {
     match spec {
-        SourceSpec::Images(paths) => Ok(Box::new(ImageSource::new(paths.clone())?)),
+        SourceSpec::Images(paths) => Ok(Box::new(ImageSource::open(paths.clone(), policy)?)),
         SourceSpec::Video(path) => Ok(Box::new(VideoSource::open(path, plays)?)),
         SourceSpec::Landmarks(path) => Ok(Box::new(LandmarkSource::open(path)?)),
         SourceSpec::Camera { index } => open_camera(*index, camera),
@@ -258,6 +297,26 @@ pub fn list_cameras() -> Result<Vec<CameraListing>> {
     ))
 }
 
+/// The cameras on this machine, as `camera:N (name)`, without opening them (an error without
+/// camera support).
+#[cfg(feature = "camera")]
+pub fn camera_names() -> Result<Vec<String>> {
+    camera::names()
+}
+
+/// The cameras on this machine (an error: this build has no camera support).
+#[cfg(not(feature = "camera"))]
+pub fn camera_names() -> Result<Vec<String>> {
+    Err(no_camera_support(0))
+}
+
+#[cfg(not(feature = "camera"))]
+fn no_camera_support(index: u32) -> CaptureError {
+    CaptureError::Camera(format!(
+        "camera:{index} requested, but this build has no camera support (rebuild mimic-capture with `--features camera`, which needs libclang-dev)"
+    ))
+}
+
 #[cfg(feature = "camera")]
 fn open_camera(index: u32, settings: &CameraSettings) -> Result<Box<dyn Source>> {
     Ok(Box::new(camera::CameraSource::open(index, settings)?))
@@ -265,38 +324,33 @@ fn open_camera(index: u32, settings: &CameraSettings) -> Result<Box<dyn Source>>
 
 #[cfg(not(feature = "camera"))]
 fn open_camera(index: u32, _settings: &CameraSettings) -> Result<Box<dyn Source>> {
-    Err(CaptureError::Camera(format!(
-        "camera:{index} requested, but this build has no camera support (rebuild mimic-capture with `--features camera`, which needs libclang-dev)"
-    )))
+    Err(no_camera_support(index))
 }
 
 // ---------------------------------------------------------------------------------------------
 // Images
 
-/// Decodes a JPEG with libjpeg-turbo straight into `dst`: the same decoder (islow IDCT, fancy
-/// upsampling) as `mimic_vision`'s and OpenCV's, so the frames carry exactly the pixels the
-/// perception stages were checked against.
+/// Decodes a JPEG with libjpeg-turbo straight into `dst` (`mimic_common::jpeg`: the decoder of
+/// `mimic_vision` and OpenCV, so the frames carry exactly the pixels the perception stages were
+/// checked against; a truncated or corrupt JPEG is an error, not a frame padded with grey).
 fn decode_jpeg_into(path: &Path, bytes: &[u8], dst: &mut [u8]) -> Result<(u32, u32)> {
-    let err = |reason: String| CaptureError::Image { path: path.to_path_buf(), reason };
-    let io = |what: &'static str| move |source| CaptureError::ImageIo { path: path.to_path_buf(), what, source };
-    // libjpeg reports errors by unwinding out of its C code: catch that here.
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> Result<(u32, u32)> {
-        let d = mozjpeg::Decompress::new_mem(bytes).map_err(io("not a readable image"))?;
-        let mut started = d.rgb().map_err(io("not a readable image"))?;
-        let (w, h) = (started.width() as u32, started.height() as u32);
-        let needed = w as usize * h as usize * 3;
-        if dst.len() != needed {
-            return Err(err(format!("is {w}x{h} ({needed} bytes RGB), the frame slot has {} bytes", dst.len())));
+    use mimic_common::jpeg::{decode_rgb_into, JpegError};
+    decode_rgb_into(bytes, dst).map_err(|e| match e {
+        JpegError::Size { width, height, needed, len } => CaptureError::Image {
+            path: path.to_path_buf(),
+            reason: format!("is {width}x{height} ({needed} bytes RGB), the frame slot has {len} bytes"),
+        },
+        JpegError::Io(source) => {
+            CaptureError::ImageIo { path: path.to_path_buf(), what: "not a readable image", source }
         }
-        started.read_scanlines_into::<u8>(dst).map_err(io("decode failed"))?;
-        started.finish().map_err(io("decode failed"))?;
-        Ok((w, h))
-    }))
-    .unwrap_or_else(|_| Err(err("not a readable image: corrupt JPEG data".into())))
+        JpegError::Corrupt(message) => {
+            CaptureError::Image { path: path.to_path_buf(), reason: format!("not a readable image: {message}") }
+        }
+    })
 }
 
 fn is_jpeg(bytes: &[u8]) -> bool {
-    bytes.starts_with(&[0xFF, 0xD8, 0xFF])
+    mimic_common::jpeg::is_jpeg(bytes)
 }
 
 fn read_image_file(path: &Path) -> Result<Vec<u8>> {
@@ -339,6 +393,14 @@ fn decode_image_bytes(path: &Path, bytes: &[u8], dst: &mut [u8]) -> Result<(u32,
 /// An image file's dimensions from its header, and its length in bytes when it is a JPEG (what
 /// its frame would carry as its source JPEG; 0 otherwise).
 fn image_file_info(path: &Path) -> Result<((u32, u32), usize)> {
+    use std::io::Read;
+    let mut start = [0u8; 8];
+    let read = std::fs::File::open(path)
+        .and_then(|mut f| f.read(&mut start))
+        .map_err(|source| CaptureError::ImageIo { path: path.to_path_buf(), what: "cannot open", source })?;
+    if !mimic_common::jpeg::is_jpeg_or_png(&start[..read]) {
+        return Err(CaptureError::Image { path: path.to_path_buf(), reason: mimic_common::jpeg::NOT_AN_IMAGE.into() });
+    }
     let reader = image::ImageReader::open(path)
         .and_then(|r| r.with_guessed_format())
         .map_err(|source| CaptureError::ImageIo { path: path.to_path_buf(), what: "cannot open", source })?;
@@ -391,14 +453,46 @@ pub struct ImageSource {
     next: usize,
 }
 
+/// The image files of `paths` whose header cannot be read (missing, not an image), each with
+/// the reason: what [`ImageSource::open`] skips. Nothing is logged (the launcher checks a source
+/// with it before starting anything).
+pub fn unreadable_images(paths: &[PathBuf]) -> Vec<SkippedInput> {
+    paths
+        .iter()
+        .filter_map(|p| {
+            image_file_info(p).err().map(|e| SkippedInput { path: p.display().to_string(), reason: e.reason() })
+        })
+        .collect()
+}
+
 impl ImageSource {
-    /// Reads every image's header up front so that the frame topic is sized for the largest
-    /// and an unreadable file is reported before anything is published.
-    pub fn new(paths: Vec<PathBuf>) -> Result<Self> {
-        let infos = paths.iter().map(|p| image_file_info(p)).collect::<Result<Vec<_>>>()?;
+    /// Reads every image's header up front so that the frame topic is sized for the largest;
+    /// a file whose header cannot be read is skipped with a warning (or, `policy.strict`, is an
+    /// error), and no readable file at all is an error. (A file whose data is truncated or
+    /// corrupt is found when it is decoded, and skipped then.)
+    pub fn open(paths: Vec<PathBuf>, policy: InputPolicy) -> Result<Self> {
+        let source_name = |paths: &[PathBuf]| match paths {
+            [one] => one.display().to_string(),
+            _ => format!("{} image files", paths.len()),
+        };
+        let input_error = |source| CaptureError::Input { source_name: source_name(&paths), source };
+        let mut tally = InputTally::new(policy);
+        let mut kept = Vec::with_capacity(paths.len());
+        let mut infos = Vec::with_capacity(paths.len());
+        for path in &paths {
+            match image_file_info(path) {
+                Ok(info) => {
+                    tally.read_one();
+                    kept.push(path.clone());
+                    infos.push(info);
+                }
+                Err(e) => tally.skip(path.display(), e.reason()).map_err(input_error)?,
+            }
+        }
+        tally.finish().map_err(input_error)?;
         let max_jpeg_bytes = infos.iter().map(|(_, jpeg_len)| *jpeg_len).max().unwrap_or(0);
         let sizes = infos.into_iter().map(|(size, _)| size).collect();
-        Ok(Self { paths, sizes, max_jpeg_bytes, file: FileCache::default(), next: 0 })
+        Ok(Self { paths: kept, sizes, max_jpeg_bytes, file: FileCache::default(), next: 0 })
     }
 }
 
@@ -435,6 +529,9 @@ impl Source for ImageSource {
     }
     fn read_without_pixels(&mut self) -> Result<FrameInfo> {
         Err(CaptureError::Invalid { source_name: "images".into(), reason: "every image frame has pixels".into() })
+    }
+    fn skip_frame(&mut self) {
+        self.next = (self.next + 1).min(self.paths.len());
     }
     fn rewind(&mut self) -> Result<()> {
         self.next = 0;
@@ -548,6 +645,9 @@ impl Source for LandmarkSource {
         self.next += 1;
         Ok(FrameInfo { has_pixels: false, width, height, landmarks: Some(landmarks) })
     }
+    fn skip_frame(&mut self) {
+        self.next = (self.next + 1).min(self.records.len());
+    }
     fn rewind(&mut self) -> Result<()> {
         self.next = 0;
         Ok(())
@@ -591,7 +691,7 @@ mod tests {
     fn a_missing_camera_is_a_clear_error_naming_the_device() {
         let spec = parse_source("camera:63").unwrap();
         let settings = CameraSettings { width: 1280, height: 720, fps: 30 };
-        let error = match open_source(&spec, &settings, 1) {
+        let error = match open_source(&spec, &settings, 1, InputPolicy::SKIP) {
             Ok(_) => panic!("camera:63 opened"),
             Err(e) => e.to_string(),
         };
@@ -630,7 +730,8 @@ mod tests {
         let glob = format!("{}/b*.png", dir.path().display());
         assert_eq!(parse_source(&glob).unwrap(), SourceSpec::Images(vec![dir.path().join("b.png")]));
 
-        let mut src = open_source(&spec, &CameraSettings { width: 1, height: 1, fps: 1 }, 1).unwrap();
+        let mut src =
+            open_source(&spec, &CameraSettings { width: 1, height: 1, fps: 1 }, 1, InputPolicy::SKIP).unwrap();
         assert_eq!(src.max_frame_bytes(), 8 * 4 * 3);
         let mut buf = vec![0u8; 8 * 4 * 3];
         assert_eq!(src.peek_size().unwrap(), Some((8, 4)));
@@ -654,7 +755,7 @@ mod tests {
         let ((w, h), jpeg_len) = image_file_info(&jpeg_path).unwrap();
         assert_eq!(jpeg_len, jpeg.len());
         write_rgb_png(&dir.path().join("b.png"), w, h, 3);
-        let mut src = ImageSource::new(vec![jpeg_path.clone(), dir.path().join("b.png")]).unwrap();
+        let mut src = ImageSource::open(vec![jpeg_path.clone(), dir.path().join("b.png")], InputPolicy::SKIP).unwrap();
         assert_eq!(src.max_source_jpeg_bytes(), jpeg.len());
 
         assert_eq!(src.peek_size().unwrap(), Some((w, h)));
@@ -676,17 +777,46 @@ mod tests {
     }
 
     #[test]
-    fn unreadable_image_is_a_clear_error() {
+    fn unreadable_images_are_skipped_and_none_readable_is_a_clear_error() {
         let dir = tempfile::tempdir().unwrap();
         let bad = dir.path().join("broken.jpg");
         std::fs::write(&bad, b"not a jpeg at all").unwrap();
-        let err = match open_source(&SourceSpec::Images(vec![bad]), &CameraSettings { width: 1, height: 1, fps: 1 }, 1)
-        {
+        let good = dir.path().join("good.png");
+        write_rgb_png(&good, 4, 2, 0);
+        let camera = CameraSettings { width: 1, height: 1, fps: 1 };
+        let err = match open_source(&SourceSpec::Images(vec![bad.clone()]), &camera, 1, InputPolicy::SKIP) {
             Err(e) => e.to_string(),
             Ok(_) => panic!("a broken image must not open"),
         };
-        assert!(err.contains("broken.jpg") && err.contains("not a readable image"), "{err}");
+        assert!(err.contains("broken.jpg") && err.contains("not a JPEG or PNG image"), "{err}");
+        assert!(err.contains("none of the 1 inputs could be read"), "{err}");
+        let both = vec![bad.clone(), good.clone(), dir.path().join("missing.png")];
+        let src = open_source(&SourceSpec::Images(both.clone()), &camera, 1, InputPolicy::SKIP).unwrap();
+        assert_eq!(src.frame_count(), Some(1));
+        let unreadable = unreadable_images(&both);
+        assert_eq!(unreadable.len(), 2);
+        assert!(unreadable[0].path.ends_with("broken.jpg") && unreadable[0].reason.contains("not a JPEG or PNG"));
+        assert!(unreadable[1].path.ends_with("missing.png") && unreadable[1].reason.contains("cannot open"));
+        let err = match open_source(&SourceSpec::Images(both), &camera, 1, InputPolicy::STRICT) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("--strict opened a folder with a broken image"),
+        };
+        assert!(err.contains("broken.jpg") && err.contains("--strict"), "{err}");
         assert!(matches!(parse_source("/nonexistent/x.mp4"), Err(CaptureError::NotFound(_))));
+    }
+
+    #[test]
+    fn a_truncated_jpeg_is_not_played_as_a_whole_frame() {
+        let dir = tempfile::tempdir().unwrap();
+        let bytes = std::fs::read(mimic_common::config::repo_root().join("samples/gesture/frame_000.jpg")).unwrap();
+        let cut = dir.path().join("cut.jpg");
+        std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+        // The header is whole: the file opens; its data is found short when decoded.
+        let mut src = ImageSource::open(vec![cut], InputPolicy::SKIP).unwrap();
+        let (w, h) = src.peek_size().unwrap().unwrap();
+        let mut pixels = vec![0u8; w as usize * h as usize * 3];
+        let err = src.read_into(&mut pixels).unwrap_err().to_string();
+        assert!(err.contains("cut.jpg") && err.contains("Premature end of JPEG file"), "{err}");
     }
 
     #[test]

@@ -3,14 +3,14 @@
 //! `mimic_capture::stage`; this binary parses the flags, opens the source and the transport and
 //! implements the stage's port with the transport.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
 use mimic_capture::stage::{self, CapturePort, PlaySettings};
-use mimic_capture::{open_source, parse_source, CameraSettings, CaptureError, SourceSpec};
-use mimic_common::config::{ImageEncoding, PipelineConfig};
+use mimic_capture::{open_source, parse_source, resolve_source_name, CameraSettings, CaptureError, SourceSpec};
+use mimic_common::config::ImageEncoding;
+use mimic_common::inputs::InputPolicy;
 use mimic_common::{FrameHeader, HandLandmarks, PoseLandmarks};
 use mimic_transport::service::PipelineArgs;
 use mimic_transport::{
@@ -30,8 +30,9 @@ struct Args {
     /// (overrides capture.source).
     #[arg(long)]
     source: Option<String>,
-    /// Frames per second for file sources; 0 = as fast as possible (overrides capture.rate_fps).
-    #[arg(long)]
+    /// Frames per second for file sources; 0 = as fast as possible [default: capture.rate_fps of
+    /// the pipeline config].
+    #[arg(long, value_parser = mimic_transport::service::non_negative_f64)]
     rate_fps: Option<f64>,
     /// Plays of a finite source, 0 = forever (overrides capture.loop_count).
     #[arg(long)]
@@ -42,6 +43,9 @@ struct Args {
     /// With a landmark source: publish only the landmarks, not their images.
     #[arg(long)]
     no_frames: bool,
+    /// Stop at the first unreadable image or frame instead of skipping it with a warning.
+    #[arg(long)]
+    strict: bool,
 }
 
 fn main() -> std::process::ExitCode {
@@ -101,17 +105,7 @@ impl CapturePort for Pipeline {
 fn run(args: Args) -> Result<()> {
     let cfg = args.pipeline.load()?;
     let source_name = args.source.clone().unwrap_or_else(|| cfg.capture.source.clone());
-    let resolved = if source_name.starts_with("camera") {
-        source_name.clone()
-    } else {
-        let p = PathBuf::from(&source_name);
-        if p.is_absolute() || p.exists() {
-            source_name.clone()
-        } else {
-            PipelineConfig::resolve(&source_name).display().to_string()
-        }
-    };
-    let spec = parse_source(&resolved)?;
+    let spec = parse_source(&resolve_source_name(&source_name))?;
     if cfg.ipc.every_frame && matches!(spec, SourceSpec::Camera { .. }) {
         anyhow::bail!(
             "every-frame mode needs a file source: a camera cannot wait for a slow stage (its frames \
@@ -119,6 +113,7 @@ fn run(args: Args) -> Result<()> {
              (ipc.every_frame) for a camera"
         );
     }
+    let policy = InputPolicy { strict: args.strict };
     let camera = CameraSettings {
         width: cfg.capture.camera_width,
         height: cfg.capture.camera_height,
@@ -127,7 +122,7 @@ fn run(args: Args) -> Result<()> {
     let rate_fps = args.rate_fps.unwrap_or(cfg.capture.rate_fps);
     let loop_count = args.loop_count.unwrap_or(cfg.capture.loop_count);
     let mut source =
-        open_source(&spec, &camera, loop_count).with_context(|| format!("opening source {source_name:?}"))?;
+        open_source(&spec, &camera, loop_count, policy).with_context(|| format!("opening source {source_name:?}"))?;
     let is_landmarks = matches!(spec, SourceSpec::Landmarks(_));
 
     let transport = Transport::open(&cfg, "capture").context("joining the pipeline")?;
@@ -163,6 +158,7 @@ fn run(args: Args) -> Result<()> {
         source_jpeg,
         wait_subscribers: args.wait_subscribers,
         linger: Duration::from_millis(cfg.capture.linger_after_end_ms),
+        policy,
     };
     stage::run(&mut *source, &mut port, &settings)?;
     Ok(())

@@ -8,14 +8,18 @@
 //! and played `loop_count` times (0: for ever); the last frame of the last play carries the
 //! end-of-stream flag; after a finite source (or an error), the end of stream is announced with
 //! the last frame published and the port stays open `linger` so that subscribers take what is
-//! queued.
+//! queued. Unreadable inputs follow `mimic_common::inputs`: a frame that cannot be read (an
+//! image file that is corrupt or truncated, a bad landmark record) is skipped with a warning and
+//! sends nothing (frame ids stay consecutive); a video that breaks off ends the stream there with
+//! a warning; under `--strict` either stops the run; a run that could read nothing fails.
 
 use std::time::{Duration, Instant};
 
 use mimic_common::clock::monotonic_ns;
+use mimic_common::inputs::{InputError, InputPolicy, InputTally};
 use mimic_common::{FrameHeader, HandLandmarks, PixelFormat, PoseLandmarks, SampleMeta};
 
-use crate::{CaptureError, RatePacer, Source};
+use crate::{CaptureError, FrameInfo, RatePacer, Source};
 
 /// What the capture stage's loop gives to the pipeline.
 pub trait CapturePort {
@@ -55,6 +59,8 @@ pub struct PlaySettings {
     pub wait_subscribers: usize,
     /// How long the port stays open after the end of a finite source.
     pub linger: Duration,
+    /// Skip unreadable frames with a warning, or stop at the first (`--strict`).
+    pub policy: InputPolicy,
 }
 
 /// How long [`run`] waits for `wait_subscribers`.
@@ -64,13 +70,13 @@ pub const SUBSCRIBER_TIMEOUT: Duration = Duration::from_secs(30);
 pub enum StageError<E: std::error::Error + 'static> {
     #[error(transparent)]
     Source(#[from] CaptureError),
-    /// Decoding a frame into its slot failed (nothing was sent for it).
-    #[error("frame {frame_id}")]
-    Frame { frame_id: u64, source: CaptureError },
     #[error(transparent)]
     Port(E),
     #[error("only {got} of {wanted} subscribers appeared within {} s", SUBSCRIBER_TIMEOUT.as_secs())]
     Subscribers { got: usize, wanted: usize },
+    /// `--strict` met an unreadable input, or nothing could be read.
+    #[error(transparent)]
+    Input(InputError),
 }
 
 /// What a run published.
@@ -144,6 +150,25 @@ type PlayResult<E> = Result<Option<u64>, (Option<u64>, Box<StageError<E>>)>;
 
 /// Plays the source; returns the last frame id published (or it with the error that stopped it).
 fn play<P: CapturePort>(source: &mut dyn Source, port: &mut P, settings: &PlaySettings) -> PlayResult<P::Error> {
+    let mut tally = InputTally::new(settings.policy);
+    let last = play_frames(source, port, settings, &mut tally)?;
+    tally.finish().map_err(|e| (last, Box::new(StageError::Input(e))))?;
+    Ok(last)
+}
+
+/// One frame's outcome.
+enum Step {
+    Sent(Option<FrameInfo>),
+    /// The frame could not be read (nothing was sent).
+    Unreadable(CaptureError),
+}
+
+fn play_frames<P: CapturePort>(
+    source: &mut dyn Source,
+    port: &mut P,
+    settings: &PlaySettings,
+    tally: &mut InputTally,
+) -> PlayResult<P::Error> {
     let loop_count = settings.loop_count;
     let mut pacer = RatePacer::new(if source.is_finite() { settings.rate_fps } else { 0.0 });
     let mut frame_id: u64 = 0;
@@ -156,7 +181,16 @@ fn play<P: CapturePort>(source: &mut dyn Source, port: &mut P, settings: &PlaySe
             tracing::info!("stopping on request");
             return Ok(last);
         }
-        let size = source.peek_size().map_err(|e| (last, Box::new(e.into())))?;
+        let size = match source.peek_size() {
+            Ok(size) => size,
+            // A video that breaks off: what was decoded before the break was sent.
+            Err(e) => {
+                tally
+                    .skip(format!("the rest of the source after frame {in_play} of play {}", play_index + 1), &e)
+                    .map_err(|e| (last, Box::new(StageError::Input(e))))?;
+                return Ok(last);
+            }
+        };
         let Some((width, height)) = size else {
             play_index += 1;
             if !source.is_finite() || (loop_count != 0 && play_index >= loop_count) {
@@ -171,6 +205,8 @@ fn play<P: CapturePort>(source: &mut dyn Source, port: &mut P, settings: &PlaySe
             return Ok(last);
         }
         let is_last_play = loop_count != 0 && play_index + 1 >= loop_count;
+        // (When the last frame of the play turns out unreadable, no frame carries the flag; the
+        // end-of-stream event below still names the last frame sent.)
         let end_of_stream = source.is_finite() && is_last_play && per_play.is_some_and(|n| in_play + 1 >= n);
         let capture_ns = monotonic_ns();
         // A file's frame at its place in the file, a camera's at its capture.
@@ -190,44 +226,20 @@ fn play<P: CapturePort>(source: &mut dyn Source, port: &mut P, settings: &PlaySe
             end_of_stream: end_of_stream as u8,
             ..FrameHeader::default()
         };
-        let capacity = port.frame_capacity().filter(|_| source.next_has_pixels());
-        let info = if let Some(capacity) = capacity {
-            let pixels_len = header.pixels_len();
-            let jpeg_len = if settings.source_jpeg {
-                match source.next_source_jpeg().map_err(|e| (last, Box::new(e.into())))? {
-                    Some(jpeg) if pixels_len + jpeg.len() <= capacity => jpeg.len(),
-                    _ => 0,
-                }
-            } else {
-                0
-            };
-            let header = FrameHeader { source_jpeg_len: jpeg_len as u32, ..header };
-            let mut info = None;
-            let sent = port.publish_frame(header, |dst| {
-                let (pixels, jpeg_slot) = dst.split_at_mut(pixels_len);
-                if jpeg_len > 0 {
-                    // The same bytes as above: the source holds them until read_into.
-                    match source.next_source_jpeg()? {
-                        Some(jpeg) if jpeg.len() == jpeg_len => jpeg_slot.copy_from_slice(jpeg),
-                        _ => {
-                            return Err(CaptureError::Invalid {
-                                source_name: "capture".into(),
-                                reason: format!("frame {frame_id}: the source's JPEG changed before it was sent"),
-                            })
-                        }
-                    }
-                }
-                source.read_into(pixels).map(|i| info = Some(i))
-            });
-            match sent {
-                Ok(Ok(())) => {}
-                Ok(Err(source)) => return Err((last, Box::new(StageError::Frame { frame_id, source }))),
-                Err(e) => return Err((last, Box::new(StageError::Port(e)))),
-            }
-            info
-        } else {
-            Some(source.read_without_pixels().map_err(|e| (last, Box::new(e.into())))?)
+        in_play += 1;
+        let step = match send_frame(source, port, settings, header) {
+            Ok(step) => step,
+            Err(e) => return Err((last, Box::new(StageError::Port(e)))),
         };
+        let info = match step {
+            Step::Sent(info) => info,
+            Step::Unreadable(e) => {
+                source.skip_frame();
+                tally.skip(format!("frame {frame_id}"), &e).map_err(|e| (last, Box::new(StageError::Input(e))))?;
+                continue;
+            }
+        };
+        tally.read_one();
         if let (true, Some(landmarks)) = (port.publishes_landmarks(), info.and_then(|i| i.landmarks)) {
             // A landmark file's own timestamps, where it has them.
             let media_ns = match landmarks.pose.meta.media_ns {
@@ -243,8 +255,56 @@ fn play<P: CapturePort>(source: &mut dyn Source, port: &mut P, settings: &PlaySe
         }
         last = Some(frame_id);
         frame_id += 1;
-        in_play += 1;
     }
+}
+
+/// Reads the source's next frame and sends it (its pixels decoded into the loaned slot, after
+/// them its source JPEG), or its landmarks alone when it has no pixels to send.
+fn send_frame<P: CapturePort>(
+    source: &mut dyn Source,
+    port: &mut P,
+    settings: &PlaySettings,
+    header: FrameHeader,
+) -> Result<Step, P::Error> {
+    let frame_id = header.frame_id;
+    let Some(capacity) = port.frame_capacity().filter(|_| source.next_has_pixels()) else {
+        return Ok(match source.read_without_pixels() {
+            Ok(info) => Step::Sent(Some(info)),
+            Err(e) => Step::Unreadable(e),
+        });
+    };
+    let pixels_len = header.pixels_len();
+    let jpeg_len = if settings.source_jpeg {
+        match source.next_source_jpeg() {
+            Ok(Some(jpeg)) if pixels_len + jpeg.len() <= capacity => jpeg.len(),
+            Ok(_) => 0,
+            Err(e) => return Ok(Step::Unreadable(e)),
+        }
+    } else {
+        0
+    };
+    let header = FrameHeader { source_jpeg_len: jpeg_len as u32, ..header };
+    let mut info = None;
+    let sent = port.publish_frame(header, |dst| {
+        let (pixels, jpeg_slot) = dst.split_at_mut(pixels_len);
+        if jpeg_len > 0 {
+            // The same bytes as above: the source holds them until read_into.
+            match source.next_source_jpeg()? {
+                Some(jpeg) if jpeg.len() == jpeg_len => jpeg_slot.copy_from_slice(jpeg),
+                _ => {
+                    return Err(CaptureError::Invalid {
+                        source_name: "capture".into(),
+                        reason: format!("frame {frame_id}: the source's JPEG changed before it was sent"),
+                    })
+                }
+            }
+        }
+        source.read_into(pixels).map(|i| info = Some(i))
+    })?;
+    Ok(match sent {
+        Ok(()) => Step::Sent(info),
+        Err(e) => Step::Unreadable(e),
+    })
 }
 
 #[cfg(test)]
@@ -308,13 +368,20 @@ mod tests {
     }
 
     fn settings(loop_count: u32) -> PlaySettings {
-        PlaySettings { rate_fps: 0.0, loop_count, source_jpeg: false, wait_subscribers: 1, linger: Duration::ZERO }
+        PlaySettings {
+            rate_fps: 0.0,
+            loop_count,
+            source_jpeg: false,
+            wait_subscribers: 1,
+            linger: Duration::ZERO,
+            policy: InputPolicy::SKIP,
+        }
     }
 
     #[test]
     fn two_plays_number_frames_across_plays_and_flag_only_the_last() {
         let dir = tempfile::tempdir().unwrap();
-        let mut source = ImageSource::new(images(dir.path())).unwrap();
+        let mut source = ImageSource::open(images(dir.path()), InputPolicy::SKIP).unwrap();
         let mut port = CollectingPort::default();
         let summary = run(&mut source, &mut port, &settings(2)).unwrap();
         assert_eq!(summary.last_frame, Some(5));
@@ -335,14 +402,43 @@ mod tests {
     }
 
     #[test]
-    fn a_frame_that_cannot_be_decoded_stops_the_run_after_announcing_the_frames_sent() {
+    fn a_frame_that_cannot_be_decoded_is_skipped_with_ids_kept_consecutive_and_strict_stops_at_it() {
         let dir = tempfile::tempdir().unwrap();
         let paths = images(dir.path());
-        let mut source = ImageSource::new(paths.clone()).unwrap();
+        let mut source = ImageSource::open(paths.clone(), InputPolicy::SKIP).unwrap();
         std::fs::write(&paths[1], b"no longer a png").unwrap();
         let mut port = CollectingPort::default();
-        let err = run(&mut source, &mut port, &settings(1)).unwrap_err();
-        assert!(matches!(err, StageError::Frame { frame_id: 1, .. }), "{err:?}");
+        let summary = run(&mut source, &mut port, &settings(2)).unwrap();
+        // f1 is skipped in both plays; the others go out as frames 0..3, the last flagged.
+        assert_eq!(port.events, vec!["ready", "frame 0", "frame 1", "frame 2", "frame 3", "end 3"]);
+        assert_eq!(summary.last_frame, Some(3));
+        let firsts: Vec<u8> = port.frames.iter().map(|(_, px)| px[0]).collect();
+        assert_eq!(firsts, vec![0, 20, 0, 20]);
+        assert_eq!(port.frames.last().unwrap().0.end_of_stream, 1);
+
+        let paths = images(dir.path());
+        let mut source = ImageSource::open(paths.clone(), InputPolicy::SKIP).unwrap();
+        let mut port = CollectingPort::default();
+        let strict = PlaySettings { policy: InputPolicy::STRICT, ..settings(1) };
+        std::fs::write(&paths[1], b"no longer a png").unwrap();
+        let err = run(&mut source, &mut port, &strict).unwrap_err();
+        let text = err.to_string();
+        assert!(matches!(err, StageError::Input(InputError::Strict { .. })), "{err:?}");
+        assert!(text.contains("frame 1") && text.contains("f1.png") && text.contains("--strict"), "{text}");
         assert_eq!(port.events, vec!["ready", "frame 0", "end 0"]);
+    }
+
+    #[test]
+    fn a_source_whose_every_frame_is_unreadable_fails_the_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let paths = images(dir.path());
+        let mut source = ImageSource::open(paths.clone(), InputPolicy::SKIP).unwrap();
+        for p in &paths {
+            std::fs::write(p, b"no longer a png").unwrap();
+        }
+        let mut port = CollectingPort::default();
+        let err = run(&mut source, &mut port, &settings(1)).unwrap_err();
+        assert!(matches!(err, StageError::Input(InputError::NothingRead { skipped: 3, .. })), "{err:?}");
+        assert_eq!(port.events, vec!["ready"]);
     }
 }

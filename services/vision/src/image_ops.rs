@@ -614,8 +614,11 @@ pub enum ImageDecodeError {
     Io(#[from] std::io::Error),
     #[error(transparent)]
     Image(#[from] image::ImageError),
-    #[error("corrupt JPEG data")]
-    CorruptJpeg,
+    #[error("{}", mimic_common::jpeg::NOT_AN_IMAGE)]
+    NotAnImage,
+    /// libjpeg-turbo's message; a truncated file is one (`mimic_common::jpeg`).
+    #[error("corrupt JPEG data: {0}")]
+    CorruptJpeg(String),
     #[error("decoded {len} bytes for {width}x{height} RGB")]
     Size { len: usize, width: u32, height: u32 },
 }
@@ -631,8 +634,11 @@ pub fn decode_image_file(path: &std::path::Path) -> Result<RgbImage, DecodeError
 
 /// [`decode_image_file`] on bytes in memory.
 pub fn decode_image_bytes(bytes: &[u8]) -> Result<RgbImage, ImageDecodeError> {
-    if bytes.starts_with(&[0xFF, 0xD8, 0xFF]) {
+    if mimic_common::jpeg::is_jpeg(bytes) {
         return decode_jpeg(bytes);
+    }
+    if !mimic_common::jpeg::is_jpeg_or_png(bytes) {
+        return Err(ImageDecodeError::NotAnImage);
     }
     let img = image::load_from_memory(bytes)?.to_rgb8();
     let (width, height) = img.dimensions();
@@ -640,19 +646,13 @@ pub fn decode_image_bytes(bytes: &[u8]) -> Result<RgbImage, ImageDecodeError> {
 }
 
 fn decode_jpeg(bytes: &[u8]) -> Result<RgbImage, ImageDecodeError> {
-    // libjpeg reports errors by unwinding out of its C code: catch that here.
-    std::panic::catch_unwind(|| -> Result<RgbImage, ImageDecodeError> {
-        let d = mozjpeg::Decompress::new_mem(bytes)?;
-        let mut started = d.rgb()?;
-        let (width, height) = (started.width() as u32, started.height() as u32);
-        let data = started.read_scanlines::<u8>()?;
-        started.finish()?;
-        if data.len() != width as usize * height as usize * 3 {
-            return Err(ImageDecodeError::Size { len: data.len(), width, height });
-        }
-        Ok(RgbImage { data, width, height })
-    })
-    .unwrap_or(Err(ImageDecodeError::CorruptJpeg))
+    use mimic_common::jpeg::{decode_rgb, JpegError};
+    match decode_rgb(bytes) {
+        Ok((data, width, height)) => Ok(RgbImage { data, width, height }),
+        Err(JpegError::Io(e)) => Err(e.into()),
+        Err(JpegError::Size { width, height, len, .. }) => Err(ImageDecodeError::Size { len, width, height }),
+        Err(JpegError::Corrupt(message)) => Err(ImageDecodeError::CorruptJpeg(message)),
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
