@@ -34,6 +34,25 @@ pub fn load_font(path: &Path) -> Result<(), EvalError> {
         .map_err(EvalError::Plot)
 }
 
+/// Writes text labels (text, x, y, size in px; black) onto a tightly packed RGB8 image of
+/// `width` x `height`, in the figures' font from `font` (e.g. the titles of `mimic render`'s
+/// panels).
+pub fn draw_labels(
+    rgb: &mut [u8],
+    width: u32,
+    height: u32,
+    font: &Path,
+    labels: &[(String, i32, i32, u32)],
+) -> Result<(), EvalError> {
+    load_font(font)?;
+    let root = BitMapBackend::with_buffer(rgb, (width, height)).into_drawing_area();
+    for (text, x, y, size) in labels {
+        root.draw(&Text::new(text.as_str(), (*x, *y), (FONT, *size as f64).into_font().color(&BLACK)))
+            .map_err(plot_err)?;
+    }
+    root.present().map_err(plot_err)
+}
+
 fn plot_err<E: std::fmt::Display>(e: E) -> EvalError {
     EvalError::Plot(e.to_string())
 }

@@ -11,7 +11,7 @@ pub struct Args {
     /// Landmark records (the JSON-lines format of shared/tools/mediapipe_reference.py).
     #[arg(long)]
     landmarks: PathBuf,
-    /// Reconstruction method (default: config/reconstruct.toml's).
+    /// Reconstruction method [default: method of config/reconstruct.toml].
     #[arg(long)]
     method: Option<Method>,
     /// Use world landmarks (metres) instead of image landmarks.
@@ -26,13 +26,13 @@ pub struct Args {
     /// `json` (one line per record) or `table` (for people).
     #[arg(long, default_value = "json")]
     format: OutputFormat,
-    /// NICO joint configuration (default: the user's calibrated nico.toml if it exists, else
-    /// config/nico.toml).
+    /// NICO joint configuration [default: the user's calibrated nico.toml if it exists, else
+    /// config/nico.toml].
     #[arg(long)]
     nico_config: Option<PathBuf>,
-    /// Reconstruction configuration (default config/reconstruct.toml).
-    #[arg(long)]
-    config: Option<PathBuf>,
+    /// Reconstruction configuration [default: config/reconstruct.toml].
+    #[arg(long, alias = "config")]
+    reconstruct_config: Option<PathBuf>,
     /// The records as one video stream, in order, as the reconstruct service takes frames
     /// (T-pose calibration, depth-sign tracking, the angle filter, hands carried to frames
     /// without their own): the angles the pipeline would command. Default: each record alone.
@@ -49,7 +49,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         no_hands: args.no_hands,
         format: args.format,
         nico_config: Some(args.nico_config.unwrap_or_else(mimic_nico::NicoConfig::in_effect_path)),
-        config: args.config,
+        config: args.reconstruct_config,
         stream: args.stream,
     };
     let stdout = std::io::stdout();

@@ -8,56 +8,75 @@ use crate::launch::{default_bin_dir, launch, LaunchOptions};
 use mimic_common::config::PipelineConfig;
 use mimic_transport::Stage;
 
+/// The stages `--only` takes.
+const LAUNCHABLE: [Stage; 6] =
+    [Stage::Capture, Stage::Pose, Stage::Hands, Stage::Reconstruct, Stage::Motors, Stage::Recorder];
+
+fn parse_stage(name: &str) -> Result<Stage, String> {
+    match Stage::from_name(name) {
+        Some(Stage::Bridge) => Err("the bridge is started with --bridge FILE.toml".into()),
+        Some(Stage::Live) => Err("the live viewer is started with --live (or --live-addr HOST:PORT)".into()),
+        Some(s) if LAUNCHABLE.contains(&s) => Ok(s),
+        _ => Err(format!("no stage {name:?}; the stages: {}", LAUNCHABLE.map(Stage::name).join(", "))),
+    }
+}
+
 #[derive(clap::Args)]
 pub struct Args {
     /// Pipeline config (topics, domain, per-service settings).
     #[arg(long, default_value_os_t = PipelineConfig::default_path())]
     config: PathBuf,
     /// `camera:N`, a video file, an image folder or glob, or a landmark .jsonl (published in
-    /// place of pose and hands). Overrides capture.source.
+    /// place of pose and hands) [default: capture.source of the pipeline config].
     #[arg(long)]
     source: Option<String>,
-    /// Record the session into this MCAP file.
-    #[arg(long)]
+    /// Record the session into this MCAP file (starts the recorder).
+    #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
     /// Record frames losslessly (foxglove.RawImage) for exact replay.
     #[arg(long)]
     raw_images: bool,
-    /// Start only these stages (capture, pose, hands, reconstruct, motors, recorder).
-    #[arg(long, value_delimiter = ',')]
-    only: Option<Vec<String>>,
+    /// Start only these stages, a comma-separated list of capture, pose, hands, reconstruct,
+    /// motors, recorder [default: every stage the source needs].
+    #[arg(long, value_delimiter = ',', value_parser = parse_stage, value_name = "STAGE,...")]
+    only: Option<Vec<Stage>>,
     /// Also start mimic-bridge with this bridge config: topics to and from another host over
     /// Zenoh (config/bridge-perception.toml, config/bridge-robot.toml).
     #[arg(long, value_name = "FILE.toml")]
     bridge: Option<PathBuf>,
-    /// Capture rate for file sources in frames per second (overrides capture.rate_fps).
-    #[arg(long)]
+    /// Capture rate for file sources in frames per second, 0 = as fast as the pipeline takes
+    /// them [default: capture.rate_fps of the pipeline config].
+    #[arg(long, value_parser = mimic_transport::service::non_negative_f64)]
     rate_fps: Option<f64>,
     /// Every frame of a file source through every stage and into the recording, nothing
     /// dropped: capture waits for the slowest stage, however slow the machine, and two runs give
     /// the same angles bit for bit (sets ipc.every_frame). Refused for a camera.
     #[arg(long)]
     every_frame: bool,
-    /// Plays of a file source (overrides capture.loop_count; 0 = forever).
+    /// Plays of a file source, 0 = forever [default: capture.loop_count of the pipeline config].
     #[arg(long)]
     loop_count: Option<u32>,
-    /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
+    /// Stop at the first unreadable image or frame instead of skipping it with a warning.
+    #[arg(long)]
+    strict: bool,
+    /// iceoryx2 domain: pipelines in different domains never see each other [default: $MIMIC_DOMAIN,
+    /// else ipc.domain of the pipeline config].
     #[arg(long)]
     domain: Option<String>,
-    /// Folder of the service binaries (default: beside this executable).
+    /// Folder of the service binaries [default: beside this executable].
     #[arg(long)]
     bin_dir: Option<PathBuf>,
     /// Drive the real NICO on this serial port (e.g. /dev/ttyUSB0) instead of the simulated one.
     #[arg(long, value_name = "PORT")]
     robot: Option<PathBuf>,
-    /// Dynamixel protocol of the robot's servos (default: bus.protocol of the NICO config).
+    /// Dynamixel protocol of the robot's servos [default: bus.protocol of the NICO config].
     #[arg(long, requires = "robot", value_parser = ["1.0", "2.0"])]
     protocol: Option<String>,
-    /// NICO config for the motors and reconstruct stages (default: the user's calibrated
-    /// nico.toml, $XDG_CONFIG_HOME/nico-mimic/nico.toml, if it exists, else config/nico.toml).
+    /// NICO config for the motors and reconstruct stages [default: the user's calibrated
+    /// nico.toml, $XDG_CONFIG_HOME/nico-mimic/nico.toml, if it exists, else config/nico.toml].
     #[arg(long)]
     nico_config: Option<PathBuf>,
-    /// Motors config (default: config/motors.toml).
+    /// Motors config [default: config/motors.toml].
     #[arg(long)]
     motors_config: Option<PathBuf>,
     /// After the run, print the recording's latency profile (as `mimic profile`): with a file
@@ -84,30 +103,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
              wait for a slow stage; {source} runs with the newest-frame policy without --every-frame"
         );
     }
-    let only = match &args.only {
-        Some(names) => Some(
-            names
-                .iter()
-                .map(|n| match Stage::from_name(n) {
-                    Some(Stage::Bridge) => {
-                        Err(anyhow::anyhow!("--only bridge: start the bridge with --bridge FILE.toml"))
-                    }
-                    Some(s) if s != Stage::Replay => Ok(s),
-                    _ => Err(anyhow::anyhow!("unknown stage {n:?} in --only")),
-                })
-                .collect::<anyhow::Result<Vec<_>>>()?,
-        ),
-        None => None,
-    };
     let mut capture_args = Vec::new();
+    // `--flag=value`: a value is never taken for a flag of its own.
     if let Some(fps) = args.rate_fps {
-        capture_args.extend(["--rate-fps".to_string(), fps.to_string()]);
+        capture_args.push(format!("--rate-fps={fps}"));
     }
     if let Some(n) = args.loop_count {
-        capture_args.extend(["--loop-count".to_string(), n.to_string()]);
+        capture_args.push(format!("--loop-count={n}"));
+    }
+    if args.strict {
+        capture_args.push("--strict".into());
     }
     let (motors_args, reconstruct_args) = robot_args(&args)?;
-    let record = match (args.record, &only) {
+    let record = match (args.record, &args.only) {
         (None, Some(o)) if o.contains(&Stage::Recorder) => Some(mimic_recorder::record::default_session_path(&cfg)),
         (r, _) => r,
     };
@@ -116,7 +124,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cfg,
         source: args.source,
         record: record.clone(),
-        only,
+        only: args.only,
         bin_dir: match args.bin_dir {
             Some(d) => d,
             None => default_bin_dir()?,
@@ -127,22 +135,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         raw_images: args.raw_images,
         live: crate::launch::live_addr(args.live, args.live_addr.as_deref())?,
         bridge: args.bridge,
+        strict: args.strict,
     };
     let outcome = launch(&opts)?;
-    if let Some(path) = record {
-        println!("recording: {}", path.display());
-        if args.profile {
-            let rec = mimic_recorder::reader::Recording::open(&path)?;
-            let profile = mimic_recorder::profile::profile(&rec);
-            print!("{}", profile.table());
-            // The same plot as `mimic profile` writes.
-            let plot = path.with_extension("latency.svg");
-            std::fs::write(&plot, profile.svg()).with_context(|| format!("writing {}", plot.display()))?;
-            println!("latency plot: {}", plot.display());
-        }
-    }
     eprintln!("summary: {}", outcome.summary);
-    eprintln!("stopped: {:?}", outcome.exit_codes);
+    eprintln!("stopped: {}", outcome.describe());
+    if let (Some(path), true) = (record, args.profile) {
+        let rec = mimic_recorder::reader::Recording::open(&path)?;
+        let profile = mimic_recorder::profile::profile(&rec);
+        crate::terminal::print_stdout(&profile.table())?;
+        // The same plot as `mimic profile` writes.
+        let plot = path.with_extension("latency.svg");
+        std::fs::write(&plot, profile.svg()).with_context(|| format!("writing {}", plot.display()))?;
+        crate::terminal::print_stdout(&format!("latency plot: {}\n", plot.display()))?;
+    }
     Ok(())
 }
 
@@ -165,8 +171,9 @@ fn robot_args(args: &Args) -> anyhow::Result<(Vec<String>, Vec<String>)> {
     if let Some(port) = &args.robot {
         anyhow::ensure!(
             port.exists(),
-            "--robot {}: no such serial port (`mimic doctor` lists the serial ports it finds)",
-            port.display()
+            "--robot {}: no such serial port; {} (`mimic doctor` checks the ports and whether you may open them)",
+            port.display(),
+            crate::launch::serial_ports_found()
         );
         motors.extend(["--port".to_string(), port.display().to_string()]);
         tracing::info!(port = %port.display(), nico_config = %nico_path.display(), "driving the real NICO");

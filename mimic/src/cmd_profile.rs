@@ -9,7 +9,7 @@ use mimic_recorder::reader::Recording;
 pub struct Args {
     /// The recording (.mcap).
     session: PathBuf,
-    /// Latency plot to write (SVG; default: beside the recording, <name>.latency.svg).
+    /// Latency plot to write (SVG) [default: beside the recording, <name>.latency.svg].
     #[arg(long)]
     plot: Option<PathBuf>,
 }

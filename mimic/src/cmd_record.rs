@@ -6,7 +6,7 @@ use mimic_common::config::{ImageEncoding, PipelineConfig};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Session file (default: <recorder.output_dir>/session-<unix time>.mcap).
+    /// Session file [default: <recorder.output_dir>/session-<unix time>.mcap].
     #[arg(long, short)]
     output: Option<PathBuf>,
     /// Pipeline config (topics, domain, recorder settings).

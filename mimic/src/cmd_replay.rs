@@ -20,8 +20,9 @@ pub struct Args {
     /// and robot state (none is lost); frames go out at once (pose/hands take the newest).
     #[arg(long)]
     as_fast_as_possible: bool,
-    /// Topics to publish: frames, pose, hands, angles, goals, robot_state (default: frames,pose,hands).
-    #[arg(long)]
+    /// Topics to publish, a comma-separated list of frames, pose, hands, angles, goals,
+    /// robot_state [default: frames,pose,hands].
+    #[arg(long, value_name = "TOPIC,...")]
     topics: Option<String>,
     /// Wait until this many subscribers are on the first replayed topic.
     #[arg(long, default_value_t = 0)]
@@ -70,9 +71,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         stall_timeout: Duration::from_secs(10),
     };
     let summary = replay(&transport, &rec, &opts)?;
-    eprintln!(
-        "replayed {:?} (last frame {:?}, {} sample sends missed a subscriber)",
-        summary.published, summary.last_frame_id, summary.undelivered
-    );
+    let published: Vec<String> = summary.published.iter().map(|(topic, n)| format!("{n} {topic}")).collect();
+    let last = summary.last_frame_id.map(|f| format!(" up to frame {f}")).unwrap_or_default();
+    let delivery = match summary.undelivered {
+        0 => "every sample reached every subscriber".to_string(),
+        n => format!("{n} sample sends missed a subscriber (one that attached late or stalled)"),
+    };
+    eprintln!("replayed {}{last}; {delivery}", published.join(", "));
     Ok(())
 }

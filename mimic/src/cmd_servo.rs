@@ -26,14 +26,14 @@ struct Bus {
     /// Serial port of the servo bus (e.g. /dev/ttyUSB0, or the link of a `mimic servo-sim`).
     #[arg(long)]
     port: PathBuf,
-    /// Dynamixel protocol of the servos (default: bus.protocol of the NICO config).
+    /// Dynamixel protocol of the servos [default: bus.protocol of the NICO config].
     #[arg(long, value_parser = ["1.0", "2.0"])]
     protocol: Option<String>,
-    /// Baud rate (default: bus.baud of the NICO config).
+    /// Baud rate [default: bus.baud of the NICO config].
     #[arg(long)]
     baud: Option<u32>,
-    /// NICO config: servo ids, models, limits, the map (default: the user's calibrated nico.toml,
-    /// $XDG_CONFIG_HOME/nico-mimic/nico.toml, if it exists, else config/nico.toml).
+    /// NICO config: servo ids, models, limits, the map [default: the user's calibrated nico.toml,
+    /// $XDG_CONFIG_HOME/nico-mimic/nico.toml, if it exists, else config/nico.toml].
     #[arg(long)]
     nico_config: Option<PathBuf>,
     /// How long to wait for each servo's reply, ms.
@@ -83,17 +83,17 @@ enum Cmd {
         /// Protocols to try.
         #[arg(long, default_value = "both", value_parser = ["1.0", "2.0", "both"])]
         protocol: String,
-        /// Baud rates to try, comma-separated (default: the config's, then every standard rate).
+        /// Baud rates to try, comma-separated [default: the config's, then every standard rate].
         #[arg(long, value_delimiter = ',')]
         baud: Vec<u32>,
-        /// Ping only these ids, comma-separated (default: every id 0..=252).
+        /// Ping only these ids, comma-separated [default: every id 0..=252].
         #[arg(long, value_delimiter = ',')]
         ids: Vec<u8>,
         /// How long to wait for each ping's reply, ms (USB adapters add up to 16 ms).
         #[arg(long, default_value_t = 34)]
         timeout_ms: u64,
-        /// NICO config to compare with (default: the user's calibrated nico.toml if it exists,
-        /// else config/nico.toml).
+        /// NICO config to compare with [default: the user's calibrated nico.toml if it exists, else
+        /// config/nico.toml].
         #[arg(long)]
         nico_config: Option<PathBuf>,
     },
@@ -101,15 +101,15 @@ enum Cmd {
     /// move NICO's arm to the joint's two reference poses and press Enter at each; the positions
     /// read become the joint's `motor_deg` in your nico.toml (comments kept, a backup beside it).
     Calibrate {
-        /// Joints to calibrate (default: the ten the reconstruction drives; shoulder yaw is held
-        /// neutral and left out).
+        /// Joints to calibrate [default: the ten the reconstruction drives; shoulder yaw is held
+        /// neutral and left out].
         joints: Vec<String>,
         #[command(flatten)]
         bus: Bus,
-        /// Write the result here (default: the file of --nico-config when given, else your
-        /// nico.toml in $XDG_CONFIG_HOME/nico-mimic/, created from the one in effect).
-        #[arg(long)]
-        out: Option<PathBuf>,
+        /// Write the result here [default: the file of --nico-config when given, else your
+        /// nico.toml in $XDG_CONFIG_HOME/nico-mimic/, created from the one in effect].
+        #[arg(long, short, alias = "out")]
+        output: Option<PathBuf>,
         /// Answer the prompts from this file, one line per prompt (Enter = an empty line, the
         /// final question `y`); lines starting with # are skipped. For tests and repeat runs.
         #[arg(long)]
@@ -118,7 +118,7 @@ enum Cmd {
         /// way round); without it such a result is refused.
         #[arg(long)]
         allow_reverse: bool,
-        /// Where to write the pictures of the reference poses (default: a temporary folder).
+        /// Where to write the pictures of the reference poses [default: a temporary folder].
         #[arg(long)]
         pictures: Option<PathBuf>,
     },
@@ -139,6 +139,7 @@ enum Cmd {
     Neutral {
         #[command(flatten)]
         bus: Bus,
+        /// Speed, degrees per second.
         #[arg(long, default_value_t = 20.0)]
         velocity_dps: f64,
     },
@@ -146,6 +147,7 @@ enum Cmd {
     Park {
         #[command(flatten)]
         bus: Bus,
+        /// Speed, degrees per second.
         #[arg(long, default_value_t = 15.0)]
         velocity_dps: f64,
     },
@@ -156,12 +158,12 @@ pub fn run(args: Args) -> Result<()> {
         Cmd::Scan { port, protocol, baud, ids, timeout_ms, nico_config } => {
             scan_bus(&port, &protocol, baud, ids, timeout_ms, nico_config)
         }
-        Cmd::Calibrate { joints, bus, out, script, allow_reverse, pictures } => {
+        Cmd::Calibrate { joints, bus, output, script, allow_reverse, pictures } => {
             let answers = match &script {
                 Some(path) => Answers::script(path)?,
                 None => Answers::Terminal,
             };
-            calibrate(&joints, &bus, out, answers, allow_reverse, pictures)
+            calibrate(&joints, &bus, output, answers, allow_reverse, pictures)
         }
         Cmd::Move { joint, deg, bus, velocity_dps } => {
             let j = parse_joint(&joint)?;
@@ -379,7 +381,7 @@ fn calibrate(
         (Some(out), _) => out,
         (None, Some(path)) => path.clone(),
         (None, None) => NicoConfig::user_path().context(
-            "no user config folder (neither $XDG_CONFIG_HOME nor $HOME is set): name the file to write with --out",
+            "no user config folder (neither $XDG_CONFIG_HOME nor $HOME is set): name the file to write with --output",
         )?,
     };
     let nico = bus.nico()?;

@@ -1,5 +1,5 @@
 //! `mimic servo-sim`: a simulated NICO servo bus on a pseudo-terminal, as its own process.
-//! Creates a pty, symlinks it at `--link`, serves every servo of the config (changed as the flags
+//! Creates a pty, symlinks it at `--link` (by default `bus.port` of the NICO config), serves every servo of the config (changed as the flags
 //! say: servos absent, extra, of another model, at another baud rate, starting elsewhere, moved by
 //! a hand, faulty) until SIGINT or SIGTERM, then removes the link. While it runs, lines on its
 //! standard input change it (`fault ID=KIND`, `clear ID`, `move ID=TICKS`, `state`): the control
@@ -15,19 +15,21 @@ use mimic_nico::{NicoConfig, Protocol, ServoModel};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Protocol the servos speak (default: bus.protocol of the config).
+    /// Protocol the servos speak [default: bus.protocol of the NICO config].
     #[arg(long, value_parser = ["1.0", "2.0"])]
     protocol: Option<String>,
-    /// Baud rate the servos listen at (default: bus.baud of the config); clients at another rate get no answer.
+    /// Baud rate the servos listen at; clients at another rate get no answer [default: bus.baud
+    /// of the NICO config].
     #[arg(long)]
     baud: Option<u32>,
-    /// NICO config with the servos to emulate (default: the user's calibrated nico.toml if it
-    /// exists, else config/nico.toml).
+    /// NICO config with the servos to emulate [default: the user's calibrated nico.toml if it
+    /// exists, else config/nico.toml].
+    #[arg(long, alias = "config")]
+    nico_config: Option<PathBuf>,
+    /// Where to symlink the pseudo-terminal (an existing file that is not a link is left alone)
+    /// [default: bus.port of the NICO config, where the motors service looks].
     #[arg(long)]
-    config: Option<PathBuf>,
-    /// Where to symlink the pseudo-terminal (point bus.port of the driver's config here).
-    #[arg(long)]
-    link: PathBuf,
+    link: Option<PathBuf>,
     /// Delay each answer by its time on a real wire at the baud rate.
     #[arg(long)]
     wire_time: bool,
@@ -46,7 +48,7 @@ pub struct Args {
     /// Make a servo listen at another baud rate: ID=BAUD; repeatable.
     #[arg(long = "servo-baud", value_name = "ID=BAUD")]
     servo_bauds: Vec<String>,
-    /// Power a servo up at another position: ID=TICKS (default: its joint's neutral); repeatable.
+    /// Power a servo up at another position: ID=TICKS; repeatable [default: its joint's neutral].
     #[arg(long = "start", value_name = "ID=TICKS")]
     starts: Vec<String>,
     /// A hand that moves a limp servo: ID=TICKS[,TICKS...]: each read of its position while its
@@ -167,8 +169,9 @@ fn control(emulator: &Emulator, line: &str) -> anyhow::Result<String> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let path = args.config.clone().unwrap_or_else(mimic_nico::NicoConfig::in_effect_path);
+    let path = args.nico_config.clone().unwrap_or_else(mimic_nico::NicoConfig::in_effect_path);
     let nico = NicoConfig::load(&path)?;
+    let link = args.link.clone().unwrap_or_else(|| PathBuf::from(&nico.bus.port));
     let cfg = servos(&args, &nico)?;
     let faults = args
         .faults
@@ -187,7 +190,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })
     .context("installing the SIGINT/SIGTERM handler")?;
     let (protocol, baud, count) = (cfg.protocol, cfg.baud, cfg.servos.len());
-    let emulator = Arc::new(Emulator::start_with_link(cfg, &args.link)?);
+    let emulator = Arc::new(Emulator::start_with_link(cfg, &link)?);
     for (id, fault) in faults {
         anyhow::ensure!(emulator.set_fault(id, fault), "--fault: no servo with id {id} on the bus");
         tracing::warn!(id, ?fault, "servo-sim: fault injected");
@@ -200,7 +203,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         protocol = mimic_motors::controller::protocol_name(protocol),
         baud,
         pty = %emulator.slave_path().display(),
-        link = %args.link.display(),
+        link = %link.display(),
         "servo-sim: serving until SIGINT/SIGTERM"
     );
     {

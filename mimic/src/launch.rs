@@ -5,6 +5,13 @@
 //! It belongs to the command line: it knows every service binary and their flags, and no stage
 //! library needs it. [`LiveProcess`] starts the live viewer beside a command that has no launch
 //! of its own (`mimic replay --live`).
+//!
+//! Before anything starts, [`check_before_start`] checks what a service would otherwise only
+//! find after every other one is up (motors included): the service binaries, the source (a file
+//! that exists, images that can be read, a video that probes, a camera that is there, listing
+//! the ones that are), each started stage's config and models, the recording's folder, the
+//! serial port of a real bus, the bridge's config, and that no pipeline already runs in the
+//! domain.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::{BufRead, BufReader, Write};
@@ -42,6 +49,9 @@ pub struct LaunchOptions {
     pub live: Option<String>,
     /// Start `mimic-bridge` with this bridge config (topics to and from another host).
     pub bridge: Option<PathBuf>,
+    /// `--strict`: an unreadable image of the source fails the checks (capture gets the flag
+    /// in `capture_args`).
+    pub strict: bool,
 }
 
 /// The address the live viewer serves on: `--live-addr` (checked), else with `--live` the
@@ -98,6 +108,171 @@ pub fn plan(source: &str, only: Option<&[Stage]>, record: bool, bridge: bool) ->
     stages
 }
 
+// ---------------------------------------------------------------------------------------------
+// Checks before anything starts
+
+/// Everything a launch needs that can be checked without starting a process; the first
+/// problem found is the error, worded as what is wrong and what to do.
+pub fn check_before_start(opts: &LaunchOptions, source: &str, stages: &[Stage]) -> Result<()> {
+    check_binaries(&opts.bin_dir, stages)?;
+    if stages.contains(&Stage::Capture) {
+        check_source(source, opts.strict)?;
+    }
+    check_stage_configs(opts, stages)?;
+    if let Some(path) = &opts.record {
+        check_record_path(path)?;
+    }
+    if let Some(bridge) = &opts.bridge {
+        check_bridge_config(opts, bridge)?;
+    }
+    check_domain_free(&opts.cfg.ipc.domain)
+}
+
+fn check_binaries(bin_dir: &Path, stages: &[Stage]) -> Result<()> {
+    let missing: Vec<String> =
+        stages.iter().map(|s| binary_name(*s)).filter(|b| !bin_dir.join(b).is_file()).collect();
+    if !missing.is_empty() {
+        bail!(
+            "{} not found in {} (build the services: `cargo build --bins`, or point --bin-dir at them)",
+            missing.join(", "),
+            bin_dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// What `--source` (or `capture.source`) names must be there and readable.
+fn check_source(source: &str, strict: bool) -> Result<()> {
+    use mimic_capture::{parse_source, resolve_source_name, CaptureError, SourceSpec};
+    const KINDS: &str = "give camera:N, a video file, an image folder, a glob such as 'dir/*.jpg', or a landmark .jsonl";
+    let spec = match parse_source(&resolve_source_name(source)) {
+        Ok(spec) => spec,
+        Err(CaptureError::NotFound(_)) => bail!("--source {source}: no such file, folder or glob match ({KINDS})"),
+        Err(e) => bail!("--source {source}: {} ({KINDS})", e.reason()),
+    };
+    match spec {
+        SourceSpec::Camera { index } => {
+            let cameras = mimic_capture::camera_names().map_err(|e| anyhow::anyhow!("--source {source}: {e}"))?;
+            let name = format!("camera:{index}");
+            if cameras.is_empty() {
+                bail!(
+                    "--source {source}: no camera found on this machine (none under /dev/video*); plug one in, or give \
+                     a video file or an image folder as --source"
+                );
+            }
+            if !cameras.iter().any(|c| c.split(' ').next() == Some(name.as_str())) {
+                bail!("--source {source}: no such camera; the cameras on this machine: {}", cameras.join(", "));
+            }
+        }
+        SourceSpec::Images(paths) => {
+            let unreadable = mimic_capture::unreadable_images(&paths);
+            let first = unreadable.first();
+            if let Some(bad) = first.filter(|_| strict || unreadable.len() == paths.len()) {
+                bail!(
+                    "--source {source}: {} of {} images cannot be read; the first, {}: {}{}",
+                    unreadable.len(),
+                    paths.len(),
+                    bad.path,
+                    bad.reason,
+                    if strict { " (without --strict, unreadable images are skipped with a warning)" } else { "" }
+                );
+            }
+        }
+        SourceSpec::Video(path) => {
+            mimic_capture::probe_video(&path).map_err(|e| anyhow::anyhow!("--source {source}: {}", e.reason()))?;
+        }
+        SourceSpec::Landmarks(path) => {
+            mimic_capture::LandmarkSource::open(&path).map_err(|e| anyhow::anyhow!("--source {source}: {e}"))?;
+        }
+    }
+    Ok(())
+}
+
+/// Each started stage's settings load and validate (the error names the file and the field),
+/// and the perception stages' models are there; a real servo bus's serial port exists (the
+/// NICO and motors configs the stages get: `--nico-config`, `--motors-config`; `--robot` is
+/// checked where it is parsed).
+fn check_stage_configs(opts: &LaunchOptions, stages: &[Stage]) -> Result<()> {
+    if stages.contains(&Stage::Pose) {
+        let pose = mimic_pose::PoseConfig::load_default()?;
+        mimic_pose::models::landmark_model_bytes(&pose).context("the pose stage's models")?;
+    }
+    if stages.contains(&Stage::Hands) {
+        let hands = mimic_hands::HandsConfig::load_default()?;
+        mimic_hands::models::landmark_model_bytes(&hands).context("the hands stage's models")?;
+    }
+    if stages.contains(&Stage::Reconstruct) {
+        mimic_reconstruct::ReconstructConfig::load_default()?;
+    }
+    if !stages.contains(&Stage::Motors) || flag_value(&opts.motors_args, "--port").is_some() {
+        return Ok(());
+    }
+    let motors = match flag_value(&opts.motors_args, "--motors-config") {
+        Some(path) => mimic_motors::MotorsConfig::load(Path::new(path))?,
+        None => mimic_motors::MotorsConfig::load_default()?,
+    };
+    if motors.simulate {
+        return Ok(());
+    }
+    let nico_path = flag_value(&opts.motors_args, "--nico-config")
+        .map(PathBuf::from)
+        .unwrap_or_else(mimic_nico::NicoConfig::in_effect_path);
+    let port = mimic_nico::NicoConfig::load(&nico_path)?.bus.port;
+    if !Path::new(&port).exists() {
+        bail!(
+            "the servo bus {port} (bus.port of {}) does not exist; {}; or pass --robot PORT, start `mimic servo-sim \
+             --link {port}`, or set simulate = true in the motors config",
+            nico_path.display(),
+            serial_ports_found()
+        );
+    }
+    Ok(())
+}
+
+/// The value after `flag` in a service's argument list.
+fn flag_value<'a>(args: &'a [String], flag: &str) -> Option<&'a str> {
+    args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).map(String::as_str)
+}
+
+/// The serial ports on this machine, for a message about one that is not there.
+pub fn serial_ports_found() -> String {
+    let ports = mimic_motors::bus::serial_ports();
+    if ports.is_empty() {
+        "no serial port found on this machine (is NICO's USB cable plugged in?)".to_string()
+    } else {
+        format!("the serial ports on this machine: {}", ports.join(", "))
+    }
+}
+
+fn check_record_path(path: &Path) -> Result<()> {
+    if path.is_dir() {
+        bail!("--record {}: is a folder; give a file name, e.g. {}", path.display(), path.join("session.mcap").display());
+    }
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if !dir.is_dir() {
+        bail!("--record {}: the folder {} does not exist (create it first)", path.display(), dir.display());
+    }
+    Ok(())
+}
+
+/// A second pipeline in a domain would share its topics (and fail on their publisher limits
+/// after taking the first one's frames).
+fn check_domain_free(domain: &str) -> Result<()> {
+    let nodes = mimic_transport::live_nodes(domain).context("listing the processes in the domain")?;
+    if !nodes.is_empty() {
+        let names: Vec<String> = nodes.iter().map(ToString::to_string).collect();
+        bail!(
+            "a pipeline is already running in domain {domain:?} ({}); stop it first (Ctrl-C in its terminal), or \
+             run this one beside it with --domain OTHER_NAME",
+            names.join(", ")
+        );
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// Running the services
+
 struct Service {
     stage: Stage,
     child: Child,
@@ -110,18 +285,17 @@ fn binary_name(stage: Stage) -> String {
 
 fn spawn(stage: Stage, opts: &LaunchOptions, source: &str) -> Result<Service> {
     let bin = opts.bin_dir.join(binary_name(stage));
-    if !bin.is_file() {
-        bail!(
-            "{} not found in {} (build the services: cargo build --bins)",
-            binary_name(stage),
-            opts.bin_dir.display()
-        );
-    }
     let mut cmd = Command::new(&bin);
     cmd.arg("--config").arg(&opts.config_path).arg("--domain").arg(&opts.cfg.ipc.domain);
     cmd.env(mimic_common::config::DOMAIN_ENV, &opts.cfg.ipc.domain);
     if opts.cfg.ipc.every_frame {
         cmd.arg("--every-frame");
+    }
+    // The services' logs are relayed to this process's stderr: coloured only if it is.
+    if mimic_transport::service::stderr_colour() {
+        cmd.env(mimic_transport::service::FORCE_COLOUR_ENV, "1");
+    } else {
+        cmd.env_remove(mimic_transport::service::FORCE_COLOUR_ENV);
     }
     match stage {
         Stage::Capture => {
@@ -253,6 +427,33 @@ pub struct LaunchOutcome {
     pub exit_codes: BTreeMap<String, Option<i32>>,
     /// Frames in, goals out, the hand data behind them, the calibration.
     pub summary: RunSummary,
+    /// The recording, when one was made.
+    pub recording: Option<PathBuf>,
+}
+
+impl LaunchOutcome {
+    /// For people: which services exited how, and the recording.
+    pub fn describe(&self) -> String {
+        let clean: Vec<&str> =
+            self.exit_codes.iter().filter(|(_, c)| **c == Some(0)).map(|(name, _)| name.as_str()).collect();
+        let mut parts = Vec::new();
+        if !clean.is_empty() {
+            parts.push(format!("{} exited cleanly", clean.join(", ")));
+        }
+        for (name, code) in self.exit_codes.iter().filter(|(_, c)| **c != Some(0)) {
+            parts.push(match code {
+                Some(code) => format!("{name} exited with status {code}"),
+                None => format!("{name} was ended by a signal"),
+            });
+        }
+        if parts.is_empty() {
+            parts.push("no service was started".into());
+        }
+        if let Some(path) = &self.recording {
+            parts.push(format!("recording: {}", path.display()));
+        }
+        parts.join("; ")
+    }
 }
 
 pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
@@ -263,11 +464,12 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
         stages.insert(0, Stage::Live);
     }
     if stages.is_empty() {
-        bail!("nothing to launch");
+        bail!(
+            "nothing to launch: none of the stages in --only runs for source {source} (a landmark .jsonl source \
+             replaces pose and hands)"
+        );
     }
-    if let Some(bridge) = &opts.bridge {
-        check_bridge_config(opts, bridge)?;
-    }
+    check_before_start(opts, &source, &stages)?;
     let transport = Transport::open(cfg, "launch").context("joining the pipeline")?;
     let control = transport.control_subscriber()?;
     // What the stages produce, for the warnings while it runs and the summary at the end.
@@ -276,7 +478,8 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
     let hands = transport.sample_subscriber::<HandLandmarks>(&cfg.topics.hands, q)?;
     let goals = transport.sample_subscriber::<MotorGoals>(&cfg.topics.goals, q)?;
     let mut watch = RunWatch::new(Instant::now());
-    tracing::info!(domain = %cfg.ipc.domain, stages = ?stages.iter().map(|s| s.name()).collect::<Vec<_>>(), %source, "launching");
+    let names: Vec<&str> = stages.iter().map(|s| s.name()).collect();
+    tracing::info!("launching {} in domain {:?} on source {source}", names.join(", "), cfg.ipc.domain);
 
     let mut services: Vec<Service> = Vec::new();
     let mut ready: BTreeSet<Stage> = BTreeSet::new();
@@ -355,7 +558,11 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
                     }
                     capture_started = true;
                 } else if Instant::now() > ready_deadline {
-                    bail!("not ready within {} ms: {}", cfg.launch.ready_timeout_ms, missing.join(", "));
+                    bail!(
+                        "{} not ready within {} ms (launch.ready_timeout_ms of the pipeline config; see their logs above)",
+                        missing.join(", "),
+                        cfg.launch.ready_timeout_ms
+                    );
                 }
                 continue;
             }
@@ -390,7 +597,7 @@ pub fn launch(opts: &LaunchOptions) -> Result<LaunchOutcome> {
     if !failed.is_empty() {
         bail!("services failed while stopping: {}", failed.join(", "));
     }
-    Ok(LaunchOutcome { exit_codes, summary: watch.summary() })
+    Ok(LaunchOutcome { exit_codes, summary: watch.summary(), recording: opts.record.clone() })
 }
 
 fn handle_event(

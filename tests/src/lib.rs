@@ -206,3 +206,26 @@ impl Drop for Proc {
         }
     }
 }
+
+/// A recording of `poses` pose samples (frames 0.., a person present), nothing else.
+pub fn write_session(path: &Path, poses: u64) {
+    use mimic_recorder::writer::{SessionWriter, WriterOptions};
+    let opts = WriterOptions {
+        image_encoding: mimic_common::config::ImageEncoding::Raw,
+        jpeg_quality: 80,
+        chunk_size_bytes: 1024,
+    };
+    let mut w = SessionWriter::create(path, opts, std::collections::BTreeMap::new()).unwrap();
+    for id in 0..poses {
+        let mut pose = mimic_common::PoseLandmarks { person_present: 1, ..Default::default() };
+        pose.meta = mimic_common::SampleMeta {
+            frame_id: id,
+            capture_ns: 1_000 + id,
+            received_ns: 2_000 + id,
+            published_ns: 3_000 + id,
+            media_ns: 4_000 + id,
+        };
+        w.write_sample(&mimic_recorder::AnySample::Pose(pose)).unwrap();
+    }
+    w.finish(std::collections::BTreeMap::new()).unwrap();
+}

@@ -34,7 +34,7 @@ fn manifest(set: &str) -> String {
 /// `mimic eval` with our inference and `args`; the output folder's `file`, parsed.
 fn eval(args: &[&str], file: &str) -> serde_json::Value {
     let out = tempfile::tempdir().unwrap();
-    let mut all = vec!["eval", "--out", out.path().to_str().unwrap(), "--quiet"];
+    let mut all = vec!["eval", "--out-dir", out.path().to_str().unwrap(), "--quiet"];
     all.extend_from_slice(args);
     let mut eval = Proc::spawn("mimic", &all, &[]);
     let status = eval.wait(Duration::from_secs(900));

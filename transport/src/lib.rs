@@ -45,7 +45,9 @@ pub use control::{ControlPublisher, Stage, StageEvent, StageEventKind};
 pub use end_of_stream::EndOfStreamWatch;
 pub use error::{Result, TransportError};
 pub use frames::{FramePublisher, FrameSample, FrameSubscriber};
-pub use node::{cleanup_dead_nodes, iceoryx2_config, node_census, NodeCensus, Transport, EVERY_FRAME_STALL_TIMEOUT};
+pub use node::{
+    cleanup_dead_nodes, iceoryx2_config, live_nodes, node_census, LiveNode, NodeCensus, Transport, EVERY_FRAME_STALL_TIMEOUT,
+};
 pub use ports::{Delivery, SamplePublisher, SampleSubscriber};
 pub use sample::MetaSample;
 pub use serve::{serve_frames, FrameStageStats};

@@ -129,6 +129,44 @@ pub fn node_census(domain: &str) -> Result<NodeCensus> {
     Ok(census)
 }
 
+/// A live process in a domain: its node's name (the stage, `launch`, `replay`, ...) and pid.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LiveNode {
+    pub name: String,
+    pub pid: i32,
+}
+
+impl std::fmt::Display for LiveNode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} (pid {})", self.name, self.pid)
+    }
+}
+
+/// The live processes of `domain` other than this one (after removing what dead ones left
+/// behind): what a second pipeline in the same domain would collide with.
+pub fn live_nodes(domain: &str) -> Result<Vec<LiveNode>> {
+    use iceoryx2::node::NodeView;
+    set_log_level_from_env_or(LogLevel::Error);
+    cleanup_dead_nodes(domain)?;
+    let cfg = iceoryx2_config(domain)?;
+    let own_pid = std::process::id() as i32;
+    let mut nodes = Vec::new();
+    Node::<ipc::Service>::list(&cfg, |state| {
+        if let NodeState::Alive(view) = state {
+            if let Some(details) = view.details() {
+                let pid = details.process_id().value() as i32;
+                if pid != own_pid {
+                    nodes.push(LiveNode { name: details.name().as_str().to_string(), pid });
+                }
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|source| TransportError::NodeList { source })?;
+    nodes.sort_by(|a, b| (&a.name, a.pid).cmp(&(&b.name, b.pid)));
+    Ok(nodes)
+}
+
 impl Transport {
     /// Creates this process's node `name` in the config's domain, after cleaning up dead nodes,
     /// and installs the SIGINT/SIGTERM latch.

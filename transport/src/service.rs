@@ -31,13 +31,38 @@ impl PipelineArgs {
     }
 }
 
-/// Logs to stderr through `tracing`, filtered by `RUST_LOG` (default `info`).
+/// clap's parser of a rate or a duration that must be a finite number >= 0 (e.g. `--rate-fps`).
+pub fn non_negative_f64(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        Ok(v) => Err(format!("{v} is not allowed: give a number >= 0")),
+        Err(_) => Err(format!("{text:?} is not a number")),
+    }
+}
+
+/// Set by `mimic launch` for the services whose logs it relays to a colour terminal.
+pub const FORCE_COLOUR_ENV: &str = "CLICOLOR_FORCE";
+
+/// Whether log lines on stderr carry colour codes: never with `NO_COLOR` set (to anything but
+/// empty, as no-color.org asks), always with `CLICOLOR_FORCE` set (not `0`), else only when
+/// stderr is a terminal (a redirected log gets plain text).
+pub fn stderr_colour() -> bool {
+    let set = |name: &str| std::env::var_os(name).is_some_and(|v| !v.is_empty() && v != "0");
+    if std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty()) {
+        return false;
+    }
+    set(FORCE_COLOUR_ENV) || std::io::IsTerminal::is_terminal(&std::io::stderr())
+}
+
+/// Logs to stderr through `tracing`, filtered by `RUST_LOG` (default `info`), coloured only
+/// where [`stderr_colour`] says.
 pub fn init_logging() {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
+        .with_ansi(stderr_colour())
         .with_writer(std::io::stderr)
         .init();
 }

@@ -31,8 +31,8 @@ struct Args {
     /// serves the camera image to the network.
     #[arg(long, value_name = "HOST:PORT")]
     addr: Option<String>,
-    /// The viewer's config (default: $MIMIC_LIVE_CONFIG, else config/live.toml; the variable
-    /// reaches a viewer that `mimic launch --live` starts).
+    /// The viewer's config [default: $MIMIC_LIVE_CONFIG, else config/live.toml; the variable
+    /// reaches a viewer that `mimic launch --live` starts].
     #[arg(long)]
     live_config: Option<PathBuf>,
 }

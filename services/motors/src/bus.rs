@@ -10,6 +10,14 @@ use serial2::SerialPort;
 
 use crate::protocol::{instruction as inst, v1, v2, PacketError, Scan, StatusPacket, BROADCAST_ID};
 
+/// The serial ports on this machine (serial2's list, e.g. /dev/ttyACM0, /dev/ttyUSB0), for an
+/// error that names what does exist when the configured port does not.
+pub fn serial_ports() -> Vec<String> {
+    SerialPort::available_ports()
+        .map(|ports| ports.iter().map(|p| p.display().to_string()).collect())
+        .unwrap_or_default()
+}
+
 /// A failed exchange with one servo (or with the port).
 #[derive(Debug, thiserror::Error)]
 pub enum BusError {

@@ -29,8 +29,8 @@ struct Args {
     /// Motor driver settings (simulate, cycle rate, watchdog, exit behaviour).
     #[arg(long, default_value_os_t = mimic_common::config::config_dir().join("motors.toml"))]
     motors_config: PathBuf,
-    /// NICO's joints, servo ids and bus (default: the user's calibrated nico.toml,
-    /// $XDG_CONFIG_HOME/nico-mimic/nico.toml, if it exists, else config/nico.toml).
+    /// NICO's joints, servo ids and bus [default: the user's calibrated nico.toml,
+    /// $XDG_CONFIG_HOME/nico-mimic/nico.toml, if it exists, else config/nico.toml].
     #[arg(long, default_value_os_t = mimic_nico::NicoConfig::in_effect_path())]
     nico_config: PathBuf,
     /// Drive the real servos on this serial port (e.g. /dev/ttyUSB0): overrides bus.port of the

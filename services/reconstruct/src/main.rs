@@ -30,8 +30,8 @@ struct Args {
     /// Reconstruction settings (method, landmarks, hands).
     #[arg(long, default_value_os_t = mimic_common::config::config_dir().join("reconstruct.toml"))]
     reconstruct_config: PathBuf,
-    /// NICO's joints and their mapping (default: the user's calibrated nico.toml,
-    /// $XDG_CONFIG_HOME/nico-mimic/nico.toml, if it exists, else config/nico.toml).
+    /// NICO's joints and their mapping [default: the user's calibrated nico.toml,
+    /// $XDG_CONFIG_HOME/nico-mimic/nico.toml, if it exists, else config/nico.toml].
     #[arg(long, default_value_os_t = mimic_nico::NicoConfig::in_effect_path())]
     nico_config: PathBuf,
     /// How long a pose waits for its hands, in ms (overrides join.hands_wait_ms of the

@@ -84,10 +84,17 @@ pub enum RecordingError {
     NoImages,
     #[error("frame topic")]
     FrameTopic(#[source] TransportError),
-    #[error("the recording holds none of the topics {wanted:?} (it has {has:?})")]
+    #[error("the recording holds none of the topics {} (it has {}); pick some with --topics", wanted.join(", "), has.join(", "))]
     NoTopics { wanted: Vec<String>, has: Vec<String> },
     #[error("only {got} of {wanted} subscribers appeared within 30 s")]
     Subscribers { got: usize, wanted: usize },
+    /// Nothing subscribes to what the replay would publish: it would do none of its work.
+    #[error(
+        "nothing in domain {domain:?} subscribes to {}: start the stages that take them first (e.g. `mimic launch --only \
+         reconstruct,motors,recorder` for pose and hands), or pass the pipeline's --domain",
+        topics.join(", ")
+    )]
+    NoSubscribers { domain: String, topics: Vec<String> },
 }
 
 /// The pipeline topics a session records.

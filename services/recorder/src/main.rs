@@ -12,7 +12,7 @@ use mimic_transport::service::PipelineArgs;
 struct Args {
     #[command(flatten)]
     pipeline: PipelineArgs,
-    /// Session file (default: <recorder.output_dir>/session-<unix time>.mcap).
+    /// Session file [default: <recorder.output_dir>/session-<unix time>.mcap].
     #[arg(long, short)]
     output: Option<PathBuf>,
     /// Record frames losslessly as foxglove.RawImage (overrides recorder.image_encoding).
@@ -30,7 +30,8 @@ fn run(args: Args) -> Result<()> {
     if args.raw_images {
         cfg.recorder.image_encoding = mimic_common::config::ImageEncoding::Raw;
     }
-    let summary = mimic_recorder::record::run(&cfg, &args.pipeline.config, args.output)?;
-    println!("{}", summary.path.display());
+    // The path is in the log line that starts the recording (`mimic record` and `mimic launch`
+    // name it again when they end).
+    mimic_recorder::record::run(&cfg, &args.pipeline.config, args.output)?;
     Ok(())
 }

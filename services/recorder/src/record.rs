@@ -352,7 +352,9 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
     if dropped_frames > 0 {
         tracing::warn!(dropped_frames, "the writer fell behind; frames were dropped (counted in the recording)");
     }
-    tracing::info!(path = %path.display(), ?received, "recording finalised");
+    // The path was logged when the recording started (and the launcher names it at its end).
+    let counts: Vec<String> = received.iter().map(|(topic, n)| format!("{topic} {n}")).collect();
+    tracing::info!("recording finalised: {}", if counts.is_empty() { "nothing received".into() } else { counts.join(", ") });
     Ok(RecordSummary { path, received, dropped_frames, gaps: gaps.gaps })
 }
 

@@ -187,6 +187,20 @@ pub fn replay(transport: &Transport, rec: &Recording, opts: &ReplayOptions) -> R
         p?;
     }
     std::thread::sleep(CONNECT_GRACE);
+    let listeners = [
+        pubs.frames.as_ref().map(|p| p.subscriber_count()),
+        pubs.pose.as_ref().map(|p| p.subscriber_count()),
+        pubs.hands.as_ref().map(|p| p.subscriber_count()),
+        pubs.angles.as_ref().map(|p| p.subscriber_count()),
+        pubs.goals.as_ref().map(|p| p.subscriber_count()),
+        pubs.state.as_ref().map(|p| p.subscriber_count()),
+    ];
+    if listeners.iter().flatten().all(|n| *n == 0) {
+        return Err(RecordingError::NoSubscribers {
+            domain: cfg.ipc.domain.clone(),
+            topics: opts.topics.iter().filter(|k| wanted(**k)).map(|k| k.name().to_string()).collect(),
+        });
+    }
 
     let t0 = selected[0].log_time;
     let start_ns = monotonic_ns();
