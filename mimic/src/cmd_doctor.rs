@@ -17,7 +17,8 @@ pub struct Args {
     /// Pipeline config (topics, domain, queues).
     #[arg(long, default_value_os_t = PipelineConfig::default_path())]
     config: PathBuf,
-    /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
+    /// iceoryx2 domain: pipelines in different domains never see each other [default: $MIMIC_DOMAIN,
+    /// else ipc.domain of the pipeline config].
     #[arg(long)]
     domain: Option<String>,
     /// Also ping the servos of the NICO config on this serial port.
@@ -455,7 +456,7 @@ fn bus_check(port: &Path) -> Check {
     let mut details = Vec::new();
     for j in &cmp.joints {
         if j.verdict != mimic_motors::scan::Verdict::AsConfigured {
-            details.push(format!("{} (id {}): {:?}", j.joint, j.id, j.verdict));
+            details.push(format!("{} (id {}): {}", j.joint, j.id, mimic_motors::scan::verdict_text(j, nico.bus.baud)));
         }
     }
     for j in cmp.with_hardware_error() {

@@ -46,7 +46,7 @@ pub struct Args {
     bridge: Option<PathBuf>,
     /// Capture rate for file sources in frames per second, 0 = as fast as the pipeline takes
     /// them [default: capture.rate_fps of the pipeline config].
-    #[arg(long, value_parser = mimic_transport::service::non_negative_f64)]
+    #[arg(long, allow_negative_numbers = true, value_parser = mimic_transport::service::non_negative_f64)]
     rate_fps: Option<f64>,
     /// Every frame of a file source through every stage and into the recording, nothing
     /// dropped: capture waits for the slowest stage, however slow the machine, and two runs give

@@ -12,7 +12,8 @@ pub struct Args {
     /// Pipeline config (topics, domain, recorder settings).
     #[arg(long, default_value_os_t = PipelineConfig::default_path())]
     config: PathBuf,
-    /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
+    /// iceoryx2 domain: pipelines in different domains never see each other [default: $MIMIC_DOMAIN,
+    /// else ipc.domain of the pipeline config].
     #[arg(long)]
     domain: Option<String>,
     /// Record frames losslessly as foxglove.RawImage (exact replay).

@@ -30,7 +30,8 @@ pub struct Args {
     /// Pipeline config (topics, domain).
     #[arg(long, default_value_os_t = PipelineConfig::default_path())]
     config: PathBuf,
-    /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
+    /// iceoryx2 domain: pipelines in different domains never see each other [default: $MIMIC_DOMAIN,
+    /// else ipc.domain of the pipeline config].
     #[arg(long)]
     domain: Option<String>,
     /// Watch the replay live in Foxglove: starts `mimic-live` on 127.0.0.1:8765 first.

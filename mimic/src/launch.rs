@@ -10,8 +10,8 @@
 //! find after every other one is up (motors included): the service binaries, the source (a file
 //! that exists, images that can be read, a video that probes, a camera that is there, listing
 //! the ones that are), each started stage's config and models, the recording's folder, the
-//! serial port of a real bus, the bridge's config, and that no pipeline already runs in the
-//! domain.
+//! serial port of a real bus, the bridge's config, the live viewer's address, and that no
+//! pipeline already runs in the domain.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::{BufRead, BufReader, Write};
@@ -125,7 +125,22 @@ pub fn check_before_start(opts: &LaunchOptions, source: &str, stages: &[Stage]) 
     if let Some(bridge) = &opts.bridge {
         check_bridge_config(opts, bridge)?;
     }
+    if let Some(addr) = &opts.live {
+        check_live_addr(addr)?;
+    }
     check_domain_free(&opts.cfg.ipc.domain)
+}
+
+/// The live viewer's address must be free to listen on (a second viewer, or another program,
+/// would otherwise only fail once every stage is up).
+fn check_live_addr(addr: &str) -> Result<()> {
+    match std::net::TcpListener::bind(addr) {
+        Ok(_) => Ok(()),
+        Err(e) => bail!(
+            "--live-addr {addr}: cannot listen there ({e}); another viewer or program may hold it: stop it, or pass \
+             --live-addr with another port"
+        ),
+    }
 }
 
 fn check_binaries(bin_dir: &Path, stages: &[Stage]) -> Result<()> {

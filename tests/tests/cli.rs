@@ -48,7 +48,7 @@ impl FakeServices {
         use std::os::unix::fs::PermissionsExt;
         let dir = tempfile::tempdir().unwrap();
         std::fs::create_dir(dir.path().join("started")).unwrap();
-        for stage in ["capture", "pose", "hands", "reconstruct", "motors", "recorder"] {
+        for stage in ["capture", "pose", "hands", "reconstruct", "motors", "recorder", "live"] {
             let path = dir.path().join(format!("mimic-{stage}"));
             let script = format!("#!/bin/sh\ntouch '{}/started/{stage}'\nexit 1\n", dir.path().display());
             std::fs::write(&path, script).unwrap();
@@ -89,17 +89,24 @@ fn a_launch_with_bad_inputs_starts_nothing_and_says_what_to_do() {
     std::fs::create_dir(&broken).unwrap();
     std::fs::write(broken.join("a.jpg"), b"random bytes, no image").unwrap();
     let record_in_nowhere = dir.path().join("no/such/folder/run.mcap");
+    // An address another program listens on.
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let taken_addr = taken.local_addr().unwrap().to_string();
 
     let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
         (vec!["--source", "/does/not/exist"], vec!["/does/not/exist", "no such file", "give camera:N"]),
         (vec!["--source", "camera:63"], vec!["camera:63"]),
         (vec!["--rate-fps=-5", "--source", LANDMARKS], vec!["-5", ">= 0"]),
+        (vec!["--rate-fps", "-5", "--source", LANDMARKS], vec!["-5", ">= 0"]),
         (vec!["--only", "pose,wrists"], vec!["\"wrists\"", "capture, pose, hands, reconstruct, motors, recorder"]),
         (vec!["--source", broken.to_str().unwrap()], vec!["a.jpg", "not a JPEG or PNG image", "cannot be read"]),
         (
             vec!["--source", LANDMARKS, "--record", record_in_nowhere.to_str().unwrap()],
             vec!["no/such/folder", "does not exist"],
         ),
+        (vec!["--source", LANDMARKS, "--robot", "/dev/no-such-tty"], vec!["/dev/no-such-tty", "no such serial port"]),
+        (vec!["--source", LANDMARKS, "--live-addr", "localhost"], vec!["localhost", "HOST:PORT"]),
+        (vec!["--source", LANDMARKS, "--live-addr", &taken_addr], vec![&taken_addr, "cannot listen there", "another port"]),
     ];
     for (args, expected) in cases {
         let o = launch_with_fakes(&fakes, &config, &args);

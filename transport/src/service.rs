@@ -13,7 +13,8 @@ pub struct PipelineArgs {
     /// Pipeline config (topics, domain, queues).
     #[arg(long, default_value_os_t = PipelineConfig::default_path())]
     pub config: PathBuf,
-    /// iceoryx2 domain (overrides the config and $MIMIC_DOMAIN).
+    /// iceoryx2 domain: pipelines in different domains never see each other [default: $MIMIC_DOMAIN,
+    /// else ipc.domain of the pipeline config].
     #[arg(long)]
     pub domain: Option<String>,
     /// Every frame through every stage, nothing dropped (sets ipc.every_frame; every process

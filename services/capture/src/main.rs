@@ -32,7 +32,7 @@ struct Args {
     source: Option<String>,
     /// Frames per second for file sources; 0 = as fast as possible [default: capture.rate_fps of
     /// the pipeline config].
-    #[arg(long, value_parser = mimic_transport::service::non_negative_f64)]
+    #[arg(long, allow_negative_numbers = true, value_parser = mimic_transport::service::non_negative_f64)]
     rate_fps: Option<f64>,
     /// Plays of a finite source, 0 = forever (overrides capture.loop_count).
     #[arg(long)]

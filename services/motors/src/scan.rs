@@ -300,24 +300,7 @@ pub fn report(found: &[FoundServo], cmp: &Comparison) -> String {
     }
     let _ = writeln!(out, "\nagainst nico.toml (Protocol {}, {} baud):", protocol_name(cmp.protocol), cmp.baud);
     for j in &cmp.joints {
-        let what = match &j.verdict {
-            Verdict::AsConfigured => "ok".to_string(),
-            Verdict::WrongModel { found, expected } => format!(
-                "WRONG MODEL: {} answers, nico.toml expects {} #{expected}",
-                model_name(*found).map(|n| format!("{n} #{found}")).unwrap_or_else(|| format!("model {found}")),
-                j.model.name()
-            ),
-            Verdict::WrongBaud { found } => format!(
-                "WRONG BAUD: answers at {} baud, not {} (set the servo's rate with Dynamixel Wizard, or bus.baud)",
-                found.iter().map(u32::to_string).collect::<Vec<_>>().join(", "),
-                cmp.baud
-            ),
-            Verdict::WrongProtocol { found, baud } => format!(
-                "WRONG PROTOCOL: answers with Protocol {} at {baud} baud (set bus.protocol, or flash the firmware)",
-                protocol_name(*found)
-            ),
-            Verdict::Missing => format!("MISSING: no {} answers at id {}", j.model.name(), j.id),
-        };
+        let what = verdict_text(j, cmp.baud);
         let hw = match j.servo.as_ref().and_then(|s| s.hardware_error) {
             Some(bits) if bits != 0 => format!("; hardware error {}", hardware_text(Some(bits))),
             _ => String::new(),
@@ -348,6 +331,29 @@ pub fn report(found: &[FoundServo], cmp: &Comparison) -> String {
         cmp.with_hardware_error().count()
     );
     out
+}
+
+/// What the scan found of joint `j`'s servo, for people (`ok`, or what is wrong and what to do);
+/// `baud` is the configured rate.
+pub fn verdict_text(j: &JointCheck, baud: u32) -> String {
+    match &j.verdict {
+        Verdict::AsConfigured => "ok".to_string(),
+        Verdict::WrongModel { found, expected } => format!(
+            "WRONG MODEL: {} answers, nico.toml expects {} #{expected}",
+            model_name(*found).map(|n| format!("{n} #{found}")).unwrap_or_else(|| format!("model {found}")),
+            j.model.name()
+        ),
+        Verdict::WrongBaud { found } => format!(
+            "WRONG BAUD: answers at {} baud, not {} (set the servo's rate with Dynamixel Wizard, or bus.baud)",
+            found.iter().map(u32::to_string).collect::<Vec<_>>().join(", "),
+            baud
+        ),
+        Verdict::WrongProtocol { found, baud } => format!(
+            "WRONG PROTOCOL: answers with Protocol {} at {baud} baud (set bus.protocol, or flash the firmware)",
+            protocol_name(*found)
+        ),
+        Verdict::Missing => format!("MISSING: no {} answers at id {}", j.model.name(), j.id),
+    }
 }
 
 #[cfg(test)]
