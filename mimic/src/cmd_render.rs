@@ -60,9 +60,10 @@ fn landmarks_of_frame(path: &Path, frame: u64) -> anyhow::Result<(PoseLandmarks,
         return Ok((*pose, hands));
     }
     let records = read_records(path)?;
-    let rec = records.iter().find(|r| r.frame == frame).with_context(|| {
-        format!("{} has no record with frame {frame} ({} records)", path.display(), records.len())
-    })?;
+    let rec = records
+        .iter()
+        .find(|r| r.frame == frame)
+        .with_context(|| format!("{} has no record with frame {frame} ({} records)", path.display(), records.len()))?;
     let field_error =
         |(field, reason): (String, String)| anyhow::anyhow!("{} frame {frame}: {field}: {reason}", path.display());
     Ok((rec.pose_landmarks().map_err(field_error)?, rec.hand_landmarks().map_err(field_error)?))

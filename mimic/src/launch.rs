@@ -144,8 +144,7 @@ fn check_live_addr(addr: &str) -> Result<()> {
 }
 
 fn check_binaries(bin_dir: &Path, stages: &[Stage]) -> Result<()> {
-    let missing: Vec<String> =
-        stages.iter().map(|s| binary_name(*s)).filter(|b| !bin_dir.join(b).is_file()).collect();
+    let missing: Vec<String> = stages.iter().map(|s| binary_name(*s)).filter(|b| !bin_dir.join(b).is_file()).collect();
     if !missing.is_empty() {
         bail!(
             "{} not found in {} (build the services: `cargo build --bins`, or point --bin-dir at them)",
@@ -159,7 +158,8 @@ fn check_binaries(bin_dir: &Path, stages: &[Stage]) -> Result<()> {
 /// What `--source` (or `capture.source`) names must be there and readable.
 fn check_source(source: &str, strict: bool) -> Result<()> {
     use mimic_capture::{parse_source, resolve_source_name, CaptureError, SourceSpec};
-    const KINDS: &str = "give camera:N, a video file, an image folder, a glob such as 'dir/*.jpg', or a landmark .jsonl";
+    const KINDS: &str =
+        "give camera:N, a video file, an image folder, a glob such as 'dir/*.jpg', or a landmark .jsonl";
     let spec = match parse_source(&resolve_source_name(source)) {
         Ok(spec) => spec,
         Err(CaptureError::NotFound(_)) => bail!("--source {source}: no such file, folder or glob match ({KINDS})"),
@@ -261,7 +261,11 @@ pub fn serial_ports_found() -> String {
 
 fn check_record_path(path: &Path) -> Result<()> {
     if path.is_dir() {
-        bail!("--record {}: is a folder; give a file name, e.g. {}", path.display(), path.join("session.mcap").display());
+        bail!(
+            "--record {}: is a folder; give a file name, e.g. {}",
+            path.display(),
+            path.join("session.mcap").display()
+        );
     }
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
     if !dir.is_dir() {

@@ -20,9 +20,9 @@ pub fn end_quietly_on_broken_pipe() {
 
 /// Whether the error (or one of its causes) is a write to a pipe whose reader has gone.
 pub fn is_broken_pipe(error: &anyhow::Error) -> bool {
-    error.chain().any(|cause| {
-        cause.downcast_ref::<std::io::Error>().is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
-    })
+    error
+        .chain()
+        .any(|cause| cause.downcast_ref::<std::io::Error>().is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe))
 }
 
 /// Writes `text` to stdout, returning a closed pipe as an error instead of panicking as

@@ -106,7 +106,10 @@ fn a_launch_with_bad_inputs_starts_nothing_and_says_what_to_do() {
         ),
         (vec!["--source", LANDMARKS, "--robot", "/dev/no-such-tty"], vec!["/dev/no-such-tty", "no such serial port"]),
         (vec!["--source", LANDMARKS, "--live-addr", "localhost"], vec!["localhost", "HOST:PORT"]),
-        (vec!["--source", LANDMARKS, "--live-addr", &taken_addr], vec![&taken_addr, "cannot listen there", "another port"]),
+        (
+            vec!["--source", LANDMARKS, "--live-addr", &taken_addr],
+            vec![&taken_addr, "cannot listen there", "another port"],
+        ),
     ];
     for (args, expected) in cases {
         let o = launch_with_fakes(&fakes, &config, &args);
@@ -121,7 +124,9 @@ fn a_launch_with_bad_inputs_starts_nothing_and_says_what_to_do() {
     let o = launch_with_fakes(&fakes, &config, &["--source", "camera:63"]);
     let out = text(&o);
     assert!(
-        out.contains("no camera found") || out.contains("the cameras on this machine") || out.contains("--features camera"),
+        out.contains("no camera found")
+            || out.contains("the cameras on this machine")
+            || out.contains("--features camera"),
         "{out}"
     );
 
@@ -194,7 +199,8 @@ fn commands_that_did_none_of_their_work_fail_and_say_why() {
     let manifest = dir.path().join("manifest.jsonl");
     std::fs::write(&manifest, dev.lines().take(2).collect::<Vec<_>>().join("\n")).unwrap();
     let out_dir = dir.path().join("eval");
-    let o = mimic(&["eval", "--manifest", manifest.to_str().unwrap(), "--out-dir", out_dir.to_str().unwrap(), "--quiet"]);
+    let o =
+        mimic(&["eval", "--manifest", manifest.to_str().unwrap(), "--out-dir", out_dir.to_str().unwrap(), "--quiet"]);
     let log = text(&o);
     assert!(!o.status.success(), "an evaluation of nothing succeeded: {log}");
     assert!(log.contains("no person was observed") && log.contains("cannot read image"), "{log}");
@@ -208,7 +214,10 @@ fn commands_that_did_none_of_their_work_fail_and_say_why() {
     let o = mimic(&["replay", session.to_str().unwrap(), "--config", config.to_str().unwrap(), "--topics", "pose"]);
     let log = text(&o);
     assert!(!o.status.success(), "a replay nobody received succeeded: {log}");
-    assert!(log.contains("nothing in domain") && log.contains("subscribes to pose") && log.contains("--domain"), "{log}");
+    assert!(
+        log.contains("nothing in domain") && log.contains("subscribes to pose") && log.contains("--domain"),
+        "{log}"
+    );
 }
 
 /// Point 4 and 6: a second launch in a domain with a pipeline in it is refused before it starts
@@ -234,17 +243,31 @@ fn a_second_pipeline_in_a_domain_is_refused_and_a_run_reads_well_and_renders_fro
 
     // A whole run (the landmark source: no perception) in the now free domain.
     let recording = dir.path().join("run.mcap");
-    let o = mimic(&["launch", "--config", cfg, "--source", LANDMARKS, "--rate-fps", "0", "--record", recording.to_str().unwrap()]);
+    let o = mimic(&[
+        "launch",
+        "--config",
+        cfg,
+        "--source",
+        LANDMARKS,
+        "--rate-fps",
+        "0",
+        "--record",
+        recording.to_str().unwrap(),
+    ]);
     let log = text(&o);
     assert!(o.status.success(), "{log}");
     assert!(!log.contains("Some(") && !log.contains("{\""), "Debug formatting reached the user: {log}");
     let summary = log.lines().find(|l| l.starts_with("stopped: ")).unwrap_or_else(|| panic!("{log}"));
-    assert!(summary.contains("exited cleanly") && summary.ends_with(&format!("recording: {}", recording.display())), "{summary}");
+    assert!(
+        summary.contains("exited cleanly") && summary.ends_with(&format!("recording: {}", recording.display())),
+        "{summary}"
+    );
     assert!(log.matches("run.mcap").count() <= 2, "the recording is named where it starts and in the summary: {log}");
 
     // `mimic render --landmarks run.mcap`: the recorded pose of a frame, panels titled.
     let png = dir.path().join("fig.png");
-    let o = mimic(&["render", "--landmarks", recording.to_str().unwrap(), "--frame", "20", "-o", png.to_str().unwrap()]);
+    let o =
+        mimic(&["render", "--landmarks", recording.to_str().unwrap(), "--frame", "20", "-o", png.to_str().unwrap()]);
     let out = text(&o);
     assert!(o.status.success(), "{out}");
     for joint in ["shoulder_pitch", "shoulder_roll", "elbow_bend", "forearm_rotation", "wrist_bend"] {
@@ -252,17 +275,32 @@ fn a_second_pipeline_in_a_domain_is_refused_and_a_run_reads_well_and_renders_fro
     }
     let untitled = dir.path().join("untitled.png");
     let o = mimic(&[
-        "render", "--landmarks", recording.to_str().unwrap(), "--frame", "20", "-o", untitled.to_str().unwrap(),
-        "--font", "/nonexistent.ttf",
+        "render",
+        "--landmarks",
+        recording.to_str().unwrap(),
+        "--frame",
+        "20",
+        "-o",
+        untitled.to_str().unwrap(),
+        "--font",
+        "/nonexistent.ttf",
     ]);
     assert!(o.status.success() && text(&o).contains("without titles"), "{}", text(&o));
     let dark_in_title_strip = |path: &Path| {
         let img = image::open(path).unwrap().to_rgb8();
-        (0..img.width()).flat_map(|x| (0..28).map(move |y| (x, y))).filter(|&(x, y)| img.get_pixel(x, y).0[0] < 60).count()
+        (0..img.width())
+            .flat_map(|x| (0..28).map(move |y| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0[0] < 60)
+            .count()
     };
     assert!(dark_in_title_strip(&png) > dark_in_title_strip(&untitled) + 200, "the panels carry no titles");
-    let o = mimic(&["render", "--landmarks", recording.to_str().unwrap(), "--frame", "999", "-o", png.to_str().unwrap()]);
-    assert!(!o.status.success() && text(&o).contains("no pose of frame 999") && text(&o).contains("frames 0 to 48"), "{}", text(&o));
+    let o =
+        mimic(&["render", "--landmarks", recording.to_str().unwrap(), "--frame", "999", "-o", png.to_str().unwrap()]);
+    assert!(
+        !o.status.success() && text(&o).contains("no pose of frame 999") && text(&o).contains("frames 0 to 48"),
+        "{}",
+        text(&o)
+    );
 }
 
 /// Point 5: the renamed options' old spellings still work, and the help gives every default.
@@ -271,7 +309,8 @@ fn old_spellings_still_work_and_the_help_gives_the_defaults() {
     let dir = tempfile::tempdir().unwrap();
     let [good, ..] = write_images(dir.path());
     let out_file = dir.path().join("old.jsonl");
-    let o = mimic(&["landmarks", "--no-pose", "--no-hands", good.to_str().unwrap(), "--out", out_file.to_str().unwrap()]);
+    let o =
+        mimic(&["landmarks", "--no-pose", "--no-hands", good.to_str().unwrap(), "--out", out_file.to_str().unwrap()]);
     assert!(o.status.success() && out_file.is_file(), "{}", text(&o));
     let o = mimic(&["angles", "--landmarks", LANDMARKS, "--config", "config/reconstruct.toml", "--format", "table"]);
     assert!(o.status.success(), "{}", text(&o));
@@ -286,7 +325,10 @@ fn old_spellings_still_work_and_the_help_gives_the_defaults() {
     let h = help(&["servo-sim"]);
     assert!(h.contains("--nico-config") && h.contains("[default: bus.port of the NICO config"), "{h}");
     let h = help(&["launch"]);
-    assert!(h.contains("comma-separated list") && h.contains("[default: capture.rate_fps of the pipeline config]"), "{h}");
+    assert!(
+        h.contains("comma-separated list") && h.contains("[default: capture.rate_fps of the pipeline config]"),
+        "{h}"
+    );
     let h = help(&["landmarks"]);
     assert!(h.contains("-o, --output") && h.contains("[default: stdout]") && h.contains("--strict"), "{h}");
     assert!(!h.contains("--out "), "the old spelling is hidden: {h}");

@@ -154,7 +154,7 @@ pub fn live_nodes(domain: &str) -> Result<Vec<LiveNode>> {
     Node::<ipc::Service>::list(&cfg, |state| {
         if let NodeState::Alive(view) = state {
             if let Some(details) = view.details() {
-                let pid = details.process_id().value() as i32;
+                let pid = details.process_id().value();
                 if pid != own_pid {
                     nodes.push(LiveNode { name: details.name().as_str().to_string(), pid });
                 }

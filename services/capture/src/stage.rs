@@ -157,6 +157,8 @@ fn play<P: CapturePort>(source: &mut dyn Source, port: &mut P, settings: &PlaySe
 }
 
 /// One frame's outcome.
+// Made once per frame and matched at once: a box would cost an allocation per frame.
+#[allow(clippy::large_enum_variant)]
 enum Step {
     Sent(Option<FrameInfo>),
     /// The frame could not be read (nothing was sent).

@@ -354,7 +354,10 @@ pub fn record_session(transport: &Transport, path: &Path, metadata: BTreeMap<Str
     }
     // The path was logged when the recording started (and the launcher names it at its end).
     let counts: Vec<String> = received.iter().map(|(topic, n)| format!("{topic} {n}")).collect();
-    tracing::info!("recording finalised: {}", if counts.is_empty() { "nothing received".into() } else { counts.join(", ") });
+    tracing::info!(
+        "recording finalised: {}",
+        if counts.is_empty() { "nothing received".into() } else { counts.join(", ") }
+    );
     Ok(RecordSummary { path, received, dropped_frames, gaps: gaps.gaps })
 }
 
