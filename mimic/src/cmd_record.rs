@@ -27,6 +27,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cfg.recorder.image_encoding = ImageEncoding::Raw;
     }
     let summary = mimic_recorder::record::run(&cfg, &args.config, args.output)?;
+    if summary.received.values().all(|n| *n == 0) {
+        // A recording of nothing: the pipeline runs elsewhere, or not at all.
+        anyhow::bail!(
+            "{} holds nothing: no sample arrived in domain {:?} while it recorded; start the pipeline first \
+             (`mimic launch`), or pass the running pipeline's --domain",
+            summary.path.display(),
+            cfg.ipc.domain
+        );
+    }
     println!("{}", summary.path.display());
     Ok(())
 }

@@ -128,7 +128,7 @@ pub fn check_before_start(opts: &LaunchOptions, source: &str, stages: &[Stage]) 
     if let Some(addr) = &opts.live {
         check_live_addr(addr)?;
     }
-    check_domain_free(&opts.cfg.ipc.domain)
+    check_domain_free(&opts.cfg.ipc.domain, stages)
 }
 
 /// The live viewer's address must be free to listen on (a second viewer, or another program,
@@ -275,18 +275,35 @@ fn check_record_path(path: &Path) -> Result<()> {
 }
 
 /// A second pipeline in a domain would share its topics (and fail on their publisher limits
-/// after taking the first one's frames).
-fn check_domain_free(domain: &str) -> Result<()> {
+/// after taking the first one's frames): the processes of the domain that would collide with
+/// the stages about to start are an error. Consumers that sit beside any pipeline (the live
+/// viewer alone, `mimic record` when this launch records nothing) are not.
+fn check_domain_free(domain: &str, stages: &[Stage]) -> Result<()> {
     let nodes = mimic_transport::live_nodes(domain).context("listing the processes in the domain")?;
-    if !nodes.is_empty() {
-        let names: Vec<String> = nodes.iter().map(ToString::to_string).collect();
+    let colliding: Vec<String> = nodes.iter().filter(|n| collides(&n.name, stages)).map(ToString::to_string).collect();
+    if !colliding.is_empty() {
         bail!(
             "a pipeline is already running in domain {domain:?} ({}); stop it first (Ctrl-C in its terminal), or \
              run this one beside it with --domain OTHER_NAME",
-            names.join(", ")
+            colliding.join(", ")
         );
     }
     Ok(())
+}
+
+/// Whether a running process (by its node's name) collides with a launch of `stages`: another
+/// launcher, a process of a stage this launch starts, or a replay (it publishes the stages'
+/// topics) when this launch starts a stage that publishes.
+fn collides(node: &str, stages: &[Stage]) -> bool {
+    let publishes = stages.iter().any(|s| !matches!(s, Stage::Recorder | Stage::Live));
+    match node {
+        "launch" => true,
+        "replay" => publishes,
+        // A viewer only subscribes (a second one on the same address is --live-addr's check).
+        "live" => false,
+        n if n.starts_with("bridge") => stages.contains(&Stage::Bridge),
+        n => stages.iter().any(|s| s.name() == n),
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -717,6 +734,17 @@ impl Drop for LiveProcess {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_running_process_collides_when_it_would_share_a_started_stages_topics() {
+        let perception = [Stage::Capture, Stage::Pose, Stage::Hands, Stage::Reconstruct, Stage::Motors];
+        assert!(collides("reconstruct", &perception) && collides("launch", &perception));
+        assert!(collides("replay", &perception) && !collides("replay", &[Stage::Recorder]));
+        assert!(!collides("live", &perception), "a viewer sits beside any pipeline");
+        assert!(!collides("recorder", &perception), "mimic record beside a launch that does not record");
+        assert!(collides("recorder", &[Stage::Capture, Stage::Recorder]));
+        assert!(!collides("bridge-import", &perception) && collides("bridge", &[Stage::Motors, Stage::Bridge]));
+    }
 
     #[test]
     fn plan_skips_perception_for_landmark_sources_and_honours_only() {

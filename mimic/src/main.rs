@@ -80,10 +80,18 @@ enum Command {
 }
 
 impl Command {
-    /// Whether the command owns processes or a recording that it must always stop or
-    /// finalise, whatever happens to its stdout.
+    /// Whether the command owns processes, a recording or the servos, which it must always
+    /// stop, finalise or leave safe, whatever happens to its stdout.
     fn owns_processes(&self) -> bool {
-        matches!(self, Command::Launch(_) | Command::Record(_) | Command::Replay(_) | Command::ServoSim(_))
+        matches!(
+            self,
+            Command::Launch(_)
+                | Command::Record(_)
+                | Command::Replay(_)
+                | Command::Servo(_)
+                | Command::ServoSim(_)
+                | Command::Bench(_)
+        )
     }
 }
 

@@ -3,10 +3,10 @@
 //!
 //! Commands that write data for other programs (`mimic angles | head`) end quietly then, as any
 //! Unix filter: SIGPIPE gets its default action back, so the process ends by it and prints
-//! nothing. The commands that own processes or a recording (`launch`, `record`, `replay`,
-//! `servo-sim`) keep ignoring it (Rust's default), so that they always stop their services and
-//! finalise their file; a write to the closed pipe is then an error that [`is_broken_pipe`]
-//! recognises, and `main` ends quietly on it.
+//! nothing. The commands that own processes, a recording or the servos (`launch`, `record`,
+//! `replay`, `servo`, `servo-sim`, `bench`) keep ignoring it (Rust's default), so that they
+//! always stop their services, finalise their file and leave the servos safe; a write to the
+//! closed pipe is then an error that [`is_broken_pipe`] recognises, and `main` ends quietly on it.
 
 use std::io::Write;
 

@@ -218,6 +218,18 @@ fn commands_that_did_none_of_their_work_fail_and_say_why() {
         log.contains("nothing in domain") && log.contains("subscribes to pose") && log.contains("--domain"),
         "{log}"
     );
+
+    // A recording of a domain where no pipeline runs.
+    let empty = dir.path().join("empty.mcap");
+    let mut record =
+        Proc::spawn("mimic", &["record", "--config", config.to_str().unwrap(), "-o", empty.to_str().unwrap()], &[]);
+    record.wait_for_log("recording", Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(500));
+    let status = record.stop(Duration::from_secs(30));
+    let log = record.log();
+    assert!(!status.success(), "a recording of nothing succeeded: {log}");
+    assert!(log.contains("holds nothing") && log.contains("mimic launch") && log.contains("--domain"), "{log}");
+    assert!(empty.is_file(), "the (empty) file is still finalised: {log}");
 }
 
 /// Point 4 and 6: a second launch in a domain with a pipeline in it is refused before it starts

@@ -40,6 +40,7 @@ fn main() -> std::process::ExitCode {
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG)),
         )
+        .with_ansi(mimic_transport::service::stderr_colour())
         .with_writer(std::io::stderr)
         .init();
     mimic_transport::service::exit_code(run(Args::parse()))
