@@ -27,8 +27,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cfg.recorder.image_encoding = ImageEncoding::Raw;
     }
     let summary = mimic_recorder::record::run(&cfg, &args.config, args.output)?;
-    if summary.received.values().all(|n| *n == 0) {
-        // A recording of nothing: the pipeline runs elsewhere, or not at all.
+    // A recording of nothing (the control topic carries the recorder's own events): the
+    // pipeline runs elsewhere, or not at all.
+    if summary.received.iter().all(|(topic, n)| *n == 0 || topic == "control") {
         anyhow::bail!(
             "{} holds nothing: no sample arrived in domain {:?} while it recorded; start the pipeline first \
              (`mimic launch`), or pass the running pipeline's --domain",
