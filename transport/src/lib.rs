@@ -46,7 +46,8 @@ pub use end_of_stream::EndOfStreamWatch;
 pub use error::{Result, TransportError};
 pub use frames::{FramePublisher, FrameSample, FrameSubscriber};
 pub use node::{
-    cleanup_dead_nodes, iceoryx2_config, live_nodes, node_census, LiveNode, NodeCensus, Transport, EVERY_FRAME_STALL_TIMEOUT,
+    cleanup_dead_nodes, iceoryx2_config, live_nodes, node_census, LiveNode, NodeCensus, Transport,
+    EVERY_FRAME_STALL_TIMEOUT,
 };
 pub use ports::{Delivery, SamplePublisher, SampleSubscriber};
 pub use sample::MetaSample;
