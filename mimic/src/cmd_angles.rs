@@ -56,6 +56,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut out = std::io::BufWriter::new(stdout.lock());
     let summary = run_angles(&req, &mut out).with_context(|| format!("mimic angles on {}", req.landmarks.display()))?;
     std::io::Write::flush(&mut out).context("writing the output")?;
+    if summary.records == 0 {
+        anyhow::bail!(
+            "{} holds no landmark record: nothing to compute (make one with `mimic landmarks IMAGES... -o FILE.jsonl`)",
+            req.landmarks.display()
+        );
+    }
     tracing::info!(
         records = summary.records,
         with_person = summary.records_with_person,

@@ -230,6 +230,14 @@ fn commands_that_did_none_of_their_work_fail_and_say_why() {
     assert!(!status.success(), "a recording of nothing succeeded: {log}");
     assert!(log.contains("holds nothing") && log.contains("mimic launch") && log.contains("--domain"), "{log}");
     assert!(empty.is_file(), "the (empty) file is still finalised: {log}");
+
+    // Angles from a landmark file without a record.
+    let no_records = dir.path().join("none.jsonl");
+    std::fs::write(&no_records, "").unwrap();
+    let o = mimic(&["angles", "--landmarks", no_records.to_str().unwrap()]);
+    let log = text(&o);
+    assert!(!o.status.success(), "angles of no record succeeded: {log}");
+    assert!(log.contains("holds no landmark record") && log.contains("mimic landmarks"), "{log}");
 }
 
 /// Point 4 and 6: a second launch in a domain with a pipeline in it is refused before it starts
