@@ -9,18 +9,8 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-/// The binaries the tests run.
+/// The binaries the tests run; each is its package's name.
 pub const BINARIES: [&str; 8] = [
-    "mimic",
-    "mimic-capture",
-    "mimic-recorder",
-    "mimic-reconstruct",
-    "mimic-motors",
-    "mimic-pose",
-    "mimic-hands",
-    "mimic-live",
-];
-const PACKAGES: [&str; 8] = [
     "mimic",
     "mimic-capture",
     "mimic-recorder",
@@ -58,7 +48,7 @@ pub fn bin_dir() -> &'static Path {
         let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
         let mut cmd = Command::new(cargo);
         cmd.arg("build").arg("--bins").arg("--quiet").arg("--target-dir").arg(&target).current_dir(repo_root());
-        for p in PACKAGES {
+        for p in BINARIES {
             cmd.arg("-p").arg(p);
         }
         if dir.file_name().is_some_and(|n| n == "release") {

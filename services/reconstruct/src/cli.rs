@@ -3,7 +3,7 @@
 
 use mimic_common::config::ConfigError;
 use mimic_common::landmarks_jsonl::{read_records, JsonlError, LandmarkRecord};
-use mimic_common::samples::{ArmAngles, MotorGoals, SampleMeta};
+use mimic_common::samples::{ArmAngles, HandLandmarks, MotorGoals, PoseLandmarks, SampleMeta};
 use mimic_common::{AngleSource, Arm, ArmJoint, NicoJoint};
 use mimic_nico::NicoConfig;
 use serde::ser::SerializeMap;
@@ -155,20 +155,13 @@ pub fn stream_record(
     rec: &LandmarkRecord,
     index: usize,
 ) -> Result<(ArmAngles, MotorGoals), AnglesError> {
-    let err = |(field, reason): (String, String)| AnglesError::Record {
-        frame: rec.frame,
-        source_name: rec.source.clone(),
-        field,
-        reason,
-    };
     let meta = SampleMeta {
         frame_id: index as u64,
         media_ns: rec.timestamp_us.map_or(mimic_common::clock::media_ns(index as u64, 30.0), |us| us * 1000),
         ..SampleMeta::default()
     };
-    let mut pose = rec.pose_landmarks().map_err(err)?;
+    let (mut pose, mut hands) = record_samples(rec)?;
     pose.meta = meta;
-    let mut hands = rec.hand_landmarks().map_err(err)?;
     hands.meta = meta;
     let out = stage.process_frame(&pose, Some(&hands), 0);
     Ok((out.angles, out.goals))
@@ -180,17 +173,21 @@ pub fn angles_for_record(
     opts: &ReconstructOptions,
     mapper: &mut GoalMapper,
 ) -> Result<(ArmAngles, MotorGoals), AnglesError> {
+    let (pose, hands) = record_samples(rec)?;
+    let angles = reconstruct(&pose, Some(&hands), opts);
+    let goals = mapper.map(&angles);
+    Ok((angles, goals))
+}
+
+/// A record's pose and hands as the stages' samples; a malformed field names its record.
+fn record_samples(rec: &LandmarkRecord) -> Result<(PoseLandmarks, HandLandmarks), AnglesError> {
     let err = |(field, reason): (String, String)| AnglesError::Record {
         frame: rec.frame,
         source_name: rec.source.clone(),
         field,
         reason,
     };
-    let pose = rec.pose_landmarks().map_err(err)?;
-    let hands = rec.hand_landmarks().map_err(err)?;
-    let angles = reconstruct(&pose, Some(&hands), opts);
-    let goals = mapper.map(&angles);
-    Ok((angles, goals))
+    Ok((rec.pose_landmarks().map_err(err)?, rec.hand_landmarks().map_err(err)?))
 }
 
 /// Degrees rounded to 1e-4 (the f32 radians carry about 1e-5 degree).

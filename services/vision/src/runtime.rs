@@ -171,7 +171,7 @@ impl TensorInfo {
 pub struct Model {
     session: Session,
     label: String,
-    /// sha256 of the `.tflite`, when this session stands in for an int8 model while
+    /// sha256 of the `.tflite`, when this ONNX Runtime session stands in for an int8 model while
     /// `mimic models calibrate` records its inputs.
     recording_for: Option<String>,
     inputs: Vec<TensorInfo>,
