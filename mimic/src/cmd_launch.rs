@@ -96,13 +96,6 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut cfg = PipelineConfig::load_with_overrides(Some(&args.config), args.domain.as_deref())?;
     cfg.ipc.every_frame |= args.every_frame;
-    let source = args.source.as_deref().unwrap_or(&cfg.capture.source);
-    if cfg.ipc.every_frame && source.starts_with("camera") {
-        anyhow::bail!(
-            "--every-frame needs a file source (a video, an image folder or glob): a camera cannot \
-             wait for a slow stage; {source} runs with the newest-frame policy without --every-frame"
-        );
-    }
     let mut capture_args = Vec::new();
     // `--flag=value`: a value is never taken for a flag of its own.
     if let Some(fps) = args.rate_fps {

@@ -116,7 +116,7 @@ pub fn plan(source: &str, only: Option<&[Stage]>, record: bool, bridge: bool) ->
 pub fn check_before_start(opts: &LaunchOptions, source: &str, stages: &[Stage]) -> Result<()> {
     check_binaries(&opts.bin_dir, stages)?;
     if stages.contains(&Stage::Capture) {
-        check_source(source, opts.strict)?;
+        check_source(source, opts.strict, opts.cfg.ipc.every_frame)?;
     }
     check_stage_configs(opts, stages)?;
     if let Some(path) = &opts.record {
@@ -155,8 +155,9 @@ fn check_binaries(bin_dir: &Path, stages: &[Stage]) -> Result<()> {
     Ok(())
 }
 
-/// What `--source` (or `capture.source`) names must be there and readable.
-fn check_source(source: &str, strict: bool) -> Result<()> {
+/// What `--source` (or `capture.source`) names must be there and readable, and a file when
+/// every frame is asked for.
+fn check_source(source: &str, strict: bool, every_frame: bool) -> Result<()> {
     use mimic_capture::{parse_source, resolve_source_name, CaptureError, SourceSpec};
     const KINDS: &str =
         "give camera:N, a video file, an image folder, a glob such as 'dir/*.jpg', or a landmark .jsonl";
@@ -166,6 +167,10 @@ fn check_source(source: &str, strict: bool) -> Result<()> {
         Err(e) => bail!("--source {source}: {} ({KINDS})", e.reason()),
     };
     match spec {
+        SourceSpec::Camera { .. } if every_frame => bail!(
+            "--every-frame needs a file source (a video, an image folder or glob): a camera cannot \
+             wait for a slow stage; {source} runs with the newest-frame policy without --every-frame"
+        ),
         SourceSpec::Camera { index } => {
             let cameras = mimic_capture::camera_names().map_err(|e| anyhow::anyhow!("--source {source}: {e}"))?;
             let name = format!("camera:{index}");
